@@ -1,0 +1,200 @@
+"""A small immutable state-space type and the few operations the pipeline needs.
+
+Continuous systems have ``dt == 0``; discrete ones carry their sample time.
+Arrays are stored read-only so a result object can be shared safely.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ss
+
+
+def _ro(a) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    if a.ndim != 2:
+        a = np.atleast_2d(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpace:
+    """x' = A x + B u, y = C x + D u (``dt`` = 0) or x[k+1] = ... (``dt`` > 0)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float = 0.0
+
+    def __post_init__(self):
+        A = _ro(self.A) if np.size(self.A) else np.zeros((0, 0))
+        n = A.shape[0]
+        B = _ro(self.B) if np.size(self.B) else np.zeros((n, np.shape(self.D)[1] if np.ndim(self.D) == 2 else 1))
+        C = _ro(self.C) if np.size(self.C) else np.zeros((np.shape(self.D)[0] if np.ndim(self.D) == 2 else 1, n))
+        D = _ro(self.D)
+        for a in (A, B, C):
+            a.setflags(write=False)
+        if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n or D.shape != (C.shape[0], B.shape[1]):
+            raise ValueError(f"inconsistent shapes A{A.shape} B{B.shape} C{C.shape} D{D.shape}")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "C", C)
+        object.__setattr__(self, "D", D)
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.D.shape
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A) if self.n else np.zeros(0)
+
+    def is_stable(self, margin: float = 0.0) -> bool:
+        p = self.poles()
+        if not p.size:
+            return True
+        if self.dt:
+            return bool(np.max(np.abs(p)) < 1.0 - margin)
+        return bool(np.max(p.real) < -margin)
+
+    def to_dict(self) -> dict:
+        return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
+                "D": self.D.tolist(), "dt": self.dt}
+
+    @staticmethod
+    def from_dict(d: dict) -> "StateSpace":
+        n = len(d["A"])
+        A = np.array(d["A"], float).reshape(n, n)
+        D = np.array(d["D"], float)
+        B = np.array(d["B"], float).reshape(n, D.shape[1])
+        C = np.array(d["C"], float).reshape(D.shape[0], n)
+        return StateSpace(A, B, C, D, float(d.get("dt", 0.0)))
+
+
+def tf2ss(num, den) -> StateSpace:
+    """SISO transfer function (polynomials in s) to a state-space realization."""
+    A, B, C, D = ss.tf2ss(np.asarray(num, float), np.asarray(den, float))
+    return StateSpace(A, B, C, D)
+
+
+def series(*systems: StateSpace) -> StateSpace:
+    """``series(G1, G2, ...)`` is G_k ... G2 G1 (signal flows left to right)."""
+    out = systems[0]
+    for g in systems[1:]:
+        A = np.block([[out.A, np.zeros((out.n, g.n))], [g.B @ out.C, g.A]])
+        B = np.vstack([out.B, g.B @ out.D])
+        C = np.hstack([g.D @ out.C, g.C])
+        D = g.D @ out.D
+        out = StateSpace(A, B, C, D, out.dt)
+    return out
+
+
+def parallel(g1: StateSpace, g2: StateSpace, sign: float = 1.0) -> StateSpace:
+    """g1 + sign * g2."""
+    A = sla.block_diag(g1.A, g2.A)
+    B = np.vstack([g1.B, g2.B])
+    C = np.hstack([g1.C, sign * g2.C])
+    return StateSpace(A, B, C, g1.D + sign * g2.D, g1.dt)
+
+
+def scale_io(g: StateSpace, left: float = 1.0, right: float = 1.0) -> StateSpace:
+    return StateSpace(g.A, g.B * right, left * g.C, left * g.D * right, g.dt)
+
+
+def similarity(g: StateSpace, T: np.ndarray) -> StateSpace:
+    """Realization in the coordinates x = T x~."""
+    Ti = np.linalg.inv(T)
+    return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt)
+
+
+def freqresp(g: StateSpace, w: np.ndarray) -> np.ndarray:
+    """Frequency response at angular frequencies ``w`` (rad/s); shape (len(w), p, m).
+
+    For a discrete system the response is evaluated at z = exp(j w dt).
+    """
+    w = np.asarray(w, float)
+    s = np.exp(1j * w * g.dt) if g.dt else 1j * w
+    if g.n == 0:
+        return np.broadcast_to(g.D, (len(w),) + g.D.shape).astype(complex)
+    # Hessenberg form keeps the per-frequency solves well conditioned and cheap.
+    H, Q = sla.hessenberg(g.A, calc_q=True)
+    Bq, Cq = Q.T @ g.B, g.C @ Q
+    eye = np.eye(g.n)
+    M = s[:, None, None] * eye[None] - H[None]
+    X = np.linalg.solve(M, np.broadcast_to(Bq, (len(w),) + Bq.shape))
+    return Cq[None] @ X + g.D[None]
+
+
+def siso(g: StateSpace, w: np.ndarray) -> np.ndarray:
+    return freqresp(g, w)[:, 0, 0]
+
+
+def c2d(g: StateSpace, fs: float, method: str = "zoh", prewarp_rad_s: float | None = None) -> StateSpace:
+    """Discretize at sample rate ``fs`` (Hz): ``zoh`` or ``tustin`` (optional prewarp)."""
+    dt = 1.0 / fs
+    if method == "zoh":
+        A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt, method="zoh")
+    elif method == "tustin":
+        if prewarp_rad_s:
+            # scale time so that the prewarp frequency maps exactly
+            k = np.tan(prewarp_rad_s * dt / 2) * 2 / (prewarp_rad_s * dt)
+            dt_eff = dt * k
+            A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt_eff, method="bilinear")
+        else:
+            A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt, method="bilinear")
+    else:
+        raise ValueError(f"unknown discretization {method!r}; valid: zoh, tustin")
+    return StateSpace(A, B, C, D, dt)
+
+
+def output_variance(g: StateSpace) -> float:
+    """Stationary output variance under unit-variance white input (discrete) or
+    unit-intensity white noise (continuous): trace(C P C') + D D' term."""
+    if g.dt:
+        P = sla.solve_discrete_lyapunov(g.A, g.B @ g.B.T)
+        return float(np.trace(g.C @ P @ g.C.T + g.D @ g.D.T))
+    P = sla.solve_continuous_lyapunov(g.A, -g.B @ g.B.T)
+    return float(np.trace(g.C @ P @ g.C.T))
+
+
+def hinf_norm(g: StateSpace, w_lo: float = 1e-2, w_hi: float | None = None, n: int = 4000) -> tuple[float, float]:
+    """H-infinity norm (peak gain) by a dense log sweep refined around the peak.
+
+    Returns (norm, frequency rad/s).  For discrete systems the sweep covers
+    up to the Nyquist frequency.
+    """
+    if w_hi is None:
+        if g.dt:
+            w_hi = np.pi / g.dt
+        else:
+            p = np.abs(g.poles()) if g.n else np.array([1.0])
+            w_hi = 100 * max(1.0, float(np.max(p)))
+    w = np.geomspace(w_lo, w_hi, n)
+    w = np.concatenate([w, np.abs(g.poles().imag)[np.abs(g.poles().imag) > 0]]) if g.n else w
+    w = np.unique(w[(w > 0) & (w <= w_hi)])
+
+    def peak(ws):
+        sv = np.linalg.svd(freqresp(g, ws), compute_uv=False)[:, 0]
+        i = int(np.argmax(sv))
+        return sv[i], ws[i], i
+
+    val, wp, i = peak(w)
+    for _ in range(4):  # zoom into the peak
+        lo = w[max(i - 1, 0)]
+        hi = w[min(i + 1, len(w) - 1)]
+        w = np.geomspace(lo, hi, 200) if lo > 0 else np.linspace(lo, hi, 200)
+        v2, wp2, i = peak(w)
+        if v2 >= val:
+            val, wp = v2, wp2
+    # value at infinity / Nyquist counts too
+    dinf = float(np.linalg.svd(g.D, compute_uv=False)[0]) if not g.dt else val
+    if dinf > val:
+        return dinf, float("inf")
+    return float(val), float(wp)

@@ -1,0 +1,409 @@
+"""Design specification: TOML in, validated immutable :class:`Spec` out.
+
+Every error names the key path (``plant.sections[2].zeta``) and what was
+expected.  Unknown keys are rejected.  Frequencies carry their unit in the
+key name: ``*_hz`` or ``*_rad_s``; giving both, or neither, is an error.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import SpecError
+
+# ---------------------------------------------------------------------------
+# result objects
+
+
+@dataclass(frozen=True)
+class Section:
+    """One factor of the plant transfer function, in rad/s units."""
+
+    name: str
+    kind: str
+    num: tuple[float, ...]  # polynomial in s, highest power first
+    den: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class StateSpaceData:
+    A: tuple[tuple[float, ...], ...]
+    B: tuple[tuple[float, ...], ...]
+    C: tuple[tuple[float, ...], ...]
+    D: tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class PolePair:
+    w_rad_s: float
+    zeta: float
+
+
+@dataclass(frozen=True)
+class OuterLoopSpec:
+    method: str  # "poles" | "targets"
+    controller_poles: tuple[PolePair, ...] = ()
+    estimator_poles: tuple[PolePair, ...] = ()
+    crossover_rad_s: float = 0.0
+    gain_margin_db: float = 0.0
+    phase_margin_deg: float = 0.0
+    sensitivity_peak_db: float = 0.0
+
+
+@dataclass(frozen=True)
+class PeakSpec:
+    w_rad_s: float
+    zeta: float
+    depth_db: float  # |1/W_peak| at w (negative: attenuation)
+
+
+@dataclass(frozen=True)
+class WeightSpec:
+    upper_db: float
+    lower_db: float
+    bandwidth_rad_s: float
+    order: int
+    peaks: tuple[PeakSpec, ...] = ()
+
+
+@dataclass(frozen=True)
+class SynthesisSpec:
+    solver: str = "CLARABEL"
+    regularize: bool = True
+    gamma_relax: float = 0.05
+    noise_for_riccati: float = 1e-4
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    description: str
+    sample_rate_hz: float
+    sections: tuple[Section, ...]
+    nominal: tuple[str, ...]
+    plant_ss: StateSpaceData | None
+    nominal_ss: StateSpaceData | None
+    outer_loop: OuterLoopSpec
+    weight: WeightSpec
+    synthesis: SynthesisSpec
+    input_full_scale: float
+    sha256: str = field(default="", compare=False)
+
+
+SOLVERS = ("CLARABEL", "SCS")
+SECTION_KINDS = ("gain", "mass_spring_damper", "poles2", "zeros2", "zeros_poles2", "tf")
+
+# ---------------------------------------------------------------------------
+# small validation helpers
+
+
+class _Table:
+    """A TOML table being consumed; remembers its key path and leftover keys."""
+
+    def __init__(self, data: Any, path: str):
+        if not isinstance(data, dict):
+            raise SpecError(path or "<root>", f"expected a table, got {type(data).__name__}")
+        self.data = data
+        self.path = path
+        self.used: set[str] = set()
+
+    def key(self, k: str) -> str:
+        return f"{self.path}.{k}" if self.path else k
+
+    def has(self, k: str) -> bool:
+        return k in self.data
+
+    def get(self, k: str, default: Any = ..., ) -> Any:
+        self.used.add(k)
+        if k not in self.data:
+            if default is ...:
+                raise SpecError(self.key(k), "required key is missing")
+            return default
+        return self.data[k]
+
+    def number(self, k: str, default: Any = ..., *, positive=False, nonneg=False,
+               lo=None, hi=None) -> float:
+        v = self.get(k, default)
+        if v is default and default is not ...:
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SpecError(self.key(k), f"expected a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise SpecError(self.key(k), f"expected a finite number, got {v!r}")
+        if positive and v <= 0:
+            raise SpecError(self.key(k), f"expected a positive number, got {v!r}")
+        if nonneg and v < 0:
+            raise SpecError(self.key(k), f"expected a number >= 0, got {v!r}")
+        if lo is not None and v < lo:
+            raise SpecError(self.key(k), f"expected a number >= {lo}, got {v!r}")
+        if hi is not None and v > hi:
+            raise SpecError(self.key(k), f"expected a number <= {hi}, got {v!r}")
+        return v
+
+    def string(self, k: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> str:
+        v = self.get(k, default)
+        if not isinstance(v, str):
+            raise SpecError(self.key(k), f"expected a string, got {v!r}")
+        if choices is not None and v not in choices:
+            raise SpecError(self.key(k), f"got {v!r}; valid choices: {', '.join(choices)}")
+        return v
+
+    def freq(self, stem: str, default: Any = ...) -> float:
+        """A frequency given as ``<stem>_hz`` or ``<stem>_rad_s``; returns rad/s."""
+        hz, rad = f"{stem}_hz", f"{stem}_rad_s"
+        if self.has(hz) and self.has(rad):
+            raise SpecError(self.key(stem), f"give either {hz} or {rad}, not both")
+        if self.has(hz):
+            return 2 * math.pi * self.number(hz, positive=True)
+        if self.has(rad):
+            return self.number(rad, positive=True)
+        if default is not ...:
+            return default
+        raise SpecError(self.key(stem), f"required: {hz} (Hz) or {rad} (rad/s)")
+
+    def finish(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            valid = ", ".join(sorted(self.used))
+            raise SpecError(self.key(extra[0]), f"unknown key; valid keys here: {valid}")
+
+
+def _matrix(v: Any, path: str) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
+        raise SpecError(path, "expected a non-empty array of arrays of numbers")
+    n = len(v[0])
+    rows = []
+    for i, r in enumerate(v):
+        if len(r) != n:
+            raise SpecError(f"{path}[{i}]", f"expected {n} entries, got {len(r)}")
+        for j, x in enumerate(r):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise SpecError(f"{path}[{i}][{j}]", f"expected a finite number, got {x!r}")
+        rows.append(tuple(float(x) for x in r))
+    return tuple(rows)
+
+
+def _poly(v: Any, path: str) -> tuple[float, ...]:
+    if not isinstance(v, list) or not v:
+        raise SpecError(path, "expected a non-empty array of numbers (highest power of s first)")
+    out = []
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise SpecError(f"{path}[{i}]", f"expected a finite number, got {x!r}")
+        out.append(float(x))
+    if out[0] == 0:
+        raise SpecError(path, "leading coefficient must be non-zero")
+    return tuple(out)
+
+
+# ---------------------------------------------------------------------------
+# sections
+
+
+def _section(t: _Table) -> Section:
+    name = t.string("name")
+    kind = t.string("kind", choices=SECTION_KINDS)
+    if kind == "gain":
+        num, den = (t.number("value"),), (1.0,)
+        if num[0] == 0:
+            raise SpecError(t.key("value"), "gain must be non-zero")
+    elif kind == "mass_spring_damper":
+        # gain / (mass s^2 + damping s + stiffness): eq. 18's first term.
+        g = t.number("gain")
+        m = t.number("mass", positive=True)
+        b = t.number("damping", nonneg=True)
+        k = t.number("stiffness", nonneg=True)
+        num, den = (g / m,), (1.0, b / m, k / m)
+    elif kind in ("poles2", "zeros2"):
+        w = t.freq("freq")
+        z = t.number("zeta", lo=0.0)
+        q = (1.0, 2 * z * w, w * w)
+        num, den = ((w * w,), q) if kind == "poles2" else (q, (w * w,))
+    elif kind == "zeros_poles2":
+        wz, zz = t.freq("zero_freq"), t.number("zero_zeta", lo=0.0)
+        wp, zp = t.freq("pole_freq"), t.number("pole_zeta", lo=0.0)
+        s = wp * wp / (wz * wz)
+        num = (s, s * 2 * zz * wz, s * wz * wz)
+        den = (1.0, 2 * zp * wp, wp * wp)
+    else:  # tf
+        num = _poly(t.get("num"), t.key("num"))
+        den = _poly(t.get("den"), t.key("den"))
+        if len(num) > len(den):
+            raise SpecError(t.path, f"improper section: num degree {len(num)-1} > den degree {len(den)-1}")
+    t.finish()
+    return Section(name=name, kind=kind, num=tuple(num), den=tuple(den))
+
+
+def _state_space(v: Any, path: str) -> StateSpaceData:
+    t = _Table(v, path)
+    A = _matrix(t.get("A"), t.key("A"))
+    B = _matrix(t.get("B"), t.key("B"))
+    C = _matrix(t.get("C"), t.key("C"))
+    D = _matrix(t.get("D", [[0.0]]), t.key("D"))
+    t.finish()
+    n = len(A)
+    if any(len(r) != n for r in A):
+        raise SpecError(t.key("A"), f"expected a square matrix, got {n}x{len(A[0])}")
+    if len(B) != n or len(B[0]) != 1:
+        raise SpecError(t.key("B"), f"expected {n}x1 (single input), got {len(B)}x{len(B[0])}")
+    if len(C) != 1 or len(C[0]) != n:
+        raise SpecError(t.key("C"), f"expected 1x{n} (single output), got {len(C)}x{len(C[0])}")
+    if len(D) != 1 or len(D[0]) != 1:
+        raise SpecError(t.key("D"), "expected 1x1")
+    return StateSpaceData(A, B, C, D)
+
+
+def _pole_pairs(v: Any, path: str, count: int) -> tuple[PolePair, ...]:
+    if not isinstance(v, list) or len(v) == 0:
+        raise SpecError(path, "expected an array of tables {freq_hz|freq_rad_s, zeta}")
+    out = []
+    for i, item in enumerate(v):
+        t = _Table(item, f"{path}[{i}]")
+        w = t.freq("freq")
+        z = t.number("zeta", lo=0.0)
+        t.finish()
+        out.append(PolePair(w, z))
+    if 2 * len(out) != count:
+        raise SpecError(path, f"the nominal model has order {count}: give {count // 2} (freq, zeta) pairs"
+                        f" (got {len(out)})")
+    return tuple(out)
+
+
+def _outer_loop(v: Any, nominal_order: int) -> OuterLoopSpec:
+    t = _Table(v, "outer_loop")
+    method = t.string("method", choices=("poles", "targets"))
+    if method == "poles":
+        if nominal_order % 2:
+            raise SpecError("outer_loop.method", "pole pairs need an even nominal order; use a state-space nominal")
+        cp = _pole_pairs(t.get("controller_poles"), t.key("controller_poles"), nominal_order)
+        ep = _pole_pairs(t.get("estimator_poles"), t.key("estimator_poles"), nominal_order)
+        t.finish()
+        return OuterLoopSpec("poles", controller_poles=cp, estimator_poles=ep)
+    if nominal_order != 2:
+        raise SpecError("outer_loop.method", f"'targets' searches 2 pole pairs and needs a 2nd-order nominal model "
+                        f"(got order {nominal_order}); use method = \"poles\"")
+    out = OuterLoopSpec(
+        "targets",
+        crossover_rad_s=t.freq("crossover"),
+        gain_margin_db=t.number("gain_margin_db", positive=True),
+        phase_margin_deg=t.number("phase_margin_deg", positive=True, hi=90.0),
+        sensitivity_peak_db=t.number("sensitivity_peak_db", positive=True),
+    )
+    t.finish()
+    return out
+
+
+def _weight(v: Any) -> WeightSpec:
+    t = _Table(v, "weight")
+    b = _Table(t.get("base"), "weight.base")
+    upper = b.number("upper_db")
+    lower = b.number("lower_db")
+    bw = b.freq("bandwidth")
+    order = b.get("order", 1)
+    if isinstance(order, bool) or not isinstance(order, int) or order < 1 or order > 4:
+        raise SpecError("weight.base.order", f"expected an integer 1..4, got {order!r}")
+    b.finish()
+    if lower >= upper:
+        raise SpecError("weight.base.lower_db", f"lower bound {lower} dB must be below upper_db {upper} dB")
+    peaks = []
+    raw = t.get("peaks", [])
+    if not isinstance(raw, list):
+        raise SpecError("weight.peaks", "expected an array of tables")
+    for i, item in enumerate(raw):
+        p = _Table(item, f"weight.peaks[{i}]")
+        w = p.freq("freq")
+        z = p.number("zeta", positive=True)
+        d = p.number("depth_db")
+        if d >= 0:
+            raise SpecError(p.key("depth_db"), f"expected a negative depth of 1/W_peak in dB, got {d}")
+        p.finish()
+        peaks.append(PeakSpec(w, z, d))
+    t.finish()
+    return WeightSpec(upper, lower, bw, int(order), tuple(peaks))
+
+
+def _synthesis(v: Any) -> SynthesisSpec:
+    t = _Table(v, "synthesis")
+    out = SynthesisSpec(
+        solver=t.string("solver", "CLARABEL", choices=SOLVERS),
+        regularize=bool(t.get("regularize", True)),
+        gamma_relax=t.number("gamma_relax", 0.05, positive=True, hi=10.0),
+        noise_for_riccati=t.number("noise_for_riccati", 1e-4, positive=True),
+    )
+    if not isinstance(t.data.get("regularize", True), bool):
+        raise SpecError("synthesis.regularize", "expected true or false")
+    t.finish()
+    return out
+
+
+# ---------------------------------------------------------------------------
+# entry points
+
+
+def parse_spec(data: dict, sha256: str = "") -> Spec:
+    """Validate a parsed TOML document and return a :class:`Spec`."""
+    t = _Table(data, "")
+    name = t.string("name")
+    if not name.isidentifier() or not name.isascii() or name.lower() != name:
+        raise SpecError("name", f"expected a lower-case C identifier (used as symbol prefix), got {name!r}")
+    desc = t.string("description", "")
+    fs = t.number("sample_rate_hz", positive=True)
+
+    p = _Table(t.get("plant"), "plant")
+    sections: list[Section] = []
+    plant_ss = nominal_ss = None
+    nominal: tuple[str, ...] = ()
+    if p.has("sections") and p.has("state_space"):
+        raise SpecError("plant", "give either plant.sections or plant.state_space, not both")
+    if p.has("sections"):
+        raw = p.get("sections")
+        if not isinstance(raw, list) or not raw:
+            raise SpecError("plant.sections", "expected a non-empty array of tables")
+        for i, item in enumerate(raw):
+            sections.append(_section(_Table(item, f"plant.sections[{i}]")))
+        names = [s.name for s in sections]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise SpecError("plant.sections", f"duplicate section name(s): {', '.join(sorted(dup))}")
+        nom = p.get("nominal")
+        if not isinstance(nom, list) or not nom or not all(isinstance(x, str) for x in nom):
+            raise SpecError("plant.nominal", "expected a non-empty array of section names")
+        for i, x in enumerate(nom):
+            if x not in names:
+                raise SpecError(f"plant.nominal[{i}]", f"no section named {x!r}; sections: {', '.join(names)}")
+        nominal = tuple(nom)
+        nominal_order = sum(len(s.den) - 1 for s in sections if s.name in nominal)
+    elif p.has("state_space"):
+        plant_ss = _state_space(p.get("state_space"), "plant.state_space")
+        nominal_ss = _state_space(p.get("nominal_state_space"), "plant.nominal_state_space")
+        nominal_order = len(nominal_ss.A)
+    else:
+        raise SpecError("plant", "required: plant.sections (with plant.nominal) or plant.state_space")
+    full_scale = p.number("input_full_scale", 1.0, positive=True)
+    p.finish()
+
+    outer = _outer_loop(t.get("outer_loop"), nominal_order)
+    weight = _weight(t.get("weight"))
+    synth = _synthesis(t.get("synthesis", {}))
+    t.finish()
+    return Spec(name, desc, fs, tuple(sections), nominal, plant_ss, nominal_ss,
+                outer, weight, synth, full_scale, sha256)
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate a TOML design spec."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise SpecError("<file>", f"cannot read {path}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SpecError("<file>", f"{path} is not valid TOML: {e}") from None
+    return parse_spec(data, hashlib.sha256(raw).hexdigest())
