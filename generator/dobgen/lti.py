@@ -136,22 +136,45 @@ def siso(g: StateSpace, w: np.ndarray) -> np.ndarray:
     return freqresp(g, w)[:, 0, 0]
 
 
+def _zoh_stiff(g: StateSpace, dt: float, limit: float = 40.0) -> StateSpace:
+    """ZOH that stays exact for modes far above Nyquist (|lambda| dt > limit).
+
+    Such modes decay within one sample to below exp(-limit); the state is split
+    (real Schur form + Sylvester decoupling) and their ZOH is taken as its limit
+    Ad = 0, Bd = -A_f^-1 B_f, which avoids overflow in the matrix exponential.
+    """
+    n = g.n
+    Tm, Z, k = sla.schur(g.A, output="real", sort=lambda re, im: abs(complex(re, im)) * dt <= limit)
+    if k == n:
+        A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt, method="zoh")
+        return StateSpace(A, B, C, D, dt)
+    T11, T12, T22 = Tm[:k, :k], Tm[:k, k:], Tm[k:, k:]
+    Xs = sla.solve_sylvester(T11, -T22, -T12) if k else np.zeros((0, n - k))
+    S = Z @ np.block([[np.eye(k), Xs], [np.zeros((n - k, k)), np.eye(n - k)]])
+    Bt = np.linalg.solve(S, g.B)
+    Ct = g.C @ S
+    if k:
+        A1, B1, _, _, _ = ss.cont2discrete((T11, Bt[:k], Ct[:, :k], g.D), dt, method="zoh")
+    else:
+        A1, B1 = np.zeros((0, 0)), np.zeros((0, g.B.shape[1]))
+    Bf = -np.linalg.solve(T22, Bt[k:])
+    Ad = sla.block_diag(A1, np.zeros((n - k, n - k)))
+    return StateSpace(Ad, np.vstack([B1, Bf]), Ct, g.D, dt)
+
+
 def c2d(g: StateSpace, fs: float, method: str = "zoh", prewarp_rad_s: float | None = None) -> StateSpace:
     """Discretize at sample rate ``fs`` (Hz): ``zoh`` or ``tustin`` (optional prewarp)."""
     dt = 1.0 / fs
     if method == "zoh":
-        A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt, method="zoh")
-    elif method == "tustin":
+        return _zoh_stiff(g, dt)
+    if method == "tustin":
+        dt_eff = dt
         if prewarp_rad_s:
             # scale time so that the prewarp frequency maps exactly
-            k = np.tan(prewarp_rad_s * dt / 2) * 2 / (prewarp_rad_s * dt)
-            dt_eff = dt * k
-            A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt_eff, method="bilinear")
-        else:
-            A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt, method="bilinear")
-    else:
-        raise ValueError(f"unknown discretization {method!r}; valid: zoh, tustin")
-    return StateSpace(A, B, C, D, dt)
+            dt_eff = dt * np.tan(prewarp_rad_s * dt / 2) * 2 / (prewarp_rad_s * dt)
+        A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt_eff, method="bilinear")
+        return StateSpace(A, B, C, D, dt)
+    raise ValueError(f"unknown discretization {method!r}; valid: zoh, tustin")
 
 
 def output_variance(g: StateSpace) -> float:

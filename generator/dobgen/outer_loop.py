@@ -121,7 +121,7 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
                [np.log(0.5), 0.9, np.log(1.5), 0.9], [np.log(1.0), 0.6, np.log(3.0), 1.0]):
         r = least_squares(resid, x0, bounds=([np.log(0.05), 0.05, np.log(0.2), 0.05],
                                              [np.log(5.0), 2.0, np.log(20.0), 3.0]),
-                          diff_step=1e-4, xtol=1e-10, ftol=1e-10, max_nfev=300)
+                          diff_step=1e-4, xtol=1e-10, ftol=1e-10, max_nfev=60)
         if best is None or r.cost < best.cost:
             best = r
         if np.all(np.abs(r.fun) <= 1.0):

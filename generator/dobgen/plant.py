@@ -7,6 +7,7 @@ import numpy as np
 
 from .errors import DesignError
 from .lti import StateSpace, series, tf2ss
+from .scaling import balanced
 from .spec import Section, Spec
 
 
@@ -37,4 +38,7 @@ def build_plant(spec: Spec) -> PlantModels:
             raise DesignError(f"the {label} realization is not finite")
         if np.any(np.abs(g.D) > 0):
             raise DesignError(f"the {label} must be strictly proper (D = 0) for eq. 16 (got D = {g.D.ravel()})")
-    return PlantModels(P=P, Pn=Pn)
+    if not P.is_stable():
+        # eq. 16 needs no stable P, but the balanced realization does; keep P as given
+        return PlantModels(P=P, Pn=Pn)
+    return PlantModels(P=balanced(P), Pn=Pn)

@@ -74,7 +74,8 @@ class WeightSpec:
 class SynthesisSpec:
     solver: str = "CLARABEL"
     regularize: bool = True
-    gamma_relax: float = 0.05
+    gamma_relax: float = 0.02
+    xy_margin: float = 0.03
     noise_for_riccati: float = 1e-4
 
 
@@ -332,7 +333,8 @@ def _synthesis(v: Any) -> SynthesisSpec:
     out = SynthesisSpec(
         solver=t.string("solver", "CLARABEL", choices=SOLVERS),
         regularize=bool(t.get("regularize", True)),
-        gamma_relax=t.number("gamma_relax", 0.05, positive=True, hi=10.0),
+        gamma_relax=t.number("gamma_relax", 0.02, positive=True, hi=10.0),
+        xy_margin=t.number("xy_margin", 0.03, positive=True, hi=1.0),
         noise_for_riccati=t.number("noise_for_riccati", 1e-4, positive=True),
     )
     if not isinstance(t.data.get("regularize", True), bool):

@@ -1,0 +1,101 @@
+"""Certificate of a synthesized DO: every check that backs the design, and which ran."""
+from __future__ import annotations
+
+import importlib.util
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .genplant import GeneralizedPlant, close_loop
+from .lti import StateSpace, hinf_norm
+from .scaling import scale_plant
+from .synthesis import Synthesis, unscale_controller
+
+AGREEMENT = 0.01  # LMI gamma vs recomputed norm
+
+
+@dataclass(frozen=True)
+class Certificate:
+    solver: str
+    status: str
+    lmi_tolerance: float
+    solve_time_s: float
+    gamma_opt: float
+    gamma: float
+    hinf_norm: float
+    hinf_peak_hz: float
+    gamma_agrees: bool
+    closed_loop_stable: bool
+    spectral_abscissa: float
+    closed_loop_poles: tuple[tuple[float, float], ...]
+    min_eig_X: float
+    min_eig_Y: float
+    min_eig_XIY: float
+    controller_max_pole_hz: float
+    riccati_ran: bool
+    riccati_gamma: float | None
+    riccati_noise: float | None
+    riccati_note: str
+    riccati_time_s: float
+    checks: tuple[str, ...]
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("solve_time_s")  # wall time: printed by the CLI, kept out of files (determinism)
+        d.pop("riccati_time_s")
+        d["closed_loop_poles"] = [list(p) for p in self.closed_loop_poles]
+        d["checks"] = list(self.checks)
+        return d
+
+
+def riccati_crosscheck(G: GeneralizedPlant, noise: float) -> tuple[float | None, str]:
+    """python-control hinfsyn (slycot) on the scaled plant with a measurement-noise input.
+
+    D21 = 0 violates the Riccati method's rank condition, so a second disturbance
+    enters y with gain ``noise``; its gamma is then an upper bound close to the LMI's.
+    """
+    if importlib.util.find_spec("slycot") is None:
+        return None, "slycot not installed: Riccati cross-check skipped"
+    import control
+
+    Gs, sc = scale_plant(G)
+    n = Gs.n
+    B = np.hstack([Gs.B1, np.zeros((n, 1)), Gs.B2])
+    C = np.vstack([Gs.C1, Gs.C2])
+    D = np.block([[Gs.D11, np.zeros((1, 1)), Gs.D12], [Gs.D21, np.array([[noise]]), Gs.D22]])
+    try:
+        K, _, gam, _ = control.hinfsyn(control.ss(Gs.A, B, C, D), 1, 1)
+    except Exception as e:  # slycot raises its own error types
+        return None, f"hinfsyn failed: {e}"
+    Kp = unscale_controller(StateSpace(K.A, K.B, K.C, K.D), sc)
+    T = close_loop(G, Kp)
+    ok = "stabilizing" if T.is_stable() else "NOT stabilizing"
+    return float(gam), f"hinfsyn gamma {float(gam):.4f} with noise gain {noise:g} ({ok} on the plant without noise)"
+
+
+def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
+    T = close_loop(G, syn.K)
+    poles = T.poles()
+    stable = T.is_stable()
+    norm, wpk = hinf_norm(T) if stable else (float("inf"), float("nan"))
+    agrees = bool(stable and norm <= syn.gamma * (1 + 1e-6) and (syn.gamma - norm) <= AGREEMENT * syn.gamma)
+    checks = ["closed-loop poles of T_zw (eigenvalues)", "H-inf norm of T_zw by frequency sweep",
+              "LMI gamma vs recomputed norm (1 %)", "eigenvalues of X, Y, [[X, I], [I, Y]]"]
+    t0 = time.perf_counter()
+    rg, note = riccati_crosscheck(G, noise)
+    rtime = time.perf_counter() - t0
+    if rg is not None:
+        checks.append("Riccati cross-check (python-control hinfsyn, slycot)")
+    pk = syn.K.poles()
+    return Certificate(
+        solver=syn.solver, status=syn.status, lmi_tolerance=syn.tolerance, solve_time_s=syn.solve_time_s,
+        gamma_opt=syn.gamma_opt, gamma=syn.gamma, hinf_norm=float(norm),
+        hinf_peak_hz=float(wpk / (2 * np.pi)) if np.isfinite(wpk) else float("inf"),
+        gamma_agrees=agrees, closed_loop_stable=stable,
+        spectral_abscissa=float(np.max(poles.real)),
+        closed_loop_poles=tuple((float(p.real), float(p.imag)) for p in sorted(poles, key=lambda z: (z.real, z.imag))),
+        min_eig_X=syn.min_eig_X, min_eig_Y=syn.min_eig_Y, min_eig_XIY=syn.min_eig_XIY,
+        controller_max_pole_hz=float(np.max(np.abs(pk)) / (2 * np.pi)) if pk.size else 0.0,
+        riccati_ran=rg is not None, riccati_gamma=rg, riccati_noise=noise if rg is not None else None,
+        riccati_note=note, riccati_time_s=rtime, checks=tuple(checks))

@@ -1,0 +1,80 @@
+"""Command line: ``dobgen design|codegen|test|pil|sil``."""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+
+from .errors import DobgenError
+
+
+def _fail(e: DobgenError):
+    click.echo(f"dobgen: error: {e}", err=True)
+    sys.exit(e.exit_code)
+
+
+def publish(tmp: Path, out: Path) -> None:
+    """Move a fully written temporary directory into place (no half-written output)."""
+    out = out.resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.exists():
+        backup = Path(tempfile.mkdtemp(prefix=".old-", dir=out.parent))
+        out.rename(backup / "x")
+        tmp.rename(out)
+        shutil.rmtree(backup)
+    else:
+        tmp.rename(out)
+
+
+@click.group()
+def main():
+    """dobgen: optimal disturbance observer design, embedded C and verification."""
+
+
+@main.command()
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--out", "out", type=click.Path(file_okay=False), help="write design.json, report.md, plots")
+@click.option("--json", "as_json", is_flag=True, help="print the metrics object")
+def design(spec, out, as_json):
+    """Design the DO for SPEC (TOML)."""
+    from .design import design as run
+    from .plots import make_plots
+    from .report import render_report
+    from .serialize import write_json
+    from .spec import load_spec
+
+    try:
+        d = run(load_spec(spec))
+        if out:
+            outp = Path(out)
+            outp.resolve().parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=".dobgen-", dir=outp.resolve().parent))
+            try:
+                write_json(d, tmp / "design.json")
+                (tmp / "report.md").write_text(render_report(d))
+                make_plots(d, tmp)
+                publish(tmp, outp)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+    except DobgenError as e:
+        _fail(e)
+    if as_json:
+        click.echo(json.dumps(d.metrics(), indent=1, sort_keys=True))
+    elif out:
+        m = d.metrics()
+        click.echo(f"dobgen: {d.spec.name}: gamma {m['gamma']:.4f} (opt {m['gamma_opt']:.4f}), "
+                   f"PES variance {-m['pes_improvement_pct']:+.1f} %, wrote {out}/")
+        c = d.certificate
+        click.echo(f"dobgen: LMI solve {c.solve_time_s:.2f} s (both stages, {c.solver}); "
+                   f"Riccati cross-check {c.riccati_time_s:.2f} s: {c.riccati_note}")
+    else:
+        click.echo(render_report(d))
+
+
+if __name__ == "__main__":
+    main()

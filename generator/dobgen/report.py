@@ -1,0 +1,74 @@
+"""report.md: Table 2 beside the paper's values, and the certificate."""
+from __future__ import annotations
+
+from .design import Design
+
+# Table 2 of the paper (Case 1, HDD), for comparison only: nothing is tuned to it.
+PAPER_TABLE2 = {
+    "fc_hz": (914, 1377), "gm_db": (12.4, 17.2), "pm_deg": (52.6, 65.3), "fs_hz": (784, 1580),
+    "ms_db": (3.48, 1.67), "mt_db": (17.6, 12.8), "pes": (0.307, 0.243),
+}
+ROWS = (("fc_hz", "f_c (Hz)", "gain crossover of the open loop", "{:.1f}"),
+        ("gm_db", "GM (dB)", "gain margin", "{:.2f}"),
+        ("pm_deg", "PM (deg)", "phase margin", "{:.2f}"),
+        ("fs_hz", "f_s (Hz)", "first 0 dB up-crossing of abs(S)", "{:.1f}"),
+        ("ms_db", "M_S (dB)", "peak of abs(S)", "{:.2f}"),
+        ("mt_db", "M_T (dB)", "peak of abs(P/(1+L)), dB of output unit per input unit", "{:.2f}"))
+
+
+def _f(fmt, v):
+    return fmt.format(v) if isinstance(v, (int, float)) else str(v)
+
+
+def render_report(d: Design) -> str:
+    sp, c, syn = d.spec, d.certificate, d.synthesis
+    m0, m1 = d.without.as_dict(), d.with_do.as_dict()
+    opt = d.with_do_opt.as_dict() if d.with_do_opt else None
+    is_hdd = sp.name == "hdd"
+    out = [f"# dobgen design report: {sp.name}", "", sp.description, "",
+           f"Spec SHA-256: `{sp.sha256}`  ", f"Sample rate: {sp.sample_rate_hz:g} Hz", "",
+           "## Frequency characteristics (Table 2)", "",
+           "Continuous loop on the full plant P. The DO column is the returned (regularized) DO; "
+           "the stage-1 column is the near-optimal LMI solution, shown for reference.", ""]
+    hdr = "| figure | without C_DO | with C_DO | stage-1 C_DO |"
+    sep = "|---|---:|---:|---:|"
+    if is_hdd:
+        hdr += " paper without | paper with |"
+        sep += "---:|---:|"
+    out += [hdr + " definition |", sep + "---|"]
+    for key, label, defin, fmt in ROWS:
+        row = f"| {label} | {_f(fmt, m0[key])} | {_f(fmt, m1[key])} | {_f(fmt, opt[key]) if opt else '-'} |"
+        if is_hdd:
+            row += f" {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |"
+        out.append(row + f" {defin} |")
+    pes_opt = (100 * (1 - opt["pes_var"] / m0["pes_var"])) if opt else None
+    row = (f"| PES variance | {m0['pes_var']:.4e} | {m1['pes_var']:.4e} | "
+           f"{opt['pes_var']:.4e} |" if opt else f"| PES variance | {m0['pes_var']:.4e} | {m1['pes_var']:.4e} | - |")
+    if is_hdd:
+        row += f" {PAPER_TABLE2['pes'][0]} | {PAPER_TABLE2['pes'][1]} |"
+    out.append(row + " unit white noise at the plant input, closed loop ZOH at fs |")
+    out += ["", f"PES variance improvement: **{d.pes_improvement_pct:.1f} %** with the returned DO"
+            + (f", {pes_opt:.1f} % with the stage-1 DO" if opt else "")
+            + (" (paper: 20.9 %, accumulated-PES ratio 0.243/0.307)." if is_hdd else "."), ""]
+    if is_hdd:
+        out += ["The paper's *with C_DO* column (fc 1377 Hz, PM 65 deg, Ms 1.67 dB) does not follow from the "
+                "stated problem: the optimal DO shapes S like 1/W at low frequency and leaves the crossover "
+                "nearly alone. Its M_T values are in units the paper does not state; ours are in the model's "
+                "units. Nothing here is tuned to the paper's numbers.", ""]
+    out += ["## Certificate", "",
+            f"- solver: {c.solver}, status `{c.status}`, LMI strictness {c.lmi_tolerance:g}, "
+            "solve time printed by `dobgen design` (kept out of this file so that it is reproducible)",
+            f"- gamma: stage-1 optimum {c.gamma_opt:.4f}; returned DO bound {c.gamma:.4f} "
+            f"(stage 2: gamma <= (1 + {syn.gamma_relax:g}) gamma_opt, [[X, I], [I, Y]] >= {syn.xy_margin:g} I, "
+            "X, Y bounded)" if syn.regularized else f"- gamma: {c.gamma:.4f} (stage 1 only)",
+            f"- ||T_zw||inf recomputed from the reconstructed DO: {c.hinf_norm:.4f} at {c.hinf_peak_hz:.1f} Hz; "
+            f"agrees with gamma within 1 %: **{'yes' if c.gamma_agrees else 'NO'}**",
+            f"- closed loop T_zw stable: **{'yes' if c.closed_loop_stable else 'NO'}**, spectral abscissa "
+            f"{c.spectral_abscissa:.4g} rad/s ({len(c.closed_loop_poles)} poles, listed in design.json)",
+            f"- min eig X = {c.min_eig_X:.3e}, min eig Y = {c.min_eig_Y:.3e}, min eig [[X, I], [I, Y]] = "
+            f"{c.min_eig_XIY:.3e} (scaled problem, time scale {syn.scaling_w0:.4g} rad/s)",
+            f"- fastest DO pole: {c.controller_max_pole_hz:.1f} Hz",
+            f"- Riccati cross-check: {c.riccati_note}",
+            "", "Checks that ran: " + "; ".join(c.checks) + ".", "",
+            "## Plots", "", "weights.png, open_loops.png, nyquist.png, sensitivity.png, torque.png, pes.png", ""]
+    return "\n".join(out)

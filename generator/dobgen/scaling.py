@@ -1,0 +1,73 @@
+"""Numerical conditioning of a generalized plant before LMI synthesis.
+
+Three transformations that leave the w -> z problem unchanged:
+time scaling s = w0 s~ (A, B / w0), a balanced state basis, and unit
+scaling of the measurement y and of the control u.  ``Scaling`` records
+them so the controller found for the scaled problem can be mapped back.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .genplant import GeneralizedPlant
+
+
+@dataclass(frozen=True, eq=False)
+class Scaling:
+    w0: float        # time scale (rad/s); 1 for discrete plants
+    T: np.ndarray    # x = T x~
+    sy: float        # y~ = y / sy
+    su: float        # u = su u~
+
+
+def _psd_sqrt(M: np.ndarray) -> np.ndarray:
+    """Factor R with R R' = M for a symmetric PSD M (eigen-based, tolerates rank loss)."""
+    lam, V = np.linalg.eigh((M + M.T) / 2)
+    lam = np.clip(lam, lam.max() * 1e-30, None)
+    return V * np.sqrt(lam)
+
+
+def balancing_transform(A, B, C, discrete: bool) -> np.ndarray:
+    """T such that the realization (T^-1 A T, T^-1 B, C T) is balanced (square-root method)."""
+    if discrete:
+        Wc = sla.solve_discrete_lyapunov(A, B @ B.T)
+        Wo = sla.solve_discrete_lyapunov(A.T, C.T @ C)
+    else:
+        Wc = sla.solve_continuous_lyapunov(A, -B @ B.T)
+        Wo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+    Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
+    U, s, Vt = np.linalg.svd(Lo.T @ Lc)
+    s = np.clip(s, s[0] * 1e-14, None)
+    return Lc @ Vt.T / np.sqrt(s)
+
+
+def scale_plant(G: GeneralizedPlant, w0: float | None = None, balance: bool = True) -> tuple[GeneralizedPlant, Scaling]:
+    discrete = bool(G.dt)
+    if w0 is None:
+        if discrete:
+            w0 = 1.0
+        else:
+            mags = np.abs(np.linalg.eigvals(G.A))
+            mags = mags[mags > 0]
+            w0 = float(np.exp(np.mean(np.log(mags)))) if mags.size else 1.0
+    A, B1, B2 = G.A / w0, G.B1 / w0, G.B2 / w0
+    C1, C2 = G.C1, G.C2
+    n = G.n
+    T = np.eye(n)
+    if balance:
+        T = balancing_transform(A, np.hstack([B1, B2]), np.vstack([C1, C2]), discrete)
+        Ti = np.linalg.inv(T)
+        A, B1, B2, C1, C2 = Ti @ A @ T, Ti @ B1, Ti @ B2, C1 @ T, C2 @ T
+    sy = float(np.linalg.norm(C2)) or 1.0
+    su = 1.0 / (float(np.linalg.norm(B2)) or 1.0)
+    Gs = GeneralizedPlant(A, B1, B2 * su, C1, C2 / sy, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt)
+    return Gs, Scaling(w0, T, sy, su)
+
+
+def balanced(g):
+    """Balanced realization of a stable system (same transfer function)."""
+    from .lti import similarity
+    return similarity(g, balancing_transform(g.A, g.B, g.C, bool(g.dt)))

@@ -1,0 +1,210 @@
+"""H-infinity synthesis of the DO by LMIs (Theorem 1, corrected) and controller reconstruction.
+
+Change of variables (Scherer, Gahinet & Chilali 1997).  With the closed-loop
+Lyapunov matrix P = [[Y, N], [N', *]], P^-1 = [[X, M], [M', *]], M N' = I - X Y:
+
+    Ah = N A_K M' + N B_K C2 X + Y B2 C_K M' + Y (A + B2 D_K C2) X
+    Bh = N B_K + Y B2 D_K,   Ch = C_K M' + D_K C2 X,   Dh = D_K
+
+and ||T_zw||_inf < g holds iff (continuous time)
+
+    [ A X + X A' + B2 Ch + Ch' B2'   Ah' + A + B2 Dh C2          B1 + B2 Dh D21   (C1 X + D12 Ch)'      ]
+    [ *                              A' Y + Y A + Bh C2 + C2' Bh'  Y B1 + Bh D21   (C1 + D12 Dh C2)'     ] < 0
+    [ *                              *                            -g I             (D11 + D12 Dh D21)'   ]
+    [ *                              *                            *                -g I                  ]
+
+with [[X, I], [I, Y]] > 0.  The paper's printed (1,1) and (1,4) blocks carry
+typos (B2 L + L' B2', X C1' + L' D12'), and with -I / -g I on the diagonal
+its bound is sqrt(g); here g multiplies both identities, so g is the norm bound.
+
+Discrete time (bounded-real lemma, same variables):
+
+    [ X               I               A X + B2 Ch        A + B2 Dh C2      B1 + B2 Dh D21    0               ]
+    [ *               Y               Ah                 Y A + Bh C2       Y B1 + Bh D21     0               ]
+    [ *               *               X                  I                 0                 (C1 X + D12 Ch)' ]
+    [ *               *               *                  Y                 0                 (C1 + D12 Dh C2)'] > 0
+    [ *               *               *                  *                 g I               (D11+D12 Dh D21)']
+    [ *               *               *                  *                 *                 g I             ]
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from .errors import DesignError
+from .genplant import GeneralizedPlant, close_loop
+from .lti import StateSpace, hinf_norm
+from .scaling import Scaling, balanced, scale_plant
+
+EPS = 1e-7  # strictness margin of the LMIs, in the scaled problem
+
+
+@dataclass(frozen=True, eq=False)
+class LmiSolution:
+    X: np.ndarray
+    Y: np.ndarray
+    Ah: np.ndarray
+    Bh: np.ndarray
+    Ch: np.ndarray
+    Dh: np.ndarray
+    gamma: float
+    status: str
+    solve_time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class Synthesis:
+    """Result of the two-stage synthesis."""
+
+    K: StateSpace               # the DO: y -> u_DO (the one used downstream)
+    gamma: float                # LMI bound of the returned controller
+    gamma_opt: float            # stage-1 optimum
+    K_opt: StateSpace | None    # stage-1 controller (may be ill-conditioned)
+    regularized: bool
+    solver: str
+    status: str
+    solve_time_s: float
+    min_eig_X: float
+    min_eig_Y: float
+    min_eig_XIY: float
+    scaling_w0: float
+    tolerance: float
+    gamma_relax: float
+    xy_margin: float
+
+
+def _sym(M):
+    return (M + M.T) / 2
+
+
+def _lmi(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, g):
+    A, B1, B2, C1, C2 = Gs.A, Gs.B1, Gs.B2, Gs.C1, Gs.C2
+    D11, D12, D21 = Gs.D11, Gs.D12, Gs.D21
+    n = Gs.n
+    nw, nz = B1.shape[1], C1.shape[0]
+    I = np.eye(n)
+    if not Gs.dt:
+        M = cp.bmat([
+            [A @ X + X @ A.T + B2 @ Ch + Ch.T @ B2.T, Ah.T + A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, (C1 @ X + D12 @ Ch).T],
+            [(Ah.T + A + B2 @ Dh @ C2).T, A.T @ Y + Y @ A + Bh @ C2 + C2.T @ Bh.T, Y @ B1 + Bh @ D21, (C1 + D12 @ Dh @ C2).T],
+            [(B1 + B2 @ Dh @ D21).T, (Y @ B1 + Bh @ D21).T, -g * np.eye(nw), (D11 + D12 @ Dh @ D21).T],
+            [C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, D11 + D12 @ Dh @ D21, -g * np.eye(nz)],
+        ])
+        return _sym(M) << -EPS * np.eye(M.shape[0])
+    Zwz = np.zeros((n, nz))
+    r1 = [X, I, A @ X + B2 @ Ch, A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, Zwz]
+    r2 = [I, Y, Ah, Y @ A + Bh @ C2, Y @ B1 + Bh @ D21, Zwz]
+    M = cp.bmat([
+        r1, r2,
+        [r1[2].T, r2[2].T, X, I, np.zeros((n, nw)), (C1 @ X + D12 @ Ch).T],
+        [r1[3].T, r2[3].T, I, Y, np.zeros((n, nw)), (C1 + D12 @ Dh @ C2).T],
+        [r1[4].T, r2[4].T, np.zeros((nw, n)), np.zeros((nw, n)), g * np.eye(nw), (D11 + D12 @ Dh @ D21).T],
+        [Zwz.T, Zwz.T, C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, (D11 + D12 @ Dh @ D21), g * np.eye(nz)],
+    ])
+    return _sym(M) >> EPS * np.eye(M.shape[0])
+
+
+def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float | None = None,
+              xy_margin: float = 0.0, extra=None) -> LmiSolution:
+    """Solve the LMIs on a (scaled) generalized plant.
+
+    ``gamma_max`` None: minimize g (stage 1).  Otherwise (stage 2) g <= gamma_max,
+    [[X, I], [I, Y]] >= xy_margin I, and minimize t with X <= t I, Y <= t I.
+    The margin keeps I - X Y away from singular, which is what sends the
+    near-optimal controller's poles to infinity; the bound keeps X, Y finite.
+    """
+    n, ny, nu = Gs.n, Gs.C2.shape[0], Gs.B2.shape[1]
+    X = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((n, n), symmetric=True)
+    Ah = cp.Variable((n, n))
+    Bh = cp.Variable((n, ny))
+    Ch = cp.Variable((nu, n))
+    Dh = cp.Variable((nu, ny))
+    g = cp.Variable()
+    I = np.eye(n)
+    cons = [_lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g),
+            cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n)]
+    if extra is not None:
+        cons += extra(X, Y, Ah, Bh, Ch, Dh, g)
+    if gamma_max is None:
+        obj = cp.Minimize(g)
+    else:
+        t = cp.Variable()
+        cons += [g <= gamma_max, X << t * I, Y << t * I]
+        obj = cp.Minimize(t)
+    prob = cp.Problem(obj, cons)
+    t0 = time.perf_counter()
+    try:
+        prob.solve(solver=solver)
+    except cp.error.SolverError as e:
+        raise DesignError(f"LMI solver {solver} failed: {e}") from None
+    dt = time.perf_counter() - t0
+    if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
+        raise DesignError(f"LMI synthesis infeasible or unsolved: solver {solver} returned status "
+                          f"'{prob.status}'")
+    return LmiSolution(X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value, float(g.value),
+                       prob.status, dt)
+
+
+def reconstruct(Gs: GeneralizedPlant, s: LmiSolution) -> StateSpace:
+    """Controller (A_K, B_K, C_K, D_K) from the LMI variables (scaled coordinates)."""
+    X, Y = s.X, s.Y
+    U, sig, Vt = np.linalg.svd(np.eye(Gs.n) - X @ Y)
+    if sig[-1] <= 1e-14 * sig[0]:
+        raise DesignError("I - X Y is singular: the LMI solution cannot be turned into a full-order controller")
+    M = U * np.sqrt(sig)          # M N' = I - X Y
+    Nt = np.sqrt(sig)[:, None] * Vt
+    N = Nt.T
+    DK = s.Dh
+    CK = np.linalg.solve(M, (s.Ch - DK @ Gs.C2 @ X).T).T          # (Ch - DK C2 X) M'^-1
+    BK = np.linalg.solve(N, s.Bh - Y @ Gs.B2 @ DK)
+    # the same expression holds in continuous and discrete time
+    core = s.Ah - N @ BK @ Gs.C2 @ X - Y @ Gs.B2 @ CK @ M.T - Y @ (Gs.A + Gs.B2 @ DK @ Gs.C2) @ X
+    AK = np.linalg.solve(N, np.linalg.solve(M, core.T).T)
+    return StateSpace(AK, BK, CK, DK, Gs.dt)
+
+
+def unscale_controller(K: StateSpace, sc: Scaling) -> StateSpace:
+    """Map a controller of the scaled problem (y~ -> u~, scaled time) back to physical units."""
+    return StateSpace(sc.w0 * K.A, sc.w0 * K.B / sc.sy, sc.su * K.C, sc.su * K.D / sc.sy, K.dt)
+
+
+def _verify(G: GeneralizedPlant, K: StateSpace) -> tuple[bool, float]:
+    T = close_loop(G, K)
+    if not T.is_stable():
+        return False, np.inf
+    return True, hinf_norm(T)[0]
+
+
+def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool = True,
+               gamma_relax: float = 0.02, xy_margin: float = 0.03, extra=None) -> Synthesis:
+    """Two-stage synthesis: minimize gamma, then (default) regularize within (1+delta) gamma_opt."""
+    Gs, sc = scale_plant(G)
+    s1 = solve_lmi(Gs, solver, extra=extra)
+    K1 = unscale_controller(reconstruct(Gs, s1), sc)
+    try:
+        K1 = balanced(K1)
+    except (np.linalg.LinAlgError, ValueError):
+        pass  # keep the raw realization of the (ill-conditioned) optimum
+    final, Kf, total = s1, K1, s1.solve_time_s
+    if regularize:
+        s2 = solve_lmi(Gs, solver, gamma_max=(1 + gamma_relax) * s1.gamma,
+                       xy_margin=xy_margin, extra=extra)
+        Kf = balanced(unscale_controller(reconstruct(Gs, s2), sc))
+        final, total = s2, total + s2.solve_time_s
+    ok, _ = _verify(G, Kf)
+    if not ok:
+        raise DesignError("the reconstructed DO does not stabilize the generalized plant "
+                          f"(closed-loop spectral abscissa {np.max(close_loop(G, Kf).poles().real):.3g}); "
+                          "the LMI solution is numerically unreliable")
+    XIY = np.block([[final.X, np.eye(Gs.n)], [np.eye(Gs.n), final.Y]])
+    return Synthesis(
+        K=Kf, gamma=final.gamma, gamma_opt=s1.gamma, K_opt=K1, regularized=regularize,
+        solver=solver, status=final.status, solve_time_s=total,
+        min_eig_X=float(np.linalg.eigvalsh(final.X).min()),
+        min_eig_Y=float(np.linalg.eigvalsh(final.Y).min()),
+        min_eig_XIY=float(np.linalg.eigvalsh((XIY + XIY.T) / 2).min()),
+        scaling_w0=sc.w0, tolerance=EPS, gamma_relax=gamma_relax, xy_margin=xy_margin)

@@ -1,0 +1,64 @@
+import numpy as np
+import control
+
+from dobgen.genplant import close_loop
+from dobgen.lti import StateSpace, freqresp, hinf_norm, siso
+
+
+def test_generalized_plant_against_independent_interconnection(hdd_design):
+    """T_zw of eq. 16 closed with an arbitrary stable K vs. the block-diagram algebra
+    z = W (w - K y), y = P (C y - K y + w)."""
+    d = hdd_design
+    rng = np.random.default_rng(1)
+    n = 3
+    A = -np.diag([800.0, 3000.0, 9000.0]) + 50 * rng.standard_normal((n, n))
+    K = StateSpace(A, 1e2 * rng.standard_normal((n, 1)), rng.standard_normal((1, n)), np.array([[0.3]]))
+    T = close_loop(d.G, K)
+    w = 2 * np.pi * np.array([3.0, 50.0, 400.0, 1500.0, 8000.0])
+    P, C, W, Kw = (siso(g, w) for g in (d.plant.P, d.outer.C, d.W, K))
+    y_over_w = P / (1 - P * C + P * Kw)
+    ref = W * (1 - Kw * y_over_w)
+    got = freqresp(T, w)[:, 0, 0]
+    assert np.allclose(got, ref, rtol=1e-7)
+
+
+def test_gamma_matches_recomputed_norm(hdd_design):
+    c = hdd_design.certificate
+    assert c.closed_loop_stable
+    assert c.hinf_norm <= c.gamma * (1 + 1e-6)
+    assert (c.gamma - c.hinf_norm) / c.gamma < 0.01
+    assert c.gamma_agrees
+    assert c.min_eig_X > 0 and c.min_eig_Y > 0 and c.min_eig_XIY > 0
+
+
+def test_norm_against_python_control(hdd_design):
+    T = close_loop(hdd_design.G, hdd_design.synthesis.K)
+    ours = hinf_norm(T)[0]
+    theirs = control.norm(control.ss(T.A, T.B, T.C, T.D), p="inf")
+    assert abs(ours - theirs) < 1e-3 * theirs
+
+
+def test_gamma_near_infimum_one_and_riccati_agrees(hdd_design):
+    c = hdd_design.certificate
+    # D21 = 0, stable minimum-phase fictitious plant: infimum is 1 (D11 = D_W = 1/M = 1)
+    assert 1.0 <= c.gamma_opt < 1.05
+    assert c.gamma <= (1 + hdd_design.synthesis.gamma_relax) * c.gamma_opt * (1 + 1e-6)
+    assert c.riccati_ran
+    assert 1.0 <= c.riccati_gamma <= c.gamma_opt * 1.01
+
+
+def test_do_improves_pes_and_shapes_low_frequency_sensitivity(hdd_design):
+    d = hdd_design
+    assert d.pes_improvement_pct > 10.0
+    from dobgen.analysis import controller_with_do
+    from dobgen.outer_loop import loop_gain
+    w = np.array([2 * np.pi * 1.0])
+    for f in (1.0, 10.0, 100.0, 1000.0):
+        w = np.array([2 * np.pi * f])
+        S0 = 1 / (1 + siso(loop_gain(d.plant.P, controller_with_do(d.outer.C, None)), w)[0])
+        S1 = 1 / (1 + siso(loop_gain(d.plant.P, controller_with_do(d.outer.C, d.synthesis.K)), w)[0])
+        # S1/S0 = (w - u_DO)/w, so |W S1/S0| <= gamma: the weight's shape is imposed on S
+        bound = d.synthesis.gamma / abs(siso(d.W, w)[0])
+        assert abs(S1 / S0) <= bound * (1 + 1e-6), f
+        if f == 1.0:
+            assert 20 * np.log10(abs(S1 / S0)) < -13.5  # at least the weight's -14 dB, less gamma
