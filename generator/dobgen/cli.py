@@ -76,5 +76,44 @@ def design(spec, out, as_json):
         click.echo(render_report(d))
 
 
+@main.command()
+@click.argument("design_json", type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["float32", "q31", "q15"]), required=True)
+@click.option("--order", type=int, default=None, help="balanced truncation of the DO to this order")
+@click.option("--discretization", type=click.Choice(["zoh", "tustin"]), default="zoh", show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True)
+def codegen(design_json, fmt, order, discretization, out):
+    """Generate C for DESIGN_JSON in the given number format."""
+    from .codegen import generate
+    try:
+        g = generate(design_json, fmt, out, order, discretization)
+    except DobgenError as e:
+        _fail(e)
+    f = g.figures
+    s = f["sampled_float64"]["pes_improvement_pct"]
+    click.echo(f"dobgen: wrote {g.prefix} ({fmt}, C order {f['order_C']}, DO order {f['order_DO']}) to {out}/; "
+               f"sampled-loop PES with DO {-s:+.2f} %")
+
+
+@main.command("test")
+@click.argument("cdir", type=click.Path(file_okay=False, exists=True))
+def test_cmd(cdir):
+    """Build and run the Unity tests of a generated controller (plain, then ASan/UBSan)."""
+    from .hosttest import run_tests
+    try:
+        runs = run_tests(cdir)
+    except DobgenError as e:
+        _fail(e)
+    for label, r in zip(("host", "asan+ubsan"), runs):
+        summary = [ln for ln in r.output.splitlines() if "Tests" in ln and "Failures" in ln]
+        click.echo(f"[{label}] {summary[-1] if summary else ''}")
+        if r.failed:
+            click.echo(r.output[-3000:])
+    p = sum(r.passed for r in runs)
+    f = sum(r.failed for r in runs)
+    click.echo(f"{p} passed, {f} failed")
+    sys.exit(0 if f == 0 else 1)
+
+
 if __name__ == "__main__":
     main()
