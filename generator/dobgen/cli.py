@@ -33,6 +33,11 @@ def publish(tmp: Path, out: Path) -> None:
 @click.group()
 def main():
     """dobgen: optimal disturbance observer design, embedded C and verification."""
+    import warnings
+
+    from scipy.linalg import LinAlgWarning
+    # Lyapunov solves on stiff systems warn; every result they feed is checked independently.
+    warnings.filterwarnings("ignore", category=LinAlgWarning)
 
 
 @main.command()
