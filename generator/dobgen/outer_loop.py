@@ -80,7 +80,7 @@ def controller(Pn: StateSpace, cp, ep) -> tuple[StateSpace, np.ndarray, np.ndarr
 def loop_gain(P: StateSpace, C: StateSpace) -> StateSpace:
     """Negative-feedback loop gain L = -C P (C already carries u = C y)."""
     g = series(P, C)
-    return StateSpace(g.A, g.B, -g.C, -g.D)
+    return StateSpace(g.A, g.B, -g.C, -g.D, g.dt)
 
 
 def _design(P, Pn, cp, ep) -> OuterLoop:
@@ -136,3 +136,53 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
             f"best found fc {got[0]:.1f} Hz, GM {got[1]:.2f} dB, PM {got[2]:.2f} deg, Ms {got[3]:.2f} dB "
             f"(tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB); give outer_loop.method = \"poles\" instead")
     return ol
+
+
+def discrete_outer_loop(ol: OuterLoop, Pn: StateSpace, fs: float, form: str, delay: int = 0) -> StateSpace:
+    """The outer loop that runs at ``fs``: y[k] -> u_C[k] (discrete, u_C = C y convention).
+
+    * ``current``: estimator-based state feedback redesigned on the ZOH nominal model
+      with the continuous poles mapped by z = exp(s T); current estimator
+      x_bar = x_hat + Lc (y - H x_hat), u = -K x_bar, x_hat+ = Phi x_bar + Gamma u.
+    * ``prediction``: the same with the prediction estimator x_hat+ = Phi x_hat + Gamma u + Lp (y - H x_hat).
+    * ``tustin``: the continuous C discretized with the bilinear map.
+
+    With ``delay`` = 1 the estimator forms are designed on the nominal model augmented
+    with the one-sample input delay (state u[k-1]); the extra controller and estimator
+    poles are placed at z = 0 (deadbeat), the others are the mapped continuous poles.
+    """
+    from .lti import c2d
+    if form == "tustin":
+        return c2d(ol.C, fs, "tustin")
+    if form not in ("current", "prediction"):
+        raise DesignError(f"unknown discrete outer-loop form {form!r}; valid: current, prediction, tustin")
+    T = 1.0 / fs
+    Pd = c2d(Pn, fs, "zoh")
+    Phi, Gam, H = Pd.A, Pd.B, Pd.C
+    zk = np.exp(_roots(ol.controller_poles) * T)
+    ze = np.exp(_roots(ol.estimator_poles) * T)
+    if delay:
+        n0 = Phi.shape[0]
+        Phi = np.block([[Phi, Gam], [np.zeros((1, n0)), np.zeros((1, 1))]])
+        Gam = np.vstack([np.zeros((n0, 1)), np.ones((1, 1))])
+        H = np.hstack([H, np.zeros((1, 1))])
+        zk, ze = np.append(zk, 0.0), np.append(ze, 0.0)
+    K = place(Phi, Gam, zk)
+    Lp = place(Phi.T, H.T, ze).T
+    n = Phi.shape[0]
+    if form == "prediction":
+        A = Phi - Gam @ K - Lp @ H
+        return StateSpace(A, Lp, -K, np.zeros((1, 1)), T)
+    if delay:
+        # Phi is singular (deadbeat delay state): Lc solves Phi Lc = Lp in the least-squares sense
+        # only if consistent; the current form then uses the prediction gain directly.
+        Lc = np.linalg.lstsq(Phi, Lp, rcond=None)[0]
+        if not np.allclose(Phi @ Lc, Lp, rtol=1e-9, atol=1e-12 * np.abs(Lp).max()):
+            A = Phi - Gam @ K - Lp @ H
+            return StateSpace(A, Lp, -K, np.zeros((1, 1)), T)
+    else:
+        Lc = np.linalg.solve(Phi, Lp)
+    M = np.eye(n) - Lc @ H
+    A = (Phi - Gam @ K) @ M
+    B = (Phi - Gam @ K) @ Lc
+    return StateSpace(A, B, -K @ M, -K @ Lc, T)

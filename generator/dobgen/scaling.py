@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .genplant import GeneralizedPlant
+from .genplant import Channel, GeneralizedPlant
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +63,11 @@ def scale_plant(G: GeneralizedPlant, w0: float | None = None, balance: bool = Tr
         A, B1, B2, C1, C2 = Ti @ A @ T, Ti @ B1, Ti @ B2, C1 @ T, C2 @ T
     sy = float(np.linalg.norm(C2)) or 1.0
     su = 1.0 / (float(np.linalg.norm(B2)) or 1.0)
-    Gs = GeneralizedPlant(A, B1, B2 * su, C1, C2 / sy, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt)
+    Ti = np.linalg.inv(T)
+    extra = tuple(Channel(Ti @ c.B1 / w0, c.C1 @ T, c.D11, c.D12 * su, c.D21 / sy, c.bound, c.label)
+                  for c in G.extra)
+    Gs = GeneralizedPlant(A, B1, B2 * su, C1, C2 / sy, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt,
+                          extra, G.fixed_modes)
     return Gs, Scaling(w0, T, sy, su)
 
 

@@ -107,8 +107,19 @@ def _lmi(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, g):
     return _sym(M) >> EPS * np.eye(M.shape[0])
 
 
+def _disk(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, r: float):
+    """Closed-loop poles in the disk |z| < r (discrete) / |s| < r (continuous, scaled units):
+    [[-r P, A_cl P], [*, -r P]] < 0 in the transformed variables."""
+    n = Gs.n
+    I = np.eye(n)
+    Pm = cp.bmat([[X, I], [I, Y]])
+    AP = cp.bmat([[Gs.A @ X + Gs.B2 @ Ch, Gs.A + Gs.B2 @ Dh @ Gs.C2], [Ah, Y @ Gs.A + Bh @ Gs.C2]])
+    M = cp.bmat([[-r * Pm, AP], [AP.T, -r * Pm]])
+    return _sym(M) << -EPS * np.eye(4 * n)
+
+
 def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float | None = None,
-              xy_margin: float = 0.0, extra=None) -> LmiSolution:
+              xy_margin: float = 0.0, pole_radius: float | None = None, extra=None) -> LmiSolution:
     """Solve the LMIs on a (scaled) generalized plant.
 
     ``gamma_max`` None: minimize g (stage 1).  Otherwise (stage 2) g <= gamma_max,
@@ -127,6 +138,10 @@ def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float |
     I = np.eye(n)
     cons = [_lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g),
             cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n)]
+    for k, ch in enumerate(Gs.extra):  # multi-objective: shared X, Y and controller variables
+        cons.append(_lmi(Gs.channel(k), X, Y, Ah, Bh, Ch, Dh, ch.bound))
+    if pole_radius is not None:
+        cons.append(_disk(Gs, X, Y, Ah, Bh, Ch, Dh, pole_radius))
     if extra is not None:
         cons += extra(X, Y, Ah, Bh, Ch, Dh, g)
     if gamma_max is None:
@@ -180,10 +195,22 @@ def _verify(G: GeneralizedPlant, K: StateSpace) -> tuple[bool, float]:
 
 
 def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool = True,
-               gamma_relax: float = 0.02, xy_margin: float = 0.03, extra=None) -> Synthesis:
-    """Two-stage synthesis: minimize gamma, then (default) regularize within (1+delta) gamma_opt."""
+               gamma_relax: float = 0.02, xy_margin: float = 0.03, pole_radius: float | None = None,
+               extra=None) -> Synthesis:
+    """Two-stage synthesis: minimize gamma, then (default) regularize within (1+delta) gamma_opt.
+
+    ``pole_radius`` (discrete only) confines the closed-loop poles to |z| < r in both stages.
+    """
+    if pole_radius is not None:
+        if not G.dt:
+            raise DesignError("synthesis.pole_radius applies to discrete designs only")
+        fixed = max((abs(z) for z in G.fixed_modes), default=0.0)
+        if pole_radius <= fixed:
+            raise DesignError(
+                f"synthesis.pole_radius {pole_radius:g} is infeasible: the weight's pole |z| = {fixed:.6f} is a "
+                "fixed mode of the generalized plant (unobservable from y), so no DO can move it inside the disk")
     Gs, sc = scale_plant(G)
-    s1 = solve_lmi(Gs, solver, extra=extra)
+    s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra)
     K1 = unscale_controller(reconstruct(Gs, s1), sc)
     try:
         K1 = balanced(K1)
@@ -192,7 +219,7 @@ def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool =
     final, Kf, total = s1, K1, s1.solve_time_s
     if regularize:
         s2 = solve_lmi(Gs, solver, gamma_max=(1 + gamma_relax) * s1.gamma,
-                       xy_margin=xy_margin, extra=extra)
+                       xy_margin=xy_margin, pole_radius=pole_radius, extra=extra)
         Kf = balanced(unscale_controller(reconstruct(Gs, s2), sc))
         final, total = s2, total + s2.solve_time_s
     ok, _ = _verify(G, Kf)

@@ -1,0 +1,115 @@
+"""The loop that runs: plant ZOH at fs, discrete controllers, optional one-sample delay.
+
+Frequency-domain figures (discrete margins, Ms, |S_with / S_without|, PES variance
+by a discrete Lyapunov equation) and a time-domain simulation of the same loop,
+stepped sample by sample, which is also the Python reference simulation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .analysis import disturbance_loop
+from .loop_metrics import loop_figures
+from .lti import StateSpace, output_variance, parallel, scale_io, series, siso
+from .outer_loop import loop_gain
+
+SIM_SAMPLES = 2 ** 17
+S_RATIO_HZ = (1.0, 10.0, 100.0, 1000.0)
+
+
+def unit_delay(dt: float) -> StateSpace:
+    return StateSpace(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)), dt)
+
+
+def running_controller(C_d: StateSpace, K_d: StateSpace | None, delay: int) -> StateSpace:
+    """y[k] -> u applied at the plant input: (C_d - K_d), delayed by ``delay`` samples."""
+    Cu = C_d if K_d is None else parallel(C_d, K_d, -1.0)
+    for _ in range(delay):
+        Cu = series(Cu, unit_delay(C_d.dt))
+    return Cu
+
+
+@dataclass(frozen=True)
+class SampledMetrics:
+    stable: bool
+    spectral_radius: float
+    fc_hz: float
+    gm_db: float
+    pm_deg: float
+    ms_db: float
+    pes_var: float
+    pes_rms: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def sampled_metrics(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, delay: int,
+                    shaping: StateSpace | None = None) -> SampledMetrics:
+    Cu = running_controller(C_d, K_d, delay)
+    T = disturbance_loop(P_d, Cu)
+    if shaping is not None:
+        T = series(shaping, T)
+    rho = float(np.max(np.abs(T.poles())))
+    st = rho < 1.0
+    f = loop_figures(loop_gain(P_d, Cu))
+    var = output_variance(T) if st else float("inf")
+    return SampledMetrics(st, rho, f.fc_hz, f.gm_db, f.pm_deg, f.ms_db, var, float(np.sqrt(var)))
+
+
+def sensitivity_ratio_db(P_d, C_d, K_d, delay, freqs_hz=S_RATIO_HZ) -> dict:
+    w = 2 * np.pi * np.asarray(freqs_hz)
+    S0 = 1 / (1 + siso(loop_gain(P_d, running_controller(C_d, None, delay)), w))
+    S1 = 1 / (1 + siso(loop_gain(P_d, running_controller(C_d, K_d, delay)), w))
+    return {f"{f:g}": float(20 * np.log10(abs(a / b))) for f, a, b in zip(freqs_hz, S1, S0)}
+
+
+def simulate_loop(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, delay: int,
+                  w: np.ndarray, do_on: np.ndarray | None = None) -> dict:
+    """Step the loop sample by sample: y = P x, u_C = C y, u_DO = K y, u = u_C - en u_DO,
+    plant input = w + u (applied ``delay`` samples later).  Returns y, u traces."""
+    N = len(w)
+    en = np.ones(N, bool) if do_on is None else np.asarray(do_on, bool)
+    xp = np.zeros(P_d.n)
+    xc = np.zeros(C_d.n)
+    xk = np.zeros(K_d.n) if K_d is not None else np.zeros(0)
+    Ap, Bp, Cp = P_d.A, P_d.B[:, 0], P_d.C[0]
+    Ac, Bc, Cc, Dc = C_d.A, C_d.B[:, 0], C_d.C[0], C_d.D[0, 0]
+    if K_d is not None:
+        Ak, Bk, Ck, Dk = K_d.A, K_d.B[:, 0], K_d.C[0], K_d.D[0, 0]
+    y = np.zeros(N)
+    u = np.zeros(N)
+    pending = 0.0
+    for k in range(N):
+        yk = Cp @ xp
+        uc = Cc @ xc + Dc * yk
+        ud = (Ck @ xk + Dk * yk) if K_d is not None else 0.0
+        uk = uc - ud if en[k] else uc
+        xc = Ac @ xc + Bc * yk
+        if K_d is not None:
+            xk = Ak @ xk + Bk * yk
+        applied = pending if delay else uk
+        pending = uk
+        xp = Ap @ xp + Bp * (w[k] + applied)
+        y[k], u[k] = yk, uk
+    return {"y": y, "u": u}
+
+
+def shaped_noise(shaping: StateSpace | None, N: int, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    e = rng.standard_normal(N)
+    if shaping is None:
+        return e
+    from scipy.signal import dlsim
+    _, yy, _ = dlsim((shaping.A, shaping.B, shaping.C, shaping.D, shaping.dt), e)
+    return yy[:, 0]
+
+
+def time_domain_check(P_d, C_d, K_d, delay, shaping=None, N: int = SIM_SAMPLES) -> dict:
+    """PES variance ratio (with / without DO) from a 2^17-sample simulation driven by the same noise."""
+    w = shaped_noise(shaping, N + 4096)
+    v0 = np.var(simulate_loop(P_d, C_d, None, delay, w)["y"][4096:])
+    v1 = np.var(simulate_loop(P_d, C_d, K_d, delay, w)["y"][4096:])
+    return {"samples": N, "var_without": float(v0), "var_with": float(v1), "ratio": float(v1 / v0)}
