@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .genplant import GeneralizedPlant, close_loop
-from .lti import StateSpace, hinf_norm
+from .lti import StateSpace, d2c_bilinear, hinf_norm
 from .scaling import scale_plant
 from .synthesis import Synthesis, unscale_controller
 
@@ -38,6 +38,7 @@ class Certificate:
     riccati_noise: float | None
     riccati_note: str
     riccati_time_s: float
+    extra_channels: tuple[dict, ...]
     checks: tuple[str, ...]
 
     def as_dict(self) -> dict:
@@ -46,6 +47,7 @@ class Certificate:
         d.pop("riccati_time_s")
         d["closed_loop_poles"] = [list(p) for p in self.closed_loop_poles]
         d["checks"] = list(self.checks)
+        d["extra_channels"] = list(self.extra_channels)
         return d
 
 
@@ -61,17 +63,29 @@ def riccati_crosscheck(G: GeneralizedPlant, noise: float) -> tuple[float | None,
 
     Gs, sc = scale_plant(G)
     n = Gs.n
+    # measurement noise (D21 = 0) and, where D12 = 0 (computation delay), a small control penalty
+    pen = noise if abs(float(Gs.D12[0, 0])) < 1e-12 else 0.0
     B = np.hstack([Gs.B1, np.zeros((n, 1)), Gs.B2])
-    C = np.vstack([Gs.C1, Gs.C2])
-    D = np.block([[Gs.D11, np.zeros((1, 1)), Gs.D12], [Gs.D21, np.array([[noise]]), Gs.D22]])
+    C = np.vstack([Gs.C1, np.zeros((1, n)), Gs.C2])
+    D = np.block([[Gs.D11, np.zeros((1, 1)), Gs.D12],
+                  [np.zeros((1, 2)), np.array([[pen]])],
+                  [Gs.D21, np.array([[noise]]), Gs.D22]])
+    full = StateSpace(Gs.A, B, C, D, Gs.dt)
+    how = ""
+    if Gs.dt:
+        full = d2c_bilinear(full)   # same H-inf norm; hinfsyn is continuous-time
+        how = ", discrete plant via the bilinear map"
     try:
-        K, _, gam, _ = control.hinfsyn(control.ss(Gs.A, B, C, D), 1, 1)
+        K, _, gam, _ = control.hinfsyn(control.ss(full.A, full.B, full.C, full.D), 1, 1)
     except Exception as e:  # slycot raises its own error types
         return None, f"hinfsyn failed: {e}"
-    Kp = unscale_controller(StateSpace(K.A, K.B, K.C, K.D), sc)
-    T = close_loop(G, Kp)
-    ok = "stabilizing" if T.is_stable() else "NOT stabilizing"
-    return float(gam), f"hinfsyn gamma {float(gam):.4f} with noise gain {noise:g} ({ok} on the plant without noise)"
+    extra = f" and control penalty {pen:g}" if pen else ""
+    note = f"hinfsyn gamma {float(gam):.4f} with noise gain {noise:g}{extra}{how}"
+    if not Gs.dt:
+        Kp = unscale_controller(StateSpace(K.A, K.B, K.C, K.D), sc)
+        ok = "stabilizing" if close_loop(G, Kp).is_stable() else "NOT stabilizing"
+        note += f" ({ok} on the plant without noise)"
+    return float(gam), note
 
 
 def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
@@ -87,6 +101,12 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
     rtime = time.perf_counter() - t0
     if rg is not None:
         checks.append("Riccati cross-check (python-control hinfsyn, slycot)")
+    extra = []
+    for k, ch in enumerate(G.extra):
+        Tk = close_loop(G.channel(k), syn.K)
+        nk = hinf_norm(Tk)[0] if Tk.is_stable() else float("inf")
+        extra.append({"label": ch.label, "bound": ch.bound, "norm": float(nk), "met": bool(nk <= ch.bound * 1.01)})
+        checks.append(f"extra channel '{ch.label}': norm recomputed against its bound")
     pk = syn.K.poles()
     return Certificate(
         solver=syn.solver, status=syn.status, lmi_tolerance=syn.tolerance, solve_time_s=syn.solve_time_s,
@@ -98,4 +118,4 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
         min_eig_X=syn.min_eig_X, min_eig_Y=syn.min_eig_Y, min_eig_XIY=syn.min_eig_XIY,
         controller_max_pole_hz=float(np.max(np.abs(pk)) / (2 * np.pi)) if pk.size else 0.0,
         riccati_ran=rg is not None, riccati_gamma=rg, riccati_noise=noise if rg is not None else None,
-        riccati_note=note, riccati_time_s=rtime, checks=tuple(checks))
+        riccati_note=note, riccati_time_s=rtime, extra_channels=tuple(extra), checks=tuple(checks))

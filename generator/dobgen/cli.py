@@ -17,6 +17,11 @@ def _fail(e: DobgenError):
     sys.exit(e.exit_code)
 
 
+def _jsonable(x):
+    from .serialize import _clean
+    return _clean(x)
+
+
 def publish(tmp: Path, out: Path) -> None:
     """Move a fully written temporary directory into place (no half-written output)."""
     out = out.resolve()
@@ -44,8 +49,10 @@ def main():
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), help="write design.json, report.md, plots")
 @click.option("--json", "as_json", is_flag=True, help="print the metrics object")
-def design(spec, out, as_json):
-    """Design the DO for SPEC (TOML)."""
+@click.option("--compare", is_flag=True, help="add the baselines table (no DO, conventional DO, "
+              "continuous DO with Tustin/ZOH, discrete DO)")
+def design(spec, out, as_json, compare):
+    """Design the DO for SPEC (TOML) in the spec's domain (synthesis.domain)."""
     from .design import design as run
     from .plots import make_plots
     from .report import render_report
@@ -53,14 +60,19 @@ def design(spec, out, as_json):
     from .spec import load_spec
 
     try:
-        d = run(load_spec(spec))
+        sp = load_spec(spec)
+        d = run(sp)
+        rows = None
+        if compare:
+            from .design import compare_baselines
+            rows = compare_baselines(sp, d)
         if out:
             outp = Path(out)
             outp.resolve().parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(prefix=".dobgen-", dir=outp.resolve().parent))
             try:
-                write_json(d, tmp / "design.json")
-                (tmp / "report.md").write_text(render_report(d))
+                write_json(d, tmp / "design.json", rows)
+                (tmp / "report.md").write_text(render_report(d, rows))
                 make_plots(d, tmp)
                 publish(tmp, outp)
             except BaseException:
@@ -69,16 +81,20 @@ def design(spec, out, as_json):
     except DobgenError as e:
         _fail(e)
     if as_json:
-        click.echo(json.dumps(d.metrics(), indent=1, sort_keys=True))
+        m = d.metrics()
+        if rows is not None:
+            m["baselines"] = rows
+        click.echo(json.dumps(_jsonable(m), indent=1, sort_keys=True))
     elif out:
         m = d.metrics()
-        click.echo(f"dobgen: {d.spec.name}: gamma {m['gamma']:.4f} (opt {m['gamma_opt']:.4f}), "
-                   f"PES variance {-m['pes_improvement_pct']:+.1f} %, wrote {out}/")
+        click.echo(f"dobgen: {d.spec.name}: {d.domain} design, gamma {m['gamma']:.4f} (opt {m['gamma_opt']:.4f}), "
+                   f"PES variance {-m['pes_improvement_pct']:+.1f} % ({d.domain} figure), sampled loop "
+                   f"{-d.sampled.pes_improvement_pct:+.1f} % with delay {d.sampled.delay}, wrote {out}/")
         c = d.certificate
         click.echo(f"dobgen: LMI solve {c.solve_time_s:.2f} s (both stages, {c.solver}); "
                    f"Riccati cross-check {c.riccati_time_s:.2f} s: {c.riccati_note}")
     else:
-        click.echo(render_report(d))
+        click.echo(render_report(d, rows))
 
 
 @main.command()

@@ -1,21 +1,64 @@
 """The design pipeline: spec -> plant and outer loop -> weight -> generalized plant ->
-synthesis -> certificate -> analysis.  ``design(spec)`` returns one immutable result."""
+synthesis -> certificate -> analysis.  ``design(spec)`` returns one immutable result.
+
+The DO is synthesized in the spec's domain (``synthesis.domain``): ``continuous``
+(the paper's method, eq. 16 on the continuous loop) or ``discrete`` (eq. 16 on the
+ZOH plant at the sample rate, the discrete outer loop, the Tustin weight and the
+optional computation delay).  Whatever the domain, the loop that runs (plant ZOH,
+discrete controllers, delay) is evaluated: ``Design.sampled``.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from .analysis import LoopMetrics, analyse
 from .certificate import Certificate, certify
 from .errors import DesignError
 from .genplant import GeneralizedPlant, generalized_plant
-from .lti import StateSpace
-from .outer_loop import OuterLoop, design_outer_loop
+from .lti import StateSpace, c2d, tf2ss
+from .outer_loop import OuterLoop, design_outer_loop, discrete_outer_loop
 from .plant import PlantModels, build_plant
+from .sampled import SampledMetrics, sampled_metrics, sensitivity_ratio_db, time_domain_check
+from .scaling import balanced
 from .spec import Spec
 from .synthesis import Synthesis, synthesize
 from .weights import build_weight
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+
+@dataclass(frozen=True, eq=False)
+class Sampled:
+    """The loop that runs."""
+    P_d: StateSpace
+    C_d: StateSpace
+    K_d: StateSpace
+    delay: int
+    shaping: StateSpace | None
+    without: SampledMetrics
+    with_do: SampledMetrics
+    s_ratio_db: dict
+    time_domain: dict
+    narrowband: tuple[dict, ...]
+
+    @property
+    def pes_improvement_pct(self) -> float:
+        return 100.0 * (1.0 - self.with_do.pes_var / self.without.pes_var)
+
+    def as_dict(self) -> dict:
+        fd = self.with_do.pes_var / self.without.pes_var
+        return {
+            "delay_samples": self.delay,
+            "without": self.without.as_dict(), "with": self.with_do.as_dict(),
+            "pes_improvement_pct": self.pes_improvement_pct,
+            "ms_increase_db": self.with_do.ms_db - self.without.ms_db,
+            "s_ratio_db": self.s_ratio_db,
+            "time_domain": self.time_domain,
+            "time_vs_frequency_ratio_error_pct": 100 * (self.time_domain["ratio"] / fd - 1),
+            "narrowband": list(self.narrowband),
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,44 +70,172 @@ class Design:
     G: GeneralizedPlant
     synthesis: Synthesis
     certificate: Certificate
-    without: LoopMetrics
-    with_do: LoopMetrics
+    without: LoopMetrics | None      # continuous analysis (continuous designs)
+    with_do: LoopMetrics | None
     with_do_opt: LoopMetrics | None  # the stage-1 (near-optimal) DO, for the report
+    sampled: Sampled
+
+    @property
+    def domain(self) -> str:
+        return self.spec.synthesis.domain
 
     @property
     def pes_improvement_pct(self) -> float:
+        if self.with_do is None:
+            return self.sampled.pes_improvement_pct
         return 100.0 * (1.0 - self.with_do.pes_var / self.without.pes_var)
 
     def metrics(self) -> dict:
+        s = self.sampled
+        if self.with_do is not None:
+            wo, wi = self.without.as_dict(), self.with_do.as_dict()
+        else:  # discrete design: the headline figures are those of the loop that runs
+            keys = ("fc_hz", "gm_db", "pm_deg", "fs_hz", "ms_db", "mt_db", "pes_var")
+            wo = {k: s.without.as_dict()[k] for k in keys}
+            wi = {k: s.with_do.as_dict()[k] for k in keys}
         return {
+            "domain": self.domain,
             "gamma": self.synthesis.gamma,
             "gamma_opt": self.synthesis.gamma_opt,
-            "stable": bool(self.certificate.closed_loop_stable and self.with_do.figures.stable),
-            "without": self.without.as_dict(),
-            "with": self.with_do.as_dict(),
+            "stable": bool(self.certificate.closed_loop_stable and s.with_do.stable
+                           and (self.with_do is None or self.with_do.figures.stable)),
+            "without": wo,
+            "with": wi,
             "pes_improvement_pct": self.pes_improvement_pct,
+            "sampled": s.as_dict(),
         }
 
 
-def design(spec: Spec) -> Design:
+def disturbance_shaping(spec: Spec) -> StateSpace | None:
+    """Discrete filter that shapes unit white noise into the spec's plant-input disturbance."""
+    d = spec.disturbance
+    if d.kind == "white":
+        return None
+    num, den = np.array([1.0]), np.array([1.0])
+    for _ in range(d.order):
+        den = np.polymul(den, [1.0 / d.corner_rad_s, 1.0])
+    return c2d(tf2ss(num, den), spec.sample_rate_hz, "zoh")
+
+
+def narrowband_checks(spec: Spec, P_d, C_d, K_d, delay) -> tuple[dict, ...]:
+    """Attenuation of a sinusoidal input disturbance at each W_peak frequency (sampled loop)."""
+    from .sampled import simulate_loop
+    out = []
+    fs = spec.sample_rate_hz
+    for p in spec.weight.peaks:
+        f = p.w_rad_s / (2 * np.pi)
+        r = sensitivity_ratio_db(P_d, C_d, K_d, delay, (f,))[f"{f:g}"]
+        N = 2 ** 15
+        k = np.arange(N)
+        w = np.sin(2 * np.pi * f * k / fs)
+        tail = slice(N // 2, N)
+        y0 = simulate_loop(P_d, C_d, None, delay, w)["y"][tail]
+        y1 = simulate_loop(P_d, C_d, K_d, delay, w)["y"][tail]
+        amp = float(20 * np.log10(np.std(y1) / np.std(y0)))
+        out.append({"freq_hz": f, "weight_depth_db": p.depth_db, "s_ratio_db": r, "time_domain_db": amp})
+    return tuple(out)
+
+
+def _synth(G, spec: Spec) -> Synthesis:
+    sy = spec.synthesis
+    return synthesize(G, sy.solver, sy.regularize, sy.gamma_relax, sy.xy_margin,
+                      sy.pole_radius if G.dt else None)
+
+
+def _ms_limit(spec: Spec):
+    v = spec.synthesis.sensitivity_limit_db
+    return None if v is None else 10 ** (v / 20)
+
+
+def design_pieces(spec: Spec):
+    """Plant, outer loop (continuous and discrete), weights and delay: shared by design and baselines."""
     pm = build_plant(spec)
     ol = design_outer_loop(pm.P, pm.Pn, spec.outer_loop)
     W = build_weight(spec.weight)
-    G = generalized_plant(pm.P, ol.C, W)
-    sy = spec.synthesis
-    syn = synthesize(G, sy.solver, sy.regularize, sy.gamma_relax, sy.xy_margin)
-    cert = certify(G, syn, sy.noise_for_riccati)
+    fs = spec.sample_rate_hz
+    delay = spec.implementation.delay_samples
+    P_d = c2d(pm.P, fs, "zoh")
+    C_d = discrete_outer_loop(ol, pm.Pn, fs, spec.implementation.outer_loop, delay)
+    W_d = c2d(W, fs, "tustin", prewarp_rad_s=spec.weight.bandwidth_rad_s)
+    return pm, ol, W, P_d, C_d, W_d, delay
+
+
+def design(spec: Spec) -> Design:
+    pm, ol, W, P_d, C_d, W_d, delay = design_pieces(spec)
+    fs = spec.sample_rate_hz
+    if spec.synthesis.domain == "continuous":
+        G = generalized_plant(pm.P, ol.C, W, ms_limit=_ms_limit(spec))
+    else:
+        G = generalized_plant(P_d, C_d, W_d, bool(delay), ms_limit=_ms_limit(spec))
+    syn = _synth(G, spec)
+    cert = certify(G, syn, spec.synthesis.noise_for_riccati)
     if not cert.closed_loop_stable:
         raise DesignError(f"the DO loop is unstable (spectral abscissa {cert.spectral_abscissa:.3g})")
+    if not cert.gamma_agrees:
+        raise DesignError(f"certificate failed: the LMI bound gamma = {cert.gamma:.4f} does not match the norm "
+                          f"recomputed from the reconstructed DO, {cert.hinf_norm:.4f} (status {cert.status}); "
+                          "the solver's answer is not trustworthy")
+    without = with_do = opt = None
+    if not G.dt:
+        without = analyse(pm.P, ol.C, None, fs)
+        with_do = analyse(pm.P, ol.C, syn.K, fs)
+        if not with_do.figures.stable:
+            raise DesignError("the combined loop P with C and the DO is unstable")
+        if syn.regularized and syn.K_opt is not None:
+            try:
+                opt = analyse(pm.P, ol.C, syn.K_opt, fs)
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+                opt = None
+        K_d = c2d(balanced(syn.K), fs, spec.implementation.discretization,
+                  prewarp_rad_s=None)
+    else:
+        K_d = syn.K
+    shaping = disturbance_shaping(spec)
+    s0 = sampled_metrics(P_d, C_d, None, delay, shaping)
+    s1 = sampled_metrics(P_d, C_d, K_d, delay, shaping)
+    if not s0.stable:
+        raise DesignError(f"the sampled outer loop alone is unstable (spectral radius {s0.spectral_radius:.6f}); "
+                          f"implementation.outer_loop = {spec.implementation.outer_loop!r} does not survive "
+                          f"{fs:g} Hz with delay {delay}")
+    if not s1.stable:
+        raise DesignError(f"the sampled loop with the DO is unstable (spectral radius {s1.spectral_radius:.6f}): "
+                          "the continuous DO does not survive implementation; use synthesis.domain = \"discrete\"")
+    td = time_domain_check(P_d, C_d, K_d, delay, shaping)
+    sampled = Sampled(P_d, C_d, K_d, delay, shaping, s0, s1, sensitivity_ratio_db(P_d, C_d, K_d, delay), td,
+                      narrowband_checks(spec, P_d, C_d, K_d, delay))
+    return Design(spec, pm, ol, W, G, syn, cert, without, with_do, opt, sampled)
+
+
+def compare_baselines(spec: Spec, d: Design) -> list[dict]:
+    """Every DO variant in the same sampled loop (same plant, outer loop, delay, disturbance)."""
+    from .baselines import conventional_do
+    pm, ol, W, P_d, C_d, W_d, delay = design_pieces(spec)
     fs = spec.sample_rate_hz
-    without = analyse(pm.P, ol.C, None, fs)
-    with_do = analyse(pm.P, ol.C, syn.K, fs)
-    if not with_do.figures.stable:
-        raise DesignError("the combined loop P with C and the DO is unstable")
-    opt = None
-    if syn.regularized and syn.K_opt is not None:
-        try:
-            opt = analyse(pm.P, ol.C, syn.K_opt, fs)
-        except (ValueError, ArithmeticError):
-            opt = None
-    return Design(spec, pm, ol, W, G, syn, cert, without, with_do, opt)
+    sh = d.sampled.shaping
+    rows = []
+
+    def add(label, whole=None, K=None, note=""):
+        m = sampled_metrics(P_d, whole if whole is not None else C_d, K, delay, sh)
+        rows.append({"label": label, "note": note, **m.as_dict()})
+
+    add("no DO")
+    wq = spec.baselines.conventional_q_rad_s or 1.5 * 2 * np.pi * d.sampled.without.fc_hz
+    add("conventional DO (Fig. 1)", whole=conventional_do(C_d, pm.Pn, wq, fs),
+        note=f"binomial Q, bandwidth {wq / 2 / np.pi:.0f} Hz, Tustin")
+    if d.domain == "continuous":
+        Kc, gc = d.synthesis.K, d.synthesis.gamma
+    else:
+        sc = _synth(generalized_plant(pm.P, ol.C, W, ms_limit=_ms_limit(spec)), spec)
+        Kc, gc = sc.K, sc.gamma
+    add("continuous optimal DO, Tustin", K=c2d(balanced(Kc), fs, "tustin"), note=f"gamma {gc:.4f} (continuous)")
+    add("continuous optimal DO, ZOH", K=c2d(balanced(Kc), fs, "zoh"), note=f"gamma {gc:.4f} (continuous)")
+    if d.domain == "discrete":
+        Kd, gd = d.synthesis.K, d.synthesis.gamma
+    else:
+        sd = _synth(generalized_plant(P_d, C_d, W_d, bool(delay), ms_limit=_ms_limit(spec)), spec)
+        Kd, gd = sd.K, sd.gamma
+    add("discrete optimal DO", K=Kd, note=f"gamma {gd:.4f} (discrete, delay {delay})")
+    base = rows[0]["pes_var"]
+    for r in rows:
+        r["pes_change_pct"] = 100 * (r["pes_var"] / base - 1) if r["stable"] else float("inf")
+    return rows

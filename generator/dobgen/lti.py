@@ -80,7 +80,11 @@ class StateSpace:
 
 def tf2ss(num, den) -> StateSpace:
     """SISO transfer function (polynomials in s) to a state-space realization."""
-    A, B, C, D = ss.tf2ss(np.asarray(num, float), np.asarray(den, float))
+    num = np.trim_zeros(np.asarray(num, float), "f")
+    den = np.trim_zeros(np.asarray(den, float), "f")
+    if len(den) == 1:  # a pure gain: no states (scipy returns a spurious one)
+        return StateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[-1] / den[0]]]))
+    A, B, C, D = ss.tf2ss(num, den)
     return StateSpace(A, B, C, D)
 
 
@@ -181,7 +185,9 @@ def output_variance(g: StateSpace) -> float:
     """Stationary output variance under unit-variance white input (discrete) or
     unit-intensity white noise (continuous): trace(C P C') + D D' term."""
     if g.dt:
-        P = sla.solve_discrete_lyapunov(g.A, g.B @ g.B.T)
+        # the Kronecker ("direct") method stays accurate with poles close to z = 1
+        method = "direct" if g.n <= 40 else "bilinear"
+        P = sla.solve_discrete_lyapunov(g.A, g.B @ g.B.T, method=method)
         return float(np.trace(g.C @ P @ g.C.T + g.D @ g.D.T))
     P = sla.solve_continuous_lyapunov(g.A, -g.B @ g.B.T)
     return float(np.trace(g.C @ P @ g.C.T))
@@ -221,3 +227,28 @@ def hinf_norm(g: StateSpace, w_lo: float = 1e-2, w_hi: float | None = None, n: i
     if dinf > val:
         return dinf, float("inf")
     return float(val), float(wp)
+
+
+def d2c_bilinear(g: StateSpace) -> StateSpace:
+    """Continuous system with the same H-infinity norm (bilinear map z = (1 + s) / (1 - s)).
+
+    Needs no pole at z = -1.  Frequencies are warped, gains are not.
+    """
+    n = g.n
+    M = np.linalg.inv(g.A + np.eye(n))
+    A = M @ (g.A - np.eye(n))
+    B = np.sqrt(2.0) * M @ g.B
+    C = np.sqrt(2.0) * g.C @ M
+    D = g.D - g.C @ M @ g.B
+    return StateSpace(A, B, C, D, 0.0)
+
+
+def c2d_bilinear(g: StateSpace, dt: float) -> StateSpace:
+    """Inverse of :func:`d2c_bilinear`: the discrete system (sample time ``dt``) with s = (z - 1) / (z + 1)."""
+    n = g.n
+    M = np.linalg.inv(np.eye(n) - g.A)
+    A = M @ (np.eye(n) + g.A)
+    B = np.sqrt(2.0) * M @ g.B
+    C = np.sqrt(2.0) * g.C @ M
+    D = g.D + g.C @ M @ g.B
+    return StateSpace(A, B, C, D, dt)

@@ -11,9 +11,9 @@ import numpy as np  # noqa: E402
 
 from .analysis import controller_with_do, disturbance_loop  # noqa: E402
 from .design import Design  # noqa: E402
-from .lti import c2d, scale_io, siso  # noqa: E402
+from .lti import scale_io, series, siso  # noqa: E402
 from .outer_loop import loop_gain  # noqa: E402
-from .scaling import balanced  # noqa: E402
+from .sampled import running_controller, unit_delay  # noqa: E402
 
 _META = {"Software": None}  # keep PNGs byte-identical across runs
 
@@ -29,13 +29,22 @@ def _db(x):
 
 
 def make_plots(d: Design, out: Path) -> list[str]:
-    f = np.geomspace(1, 5e4, 3000)
+    sd = d.sampled
+    if d.with_do is not None:   # continuous design: the paper's continuous loops
+        f = np.geomspace(1, 5e4, 3000)
+        P, C, K = d.plant.P, d.outer.C, d.synthesis.K
+        where = "continuous loop"
+    else:                       # discrete design: the loop that runs, up to Nyquist
+        f = np.geomspace(1, d.spec.sample_rate_hz / 2 * 0.999, 3000)
+        P, C, K = sd.P_d, running_controller(sd.C_d, None, sd.delay), sd.K_d
+        if sd.delay:
+            K = series(K, unit_delay(K.dt))
+        where = f"sampled loop, delay {sd.delay}"
     w = 2 * np.pi * f
-    P = d.plant.P
-    Cu0 = controller_with_do(d.outer.C, None)
-    Cu1 = controller_with_do(d.outer.C, d.synthesis.K)
+    Cu0 = controller_with_do(C, None)
+    Cu1 = controller_with_do(C, K)
     L0, L1 = siso(loop_gain(P, Cu0), w), siso(loop_gain(P, Cu1), w)
-    Ldo = siso(loop_gain(P, scale_io(d.synthesis.K, -1.0)), w)  # u = -u_DO alone
+    Ldo = siso(loop_gain(P, scale_io(K, -1.0)), w)  # u = -u_DO alone
     Pw = siso(P, w)
     files = []
 
@@ -54,7 +63,7 @@ def make_plots(d: Design, out: Path) -> list[str]:
         a1.semilogx(f, _db(L), st, label=lab)
         a2.semilogx(f, np.degrees(np.angle(L)), st)
     a1.axhline(0, color="k", lw=0.5)
-    a1.set(ylabel="magnitude (dB)", title="Open loops (Fig. 5)")
+    a1.set(ylabel="magnitude (dB)", title=f"Open loops (Fig. 5), {where}")
     a2.set(xlabel="frequency (Hz)", ylabel="phase (deg)")
     a1.legend()
     for a in (a1, a2):
@@ -63,9 +72,11 @@ def make_plots(d: Design, out: Path) -> list[str]:
     files.append("open_loops.png")
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    for L, st, lab, m in ((L0, "m--", "outer", d.without), (L1, "r", "combined", d.with_do)):
+    ms = ((d.without.figures.ms_db, d.with_do.figures.ms_db) if d.with_do is not None
+          else (sd.without.ms_db, sd.with_do.ms_db))
+    for L, st, lab, m in ((L0, "m--", "outer", ms[0]), (L1, "r", "combined", ms[1])):
         ax.plot(L.real, L.imag, st, label=lab)
-        r = 10 ** (-m.figures.ms_db / 20)
+        r = 10 ** (-m / 20)
         t = np.linspace(0, 2 * np.pi, 200)
         ax.plot(-1 + r * np.cos(t), r * np.sin(t), st, lw=0.7)
     ax.plot([-1], [0], "k+")
@@ -89,13 +100,15 @@ def make_plots(d: Design, out: Path) -> list[str]:
     fs = d.spec.sample_rate_hz
     fd = np.linspace(fs / 2 / 2000, fs / 2, 2000)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    for Cu, st, lab in ((Cu0, "m--", "without DO"), (Cu1, "r", "with DO")):
-        Td = c2d(balanced(disturbance_loop(P, Cu)), fs)
+    for K_, st, lab in ((None, "m--", "without DO"), (sd.K_d, "r", "with DO")):
+        Td = disturbance_loop(sd.P_d, running_controller(sd.C_d, K_, sd.delay))
+        if sd.shaping is not None:
+            Td = series(sd.shaping, Td)
         H = siso(Td, 2 * np.pi * fd)
         psd = np.abs(H) ** 2 * 2 / fs  # one-sided PSD of y for unit-variance white input
         a1.semilogy(fd, psd, st, label=lab)
         a2.plot(fd, np.cumsum(psd) * (fd[1] - fd[0]), st, label=lab)
-    a1.set(ylabel="PSD (unit^2/Hz)", title="PES under unit white noise at the plant input (Fig. 9)")
+    a1.set(ylabel="PSD (unit^2/Hz)", title="PES of the loop that runs, disturbance at the plant input (Fig. 9)")
     a2.set(xlabel="frequency (Hz)", ylabel="accumulated PES variance")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)

@@ -20,14 +20,11 @@ def _f(fmt, v):
     return fmt.format(v) if isinstance(v, (int, float)) else str(v)
 
 
-def render_report(d: Design) -> str:
-    sp, c, syn = d.spec, d.certificate, d.synthesis
+def _table2(d: Design) -> list[str]:
     m0, m1 = d.without.as_dict(), d.with_do.as_dict()
     opt = d.with_do_opt.as_dict() if d.with_do_opt else None
-    is_hdd = sp.name == "hdd"
-    out = [f"# dobgen design report: {sp.name}", "", sp.description, "",
-           f"Spec SHA-256: `{sp.sha256}`  ", f"Sample rate: {sp.sample_rate_hz:g} Hz", "",
-           "## Frequency characteristics (Table 2)", "",
+    is_hdd = d.spec.name.startswith("hdd")
+    out = ["## Frequency characteristics (Table 2), continuous loop", "",
            "Continuous loop on the full plant P. The DO column is the returned (regularized) DO; "
            "the stage-1 column is the near-optimal LMI solution, shown for reference.", ""]
     hdr = "| figure | without C_DO | with C_DO | stage-1 C_DO |"
@@ -41,12 +38,12 @@ def render_report(d: Design) -> str:
         if is_hdd:
             row += f" {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |"
         out.append(row + f" {defin} |")
-    pes_opt = (100 * (1 - opt["pes_var"] / m0["pes_var"])) if opt else None
-    row = (f"| PES variance | {m0['pes_var']:.4e} | {m1['pes_var']:.4e} | "
-           f"{opt['pes_var']:.4e} |" if opt else f"| PES variance | {m0['pes_var']:.4e} | {m1['pes_var']:.4e} | - |")
+    row = f"| PES variance | {m0['pes_var']:.4e} | {m1['pes_var']:.4e} | " + \
+        (f"{opt['pes_var']:.4e} |" if opt else "- |")
     if is_hdd:
         row += f" {PAPER_TABLE2['pes'][0]} | {PAPER_TABLE2['pes'][1]} |"
-    out.append(row + " unit white noise at the plant input, closed loop ZOH at fs |")
+    out.append(row + " unit white noise at the plant input, continuous closed loop ZOH at fs |")
+    pes_opt = (100 * (1 - opt["pes_var"] / m0["pes_var"])) if opt else None
     out += ["", f"PES variance improvement: **{d.pes_improvement_pct:.1f} %** with the returned DO"
             + (f", {pes_opt:.1f} % with the stage-1 DO" if opt else "")
             + (" (paper: 20.9 %, accumulated-PES ratio 0.243/0.307)." if is_hdd else "."), ""]
@@ -55,20 +52,91 @@ def render_report(d: Design) -> str:
                 "stated problem: the optimal DO shapes S like 1/W at low frequency and leaves the crossover "
                 "nearly alone. Its M_T values are in units the paper does not state; ours are in the model's "
                 "units. Nothing here is tuned to the paper's numbers.", ""]
+    return out
+
+
+SAMPLED_ROWS = (("stable", "stable", "{}"), ("spectral_radius", "spectral radius", "{:.6f}"),
+                ("fc_hz", "f_c (Hz)", "{:.1f}"), ("gm_db", "GM (dB)", "{:.2f}"), ("pm_deg", "PM (deg)", "{:.2f}"),
+                ("fs_hz", "f_s (Hz)", "{:.1f}"), ("ms_db", "M_S (dB)", "{:.2f}"), ("mt_db", "M_T (dB)", "{:.2f}"),
+                ("pes_var", "PES variance", "{:.4e}"), ("pes_rms", "PES RMS", "{:.4e}"))
+
+
+def _sampled(d: Design) -> list[str]:
+    s = d.sampled.as_dict()
+    impl = d.spec.implementation
+    dist = d.spec.disturbance
+    dtxt = "unit white noise" if dist.kind == "white" else \
+        f"unit white noise through a {dist.order}-pole low-pass at {dist.corner_rad_s / 2 / 3.141592653589793:g} Hz"
+    how = ("the DO designed in discrete time" if d.domain == "discrete"
+           else f"the continuous DO discretized with {impl.discretization.upper()}")
+    out = ["## The loop that runs (sampled data)", "",
+           f"Plant ZOH at {d.spec.sample_rate_hz:g} Hz, outer loop `{impl.outer_loop}` in discrete time, {how}, "
+           f"computation delay {s['delay_samples']} sample(s); disturbance at the plant input: {dtxt}.", "",
+           "| figure | without DO | with DO |", "|---|---:|---:|"]
+    for k, label, fmt in SAMPLED_ROWS:
+        out.append(f"| {label} | {_f(fmt, s['without'][k])} | {_f(fmt, s['with'][k])} |")
+    td = s["time_domain"]
+    out += ["", f"PES variance change with the DO: **{-s['pes_improvement_pct']:+.2f} %**; Ms change "
+            f"{s['ms_increase_db']:+.2f} dB.", "",
+            "|S_with / S_without|: " + ", ".join(f"{k} Hz: {v:+.2f} dB" for k, v in s["s_ratio_db"].items()) + ".", "",
+            f"Time-domain check: a sample-by-sample simulation of the loop, {td['samples']} samples of a "
+            f"random-phase multisine (flat spectrum, period {td['period']}; variance over the last period) "
+            "gives a PES variance ratio "
+            f"{td['ratio']:.4f} against {s['with']['pes_var'] / s['without']['pes_var']:.4f} from the Lyapunov "
+            f"equation ({s['time_vs_frequency_ratio_error_pct']:+.2f} %).", ""]
+    for nb in s["narrowband"]:
+        out.append(f"Narrowband: a sinusoidal input disturbance at {nb['freq_hz']:g} Hz (W_peak depth "
+                   f"{nb['weight_depth_db']:g} dB) is changed by {nb['s_ratio_db']:+.2f} dB by the DO "
+                   f"(frequency response) and {nb['time_domain_db']:+.2f} dB (time-domain simulation).")
+    if s["narrowband"]:
+        out.append("")
+    return out
+
+
+def _baselines(rows) -> list[str]:
+    out = ["## Baselines in the same sampled loop", "",
+           "| DO | stable | GM (dB) | PM (deg) | M_S (dB) | PES variance | change | note |",
+           "|---|---|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        out.append(f"| {r['label']} | {r['stable']} | {r['gm_db']:.2f} | {r['pm_deg']:.2f} | {r['ms_db']:.2f} | "
+                   f"{r['pes_var']:.4e} | {r['pes_change_pct']:+.2f} % | {r['note']} |")
+    return out + [""]
+
+
+def render_report(d: Design, baselines=None) -> str:
+    sp, c, syn = d.spec, d.certificate, d.synthesis
+    out = [f"# dobgen design report: {sp.name}", "", sp.description, "",
+           f"Spec SHA-256: `{sp.sha256}`  ", f"Sample rate: {sp.sample_rate_hz:g} Hz; synthesis domain: "
+           f"**{d.domain}**", ""]
+    if sp.notes:
+        out += ["## Model and assumptions", "", sp.notes.strip(), ""]
+    if d.with_do is not None:
+        out += _table2(d)
+    out += _sampled(d)
+    if baselines:
+        out += _baselines(baselines)
     out += ["## Certificate", "",
-            f"- solver: {c.solver}, status `{c.status}`, LMI strictness {c.lmi_tolerance:g}, "
+            f"- solver: {c.solver}, status `{c.status}`, LMI strictness {c.lmi_tolerance:g}; "
             "solve time printed by `dobgen design` (kept out of this file so that it is reproducible)",
-            f"- gamma: stage-1 optimum {c.gamma_opt:.4f}; returned DO bound {c.gamma:.4f} "
-            f"(stage 2: gamma <= (1 + {syn.gamma_relax:g}) gamma_opt, [[X, I], [I, Y]] >= {syn.xy_margin:g} I, "
-            "X, Y bounded)" if syn.regularized else f"- gamma: {c.gamma:.4f} (stage 1 only)",
-            f"- ||T_zw||inf recomputed from the reconstructed DO: {c.hinf_norm:.4f} at {c.hinf_peak_hz:.1f} Hz; "
+            (f"- gamma: stage-1 optimum {c.gamma_opt:.4f}; returned DO bound {c.gamma:.4f} "
+             f"(stage 2: gamma <= (1 + {syn.gamma_relax:g}) gamma_opt, [[X, I], [I, Y]] >= {syn.xy_margin:g} I, "
+             "X, Y bounded)") if syn.regularized else f"- gamma: {c.gamma:.4f} (stage 1 only)",
+            f"- ||T_zw||inf recomputed from the reconstructed DO"
+            + (" (sweep on the unit circle)" if d.G.dt else "") + f": {c.hinf_norm:.4f} at {c.hinf_peak_hz:.1f} Hz; "
             f"agrees with gamma within 1 %: **{'yes' if c.gamma_agrees else 'NO'}**",
-            f"- closed loop T_zw stable: **{'yes' if c.closed_loop_stable else 'NO'}**, spectral abscissa "
-            f"{c.spectral_abscissa:.4g} rad/s ({len(c.closed_loop_poles)} poles, listed in design.json)",
+            f"- closed loop T_zw stable: **{'yes' if c.closed_loop_stable else 'NO'}**, "
+            + (f"spectral radius {max(abs(complex(*p)) for p in c.closed_loop_poles):.6f}" if d.G.dt else
+               f"spectral abscissa {c.spectral_abscissa:.4g} rad/s")
+            + f" ({len(c.closed_loop_poles)} poles, listed in design.json)",
             f"- min eig X = {c.min_eig_X:.3e}, min eig Y = {c.min_eig_Y:.3e}, min eig [[X, I], [I, Y]] = "
-            f"{c.min_eig_XIY:.3e} (scaled problem, time scale {syn.scaling_w0:.4g} rad/s)",
-            f"- fastest DO pole: {c.controller_max_pole_hz:.1f} Hz",
-            f"- Riccati cross-check: {c.riccati_note}",
-            "", "Checks that ran: " + "; ".join(c.checks) + ".", "",
+            f"{c.min_eig_XIY:.3e} (scaled problem" + ("" if d.G.dt else f", time scale {syn.scaling_w0:.4g} rad/s")
+            + ")",
+            f"- fastest DO pole: " + (f"|z| = {max(abs(p) for p in syn.K.poles()):.6f}" if d.G.dt
+                                      else f"{c.controller_max_pole_hz:.1f} Hz"),
+            f"- Riccati cross-check: {c.riccati_note}"]
+    for e in c.extra_channels:
+        out.append(f"- extra channel {e['label']}: norm {e['norm']:.4f} against bound {e['bound']:g}: "
+                   f"{'met' if e['met'] else 'NOT met'}")
+    out += ["", "Checks that ran: " + "; ".join(c.checks) + ".", "",
             "## Plots", "", "weights.png, open_loops.png, nyquist.png, sensitivity.png, torque.png, pes.png", ""]
     return "\n".join(out)

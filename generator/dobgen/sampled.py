@@ -38,7 +38,9 @@ class SampledMetrics:
     fc_hz: float
     gm_db: float
     pm_deg: float
+    fs_hz: float
     ms_db: float
+    mt_db: float
     pes_var: float
     pes_rms: float
 
@@ -54,9 +56,15 @@ def sampled_metrics(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, de
         T = series(shaping, T)
     rho = float(np.max(np.abs(T.poles())))
     st = rho < 1.0
-    f = loop_figures(loop_gain(P_d, Cu))
+    L = loop_gain(P_d, Cu)
+    f = loop_figures(L)
+    if not st:  # margins of an unstable loop are not meaningful
+        nan = float("nan")
+        return SampledMetrics(False, rho, f.fc_hz, nan, nan, f.fs_hz, f.ms_db, nan, float("inf"), float("inf"))
+    wg = np.linspace(2 * np.pi * 0.5, np.pi / P_d.dt * (1 - 1e-9), 20000)
+    mt = float(20 * np.log10(np.max(np.abs(siso(P_d, wg) / (1 + siso(L, wg))))))
     var = output_variance(T) if st else float("inf")
-    return SampledMetrics(st, rho, f.fc_hz, f.gm_db, f.pm_deg, f.ms_db, var, float(np.sqrt(var)))
+    return SampledMetrics(st, rho, f.fc_hz, f.gm_db, f.pm_deg, f.fs_hz, f.ms_db, mt, var, float(np.sqrt(var)))
 
 
 def sensitivity_ratio_db(P_d, C_d, K_d, delay, freqs_hz=S_RATIO_HZ) -> dict:
@@ -107,9 +115,39 @@ def shaped_noise(shaping: StateSpace | None, N: int, seed: int = 1) -> np.ndarra
     return yy[:, 0]
 
 
+def multisine(N: int, seed: int = 1) -> np.ndarray:
+    """Random-phase multisine of period N with a flat amplitude spectrum and unit variance.
+
+    It is white in the sense that matters here (every FFT bin carries the same power), but
+    its sample variance over one period has no statistical error: in steady state the
+    output variance is the exact Riemann sum of the output PSD over N bins.
+    """
+    rng = np.random.default_rng(seed)
+    k = N // 2 + 1
+    X = np.exp(2j * np.pi * rng.random(k))
+    X[0] = 0.0
+    if N % 2 == 0:
+        X[-1] = 1.0
+    x = np.fft.irfft(X, N)
+    return x / np.std(x)
+
+
 def time_domain_check(P_d, C_d, K_d, delay, shaping=None, N: int = SIM_SAMPLES) -> dict:
-    """PES variance ratio (with / without DO) from a 2^17-sample simulation driven by the same noise."""
-    w = shaped_noise(shaping, N + 4096)
-    v0 = np.var(simulate_loop(P_d, C_d, None, delay, w)["y"][4096:])
-    v1 = np.var(simulate_loop(P_d, C_d, K_d, delay, w)["y"][4096:])
-    return {"samples": N, "var_without": float(v0), "var_with": float(v1), "ratio": float(v1 / v0)}
+    """PES variance ratio (with / without DO) from a sample-by-sample simulation of the loop.
+
+    Input: a random-phase multisine of period N = 2^17 (through the disturbance filter when
+    the spec has one), run for two periods; the variance is taken over the second period,
+    after the transients.
+    """
+    e = multisine(N)
+    w = np.concatenate([e, e, e])
+    if shaping is not None:
+        from scipy.signal import dlsim
+        _, yy, _ = dlsim((shaping.A, shaping.B, shaping.C, shaping.D, shaping.dt), w)
+        w = yy[:, 0]
+    w = w[N:]  # the filter's own transient is gone after one period
+    last = slice(N, 2 * N)
+    v0 = np.var(simulate_loop(P_d, C_d, None, delay, w)["y"][last])
+    v1 = np.var(simulate_loop(P_d, C_d, K_d, delay, w)["y"][last])
+    return {"samples": 2 * N, "period": N, "input": "random-phase multisine", "var_without": float(v0),
+            "var_with": float(v1), "ratio": float(v1 / v0)}

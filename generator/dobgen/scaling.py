@@ -44,6 +44,25 @@ def balancing_transform(A, B, C, discrete: bool) -> np.ndarray:
     return Lc @ Vt.T / np.sqrt(s)
 
 
+def _gramians(A, B, C, discrete):
+    if discrete:
+        return sla.solve_discrete_lyapunov(A, B @ B.T), sla.solve_discrete_lyapunov(A.T, C.T @ C)
+    return sla.solve_continuous_lyapunov(A, -B @ B.T), sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+
+
+def _io_scales(A, B1, B2, C1, C2, discrete) -> tuple[float, float]:
+    """sy, su such that y / sy and u * su have the gramian-weighted size of z and w."""
+    try:
+        Wc, Wo = _gramians(A, np.hstack([B1, B2]), np.vstack([C1, C2]), discrete)
+        ry = np.sqrt(np.trace(C2 @ Wc @ C2.T) / max(np.trace(C1 @ Wc @ C1.T), 1e-300))
+        ru = np.sqrt(np.trace(B2.T @ Wo @ B2) / max(np.trace(B1.T @ Wo @ B1), 1e-300))
+        if np.isfinite(ry) and ry > 0 and np.isfinite(ru) and ru > 0:
+            return float(ry), float(1.0 / ru)
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    return 1.0, 1.0
+
+
 def scale_plant(G: GeneralizedPlant, w0: float | None = None, balance: bool = True) -> tuple[GeneralizedPlant, Scaling]:
     discrete = bool(G.dt)
     if w0 is None:
@@ -56,18 +75,28 @@ def scale_plant(G: GeneralizedPlant, w0: float | None = None, balance: bool = Tr
     A, B1, B2 = G.A / w0, G.B1 / w0, G.B2 / w0
     C1, C2 = G.C1, G.C2
     n = G.n
+    # Normalize the measurement and the control so that their channels weigh as much as
+    # w and z (gramian-weighted), then balance: otherwise a plant gain of 1e9 leaves the
+    # weight's states to the bottom of the Hankel spectrum and the balanced basis is singular.
+    sy, su = _io_scales(A, B1, B2, C1, C2, discrete)
+    B2, C2 = B2 * su, C2 / sy
     T = np.eye(n)
     if balance:
         T = balancing_transform(A, np.hstack([B1, B2]), np.vstack([C1, C2]), discrete)
         Ti = np.linalg.inv(T)
         A, B1, B2, C1, C2 = Ti @ A @ T, Ti @ B1, Ti @ B2, C1 @ T, C2 @ T
-    sy = float(np.linalg.norm(C2)) or 1.0
-    su = 1.0 / (float(np.linalg.norm(B2)) or 1.0)
+    # a final unit normalization of the (balanced) measurement and control vectors
+    sy2 = float(np.linalg.norm(C2)) or 1.0
+    su2 = 1.0 / (float(np.linalg.norm(B2)) or 1.0)
+    B2, C2 = B2 * su2, C2 / sy2
+    sy, su = sy * sy2, su * su2
+    Gs = GeneralizedPlant(A, B1, B2, C1, C2, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt,
+                          (), G.fixed_modes)
     Ti = np.linalg.inv(T)
     extra = tuple(Channel(Ti @ c.B1 / w0, c.C1 @ T, c.D11, c.D12 * su, c.D21 / sy, c.bound, c.label)
                   for c in G.extra)
-    Gs = GeneralizedPlant(A, B1, B2 * su, C1, C2 / sy, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt,
-                          extra, G.fixed_modes)
+    from dataclasses import replace
+    Gs = replace(Gs, extra=extra)
     return Gs, Scaling(w0, T, sy, su)
 
 

@@ -19,10 +19,12 @@ def _clean(x):
         return {k: _clean(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_clean(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, (list, dict)):
+        return _clean(x.item())
     return x
 
 
-def design_to_dict(d: Design) -> dict:
+def design_to_dict(d: Design, baselines=None) -> dict:
     sp = d.spec
     return _clean({
         "kind": KIND,
@@ -38,7 +40,14 @@ def design_to_dict(d: Design) -> dict:
             "C": d.outer.C.to_dict(),
             "W": d.W.to_dict(),
             "C_DO": d.synthesis.K.to_dict(),
+            "P_d": d.sampled.P_d.to_dict(),
+            "C_d": d.sampled.C_d.to_dict(),
+            "C_DO_d": d.sampled.K_d.to_dict(),
         },
+        "domain": d.domain,
+        "delay_samples": d.sampled.delay,
+        "discretization": d.spec.implementation.discretization,
+        "outer_loop_form": d.spec.implementation.outer_loop,
         "outer_loop": {
             "K": d.outer.K.tolist(), "L": d.outer.L.tolist(),
             "controller_poles": [{"w_rad_s": p.w_rad_s, "zeta": p.zeta} for p in d.outer.controller_poles],
@@ -47,11 +56,12 @@ def design_to_dict(d: Design) -> dict:
         "certificate": d.certificate.as_dict(),
         "metrics": d.metrics(),
         "stage1_metrics": d.with_do_opt.as_dict() if d.with_do_opt else None,
+        "baselines": baselines,
     })
 
 
-def write_json(d: Design, path: Path) -> None:
-    path.write_text(json.dumps(design_to_dict(d), indent=1, sort_keys=True) + "\n")
+def write_json(d: Design, path: Path, baselines=None) -> None:
+    path.write_text(json.dumps(design_to_dict(d, baselines), indent=1, sort_keys=True) + "\n")
 
 
 def load_design_json(path: str | Path) -> dict:

@@ -73,10 +73,32 @@ class WeightSpec:
 @dataclass(frozen=True)
 class SynthesisSpec:
     solver: str = "CLARABEL"
+    domain: str = "discrete"                    # discrete | continuous
     regularize: bool = True
     gamma_relax: float = 0.02
     xy_margin: float = 0.03
     noise_for_riccati: float = 1e-4
+    pole_radius: float | None = None            # discrete: closed-loop poles in |z| < r
+    sensitivity_limit_db: float | None = None   # bound on the combined loop's Ms
+
+
+@dataclass(frozen=True)
+class ImplementationSpec:
+    delay_samples: int = 0          # computation delay between y[k] and u
+    outer_loop: str = "current"     # discrete outer loop: current | prediction | tustin
+    discretization: str = "tustin"  # continuous DO -> discrete: zoh | tustin
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    kind: str = "white"             # white | lowpass (at the plant input)
+    corner_rad_s: float = 0.0
+    order: int = 0
+
+
+@dataclass(frozen=True)
+class BaselineSpec:
+    conventional_q_rad_s: float = 0.0   # 0: 1.5 x the outer-loop crossover
 
 
 @dataclass(frozen=True)
@@ -92,10 +114,15 @@ class Spec:
     weight: WeightSpec
     synthesis: SynthesisSpec
     input_full_scale: float
+    implementation: ImplementationSpec = field(default_factory=ImplementationSpec)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    baselines: BaselineSpec = field(default_factory=BaselineSpec)
+    notes: str = ""
     sha256: str = field(default="", compare=False)
 
 
 SOLVERS = ("CLARABEL", "SCS")
+DOMAINS = ("discrete", "continuous")
 SECTION_KINDS = ("gain", "mass_spring_damper", "poles2", "zeros2", "zeros_poles2", "tf")
 
 # ---------------------------------------------------------------------------
@@ -330,8 +357,15 @@ def _weight(v: Any) -> WeightSpec:
 
 def _synthesis(v: Any) -> SynthesisSpec:
     t = _Table(v, "synthesis")
+    pr = t.number("pole_radius", None, positive=True, hi=1.0) if t.has("pole_radius") else None
+    if pr is not None and pr >= 1.0:
+        raise SpecError("synthesis.pole_radius", f"expected a radius below 1, got {pr}")
+    ms = t.number("sensitivity_limit_db", positive=True) if t.has("sensitivity_limit_db") else None
     out = SynthesisSpec(
         solver=t.string("solver", "CLARABEL", choices=SOLVERS),
+        domain=t.string("domain", "discrete", choices=DOMAINS),
+        pole_radius=pr,
+        sensitivity_limit_db=ms,
         regularize=bool(t.get("regularize", True)),
         gamma_relax=t.number("gamma_relax", 0.02, positive=True, hi=10.0),
         xy_margin=t.number("xy_margin", 0.03, positive=True, hi=1.0),
@@ -341,6 +375,41 @@ def _synthesis(v: Any) -> SynthesisSpec:
         raise SpecError("synthesis.regularize", "expected true or false")
     t.finish()
     return out
+
+
+def _implementation(v: Any) -> ImplementationSpec:
+    t = _Table(v, "implementation")
+    d = t.get("delay_samples", 0)
+    if isinstance(d, bool) or d not in (0, 1):
+        raise SpecError("implementation.delay_samples", f"expected 0 or 1, got {d!r}")
+    out = ImplementationSpec(
+        delay_samples=int(d),
+        outer_loop=t.string("outer_loop", "current", choices=("current", "prediction", "tustin")),
+        discretization=t.string("discretization", "tustin", choices=("zoh", "tustin")),
+    )
+    t.finish()
+    return out
+
+
+def _disturbance(v: Any) -> DisturbanceSpec:
+    t = _Table(v, "disturbance")
+    kind = t.string("kind", "white", choices=("white", "lowpass"))
+    if kind == "white":
+        t.finish()
+        return DisturbanceSpec()
+    w = t.freq("corner")
+    order = t.get("order", 2)
+    if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 4:
+        raise SpecError("disturbance.order", f"expected an integer 1..4, got {order!r}")
+    t.finish()
+    return DisturbanceSpec("lowpass", w, order)
+
+
+def _baselines(v: Any) -> BaselineSpec:
+    t = _Table(v, "baselines")
+    w = t.freq("conventional_q", 0.0)
+    t.finish()
+    return BaselineSpec(w)
 
 
 # ---------------------------------------------------------------------------
@@ -392,9 +461,15 @@ def parse_spec(data: dict, sha256: str = "") -> Spec:
     outer = _outer_loop(t.get("outer_loop"), nominal_order)
     weight = _weight(t.get("weight"))
     synth = _synthesis(t.get("synthesis", {}))
+    impl = _implementation(t.get("implementation", {}))
+    dist = _disturbance(t.get("disturbance", {}))
+    base = _baselines(t.get("baselines", {}))
+    notes = t.string("notes", "")
     t.finish()
+    if synth.pole_radius is not None and synth.domain != "discrete":
+        raise SpecError("synthesis.pole_radius", "a pole disk applies to discrete designs (domain = \"discrete\")")
     return Spec(name, desc, fs, tuple(sections), nominal, plant_ss, nominal_ss,
-                outer, weight, synth, full_scale, sha256)
+                outer, weight, synth, full_scale, impl, dist, base, notes, sha256)
 
 
 def load_spec(path: str | Path) -> Spec:

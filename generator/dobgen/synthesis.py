@@ -36,10 +36,12 @@ import numpy as np
 
 from .errors import DesignError
 from .genplant import GeneralizedPlant, close_loop
-from .lti import StateSpace, hinf_norm
+from .lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
 from .scaling import Scaling, balanced, scale_plant
 
 EPS = 1e-7  # strictness margin of the LMIs, in the scaled problem
+FALLBACK = {"CLARABEL": "SCS"}  # tried when the first solver fails numerically
+SOLVER_OPTS = {"SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000}}
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +121,8 @@ def _disk(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, r: float):
 
 
 def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float | None = None,
-              xy_margin: float = 0.0, pole_radius: float | None = None, extra=None) -> LmiSolution:
+              xy_margin: float = 0.0, pole_radius: float | None = None, extra=None,
+              allow_fallback: str = "bilinear") -> LmiSolution:
     """Solve the LMIs on a (scaled) generalized plant.
 
     ``gamma_max`` None: minimize g (stage 1).  Otherwise (stage 2) g <= gamma_max,
@@ -152,16 +155,30 @@ def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float |
         obj = cp.Minimize(t)
     prob = cp.Problem(obj, cons)
     t0 = time.perf_counter()
+    used = solver
     try:
-        prob.solve(solver=solver)
-    except cp.error.SolverError as e:
-        raise DesignError(f"LMI solver {solver} failed: {e}") from None
+        prob.solve(solver=solver, **SOLVER_OPTS.get(solver, {}))
+        bad = prob.status not in ("optimal", "optimal_inaccurate") or X.value is None
+    except cp.error.SolverError:
+        bad = True
+    if bad and prob.status not in ("infeasible", "unbounded", "infeasible_inaccurate"):
+        if Gs.dt and allow_fallback == "bilinear":
+            raise SolverFailure(f"LMI solver {solver} failed numerically on the discrete problem")
+        if solver in FALLBACK:
+            used = FALLBACK[solver]
+            try:
+                prob.solve(solver=used, **SOLVER_OPTS.get(used, {}))
+            except cp.error.SolverError as e:
+                raise SolverFailure(f"LMI solvers {solver} and {used} failed: {e}") from None
+        else:
+            raise SolverFailure(f"LMI solver {solver} failed numerically; try synthesis.solver = \"CLARABEL\"")
     dt = time.perf_counter() - t0
     if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
-        raise DesignError(f"LMI synthesis infeasible or unsolved: solver {solver} returned status "
+        raise DesignError(f"LMI synthesis infeasible or unsolved: solver {used} returned status "
                           f"'{prob.status}'")
+    status = prob.status if used == solver else f"{prob.status} ({solver} failed numerically; solved by {used})"
     return LmiSolution(X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value, float(g.value),
-                       prob.status, dt)
+                       status, dt)
 
 
 def reconstruct(Gs: GeneralizedPlant, s: LmiSolution) -> StateSpace:
@@ -194,6 +211,58 @@ def _verify(G: GeneralizedPlant, K: StateSpace) -> tuple[bool, float]:
     return True, hinf_norm(T)[0]
 
 
+class SolverFailure(DesignError):
+    """The LMI solver failed numerically (as opposed to reporting infeasibility)."""
+
+
+def _bilinear_plant(G: GeneralizedPlant) -> tuple[GeneralizedPlant, np.ndarray]:
+    """Continuous plant with the same H-inf problem (z = (1 + s)/(1 - s)); returns it with D22 set
+    to 0 and the D22 that the controller must absorb."""
+    from .genplant import Channel
+    nw = [G.B1.shape[1]] + [c.B1.shape[1] for c in G.extra]
+    nz = [G.C1.shape[0]] + [c.C1.shape[0] for c in G.extra]
+    B = np.hstack([G.B1] + [c.B1 for c in G.extra] + [G.B2])
+    C = np.vstack([G.C1] + [c.C1 for c in G.extra] + [G.C2])
+    nu, ny = G.B2.shape[1], G.C2.shape[0]
+    D = np.zeros((sum(nz) + ny, sum(nw) + nu))
+    blocks = [(G.D11, G.D12, G.D21)] + [(c.D11, c.D12, c.D21) for c in G.extra]
+    r0 = c0 = 0
+    for (d11, d12, d21), a, b in zip(blocks, nz, nw):
+        D[r0:r0 + a, c0:c0 + b] = d11
+        D[r0:r0 + a, -nu:] = d12
+        D[-ny:, c0:c0 + b] = d21
+        r0, c0 = r0 + a, c0 + b
+    D[-ny:, -nu:] = G.D22
+    g = d2c_bilinear(StateSpace(G.A, B, C, D, G.dt))
+    cw = np.cumsum([0] + nw)
+    cz = np.cumsum([0] + nz)
+    part = [(g.B[:, cw[k]:cw[k + 1]], g.C[cz[k]:cz[k + 1]], g.D[cz[k]:cz[k + 1], cw[k]:cw[k + 1]],
+             g.D[cz[k]:cz[k + 1], -nu:], g.D[-ny:, cw[k]:cw[k + 1]]) for k in range(len(nw))]
+    extra = tuple(Channel(*part[k + 1], c.bound, c.label) for k, c in enumerate(G.extra))
+    Gc = GeneralizedPlant(g.A, part[0][0], g.B[:, -nu:], part[0][1], g.C[-ny:], part[0][2], part[0][3],
+                          part[0][4], np.zeros((ny, nu)), 0.0, extra, ())
+    return Gc, g.D[-ny:, -nu:]
+
+
+def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> "Synthesis":
+    """Discrete synthesis through the bilinear map: the continuous LMIs on the mapped plant
+    (same H-inf norm, same stability), the controller mapped back exactly."""
+    Gc, D22 = _bilinear_plant(G)
+    sc = synthesize(Gc, solver, regularize, gamma_relax, xy_margin)
+
+    def back(K0: StateSpace) -> StateSpace:
+        # u = K0 (y - D22 u)  =>  u = (I + K0 D22)^-1 K0 y, realized with the feedback through D22
+        E = np.linalg.inv(np.eye(K0.D.shape[0]) + K0.D @ D22)
+        A = K0.A - K0.B @ D22 @ E @ K0.C
+        B = K0.B @ (np.eye(D22.shape[0]) - D22 @ E @ K0.D)
+        Kc = StateSpace(A, B, E @ K0.C, E @ K0.D)
+        return c2d_bilinear(Kc, G.dt)
+
+    from dataclasses import replace
+    return replace(sc, K=back(sc.K), K_opt=back(sc.K_opt) if sc.K_opt is not None else None,
+                   status=f"{sc.status} (discrete problem solved through the bilinear map)")
+
+
 def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool = True,
                gamma_relax: float = 0.02, xy_margin: float = 0.03, pole_radius: float | None = None,
                extra=None) -> Synthesis:
@@ -210,7 +279,13 @@ def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool =
                 f"synthesis.pole_radius {pole_radius:g} is infeasible: the weight's pole |z| = {fixed:.6f} is a "
                 "fixed mode of the generalized plant (unobservable from y), so no DO can move it inside the disk")
     Gs, sc = scale_plant(G)
-    s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra)
+    fb = "bilinear" if (G.dt and pole_radius is None and extra is None) else "scs"
+    try:
+        s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra, allow_fallback=fb)
+    except SolverFailure:
+        if fb != "bilinear":
+            raise
+        return _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin)
     K1 = unscale_controller(reconstruct(Gs, s1), sc)
     try:
         K1 = balanced(K1)
@@ -219,7 +294,7 @@ def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool =
     final, Kf, total = s1, K1, s1.solve_time_s
     if regularize:
         s2 = solve_lmi(Gs, solver, gamma_max=(1 + gamma_relax) * s1.gamma,
-                       xy_margin=xy_margin, pole_radius=pole_radius, extra=extra)
+                       xy_margin=xy_margin, pole_radius=pole_radius, extra=extra, allow_fallback="scs")
         Kf = balanced(unscale_controller(reconstruct(Gs, s2), sc))
         final, total = s2, total + s2.solve_time_s
     ok, _ = _verify(G, Kf)
