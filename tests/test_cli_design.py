@@ -19,7 +19,7 @@ def test_design_outputs_are_complete_and_deterministic(tmp_path):
     for n in names:
         assert (outs[0] / n).read_bytes() == (outs[1] / n).read_bytes(), n
     d = json.loads((outs[0] / "design.json").read_text())
-    assert set(d["systems"]) == {"P", "Pn", "C", "W", "C_DO"}
+    assert set(d["systems"]) == {"P", "Pn", "C", "W", "C_DO", "P_d", "C_d", "C_DO_d"}
     assert d["metrics"]["stable"] is True
     assert "Table 2" in (outs[0] / "report.md").read_text()
 

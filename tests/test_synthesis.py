@@ -26,7 +26,8 @@ def test_gamma_matches_recomputed_norm(hdd_design):
     c = hdd_design.certificate
     assert c.closed_loop_stable
     assert c.hinf_norm <= c.gamma * (1 + 1e-6)
-    assert (c.gamma - c.hinf_norm) / c.gamma < 0.01
+    assert (c.gamma - c.hinf_norm) / c.gamma < 0.02
+    assert abs(c.gamma_brl - c.hinf_norm) / c.hinf_norm < 0.01  # the BRL LMI solves for the HDD loop
     assert c.gamma_agrees
     assert c.min_eig_X > 0 and c.min_eig_Y > 0 and c.min_eig_XIY > 0
 

@@ -101,7 +101,8 @@ def design(spec, out, as_json, compare):
 @click.argument("design_json", type=click.Path(dir_okay=False))
 @click.option("--format", "fmt", type=click.Choice(["float32", "q31", "q15"]), required=True)
 @click.option("--order", type=int, default=None, help="balanced truncation of the DO to this order")
-@click.option("--discretization", type=click.Choice(["zoh", "tustin"]), default="zoh", show_default=True)
+@click.option("--discretization", type=click.Choice(["zoh", "tustin"]), default=None,
+              help="re-discretize a continuous DO (default: the discrete DO the design evaluated)")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 def codegen(design_json, fmt, order, discretization, out):
     """Generate C for DESIGN_JSON in the given number format."""

@@ -127,7 +127,7 @@ def _scenarios(fmt: str, frac: int, h_u: np.ndarray, rng: np.random.Generator) -
 
 
 def generate(design_json: str | Path, fmt: str, out: str | Path, order: int | None = None,
-             method: str = "zoh") -> Generated:
+             method: str | None = None) -> Generated:
     if fmt not in FORMATS:
         raise CodegenError(f"unknown format {fmt!r}; valid: {', '.join(FORMATS)}")
     data = load_design_json(design_json)
@@ -135,21 +135,27 @@ def generate(design_json: str | Path, fmt: str, out: str | Path, order: int | No
     fs = float(data["sample_rate_hz"])
     yfs = float(data["input_full_scale"])
     try:
-        C, DO, P = system(data, "C"), system(data, "C_DO"), system(data, "P")
+        # the discrete controllers the design evaluated (the loop that runs); an explicit
+        # --discretization re-discretizes a continuous DO instead
+        C, P = system(data, "C_d"), system(data, "P_d")
+        DO = system(data, "C_DO_d") if method is None or data["domain"] == "discrete" else system(data, "C_DO")
     except (KeyError, ValueError) as e:
         raise CodegenError(f"{design_json}: malformed systems block ({e})") from None
-    real = realize(name, C, DO, P, fs, method, order)
+    method = method or data.get("discretization", "zoh")
+    delay = int(data.get("delay_samples", 0))
+    real = realize(name, C, DO, P, fs, method, order, delay)
     prefix = f"{name}_{fmt}"
     rng = np.random.default_rng(20261215)
     fixed = fmt != "float32"
     sc = scale(real.C.sys, real.DO.sys, yfs)
-    fig: dict = {"format": fmt, "discretization": method, "order_C": real.C.sys.n, "order_DO": real.DO.sys.n,
+    fig: dict = {"format": fmt, "discretization": method if data["domain"] == "continuous" else "none (discrete design)",
+                 "delay_samples": int(data.get("delay_samples", 0)), "order_C": real.C.sys.n, "order_DO": real.DO.sys.n,
                  "hankel_singular_values_DO": list(real.DO.hsv), "truncation_error_hinf": real.truncation_error,
                  "sampled_float64": real.sampled, "y_full_scale": yfs, "u_full_scale": sc.u_full_scale}
     ctx = dict(p=prefix, P=prefix.upper(), name=name, version=__version__, spec_sha=data["spec_sha256"],
                gamma=data["certificate"]["gamma"], hinf=data["certificate"]["hinf_norm"],
                pes_cont=data["metrics"]["pes_improvement_pct"], pes_sampled=real.sampled["pes_improvement_pct"],
-               fs=fs, method=method, nc=real.C.sys.n, nd=real.DO.sys.n, fmt=fmt, fixed=fixed,
+               fs=fs, method=fig["discretization"], delay=delay, nc=real.C.sys.n, nd=real.DO.sys.n, fmt=fmt, fixed=fixed,
                yfs=yfs, ufs=sc.u_full_scale)
     # impulse response of y~ -> u~ for the worst-case scenario
     h = simulate_float(sc.C, sc.DO, np.r_[1.0, np.zeros(NVEC - 1)])
@@ -159,7 +165,7 @@ def generate(design_json: str | Path, fmt: str, out: str | Path, order: int | No
         t = "int32_t" if fmt == "q31" else "int16_t"
         qc, qd = quantize_part(sc.C, frac), quantize_part(sc.DO, frac)
         Cq, Dq = _physical(qc, frac, yfs, sc.u_full_scale), _physical(qd, frac, yfs, sc.u_full_scale)
-        after = sampled_figures(real.P_d, Cq, Dq)
+        after = sampled_figures(real.P_d, Cq, Dq, delay)
         rho = max(float(np.max(np.abs(Cq.poles()))) if Cq.n else 0.0, float(np.max(np.abs(Dq.poles()))))
         cerr = max(_rel_freq_error(real.C.sys, Cq, 1 / fs), _rel_freq_error(real.DO.sys, Dq, 1 / fs))
         deg = 100 * (after["with"]["pes_var"] / real.sampled["with"]["pes_var"] - 1) \
@@ -301,7 +307,7 @@ def render_codegen_report(prefix: str, f: dict) -> str:
              f"Format {f['format']}, discretization {f['discretization']}, orders C {f['order_C']} / "
              f"DO {f['order_DO']}; input full scale {f['y_full_scale']:g}, output full scale "
              f"{f['u_full_scale']:.6g}.", "",
-             "## Sampled-data loop that runs (plant ZOH at fs, these discrete controllers, no delay)", "",
+             f"## Sampled-data loop that runs (plant ZOH at fs, these discrete controllers, delay {f['delay_samples']})", "",
              "| | without DO | with DO |", "|---|---:|---:|",
              f"| stable | {s['without']['stable']} | {s['with']['stable']} |",
              f"| spectral radius | {s['without']['spectral_radius']:.6f} | {s['with']['spectral_radius']:.6f} |",

@@ -16,8 +16,8 @@ import numpy as np
 from .analysis import LoopMetrics, analyse
 from .certificate import Certificate, certify
 from .errors import DesignError
-from .genplant import GeneralizedPlant, generalized_plant
-from .lti import StateSpace, c2d, tf2ss
+from .genplant import GeneralizedPlant, close_loop, generalized_plant
+from .lti import StateSpace, c2d, hinf_norm, tf2ss
 from .outer_loop import OuterLoop, design_outer_loop, discrete_outer_loop
 from .plant import PlantModels, build_plant
 from .sampled import SampledMetrics, sampled_metrics, sensitivity_ratio_db, time_domain_check
@@ -74,6 +74,7 @@ class Design:
     with_do: LoopMetrics | None
     with_do_opt: LoopMetrics | None  # the stage-1 (near-optimal) DO, for the report
     sampled: Sampled
+    ms_search: dict | None = None   # the weight-bandwidth search behind an Ms limit
 
     @property
     def domain(self) -> str:
@@ -103,6 +104,7 @@ class Design:
             "with": wi,
             "pes_improvement_pct": self.pes_improvement_pct,
             "sampled": s.as_dict(),
+            "ms_search": self.ms_search,
         }
 
 
@@ -143,8 +145,68 @@ def _synth(G, spec: Spec) -> Synthesis:
 
 
 def _ms_limit(spec: Spec):
+    """The Ms bound as an LMI channel (sensitivity_limit_method = "lmi"), else None."""
     v = spec.synthesis.sensitivity_limit_db
-    return None if v is None else 10 ** (v / 20)
+    if v is None or spec.synthesis.sensitivity_limit_method != "lmi":
+        return None
+    return 10 ** (v / 20)
+
+
+def _with_bandwidth(spec: Spec, w: float) -> Spec:
+    from dataclasses import replace
+    return replace(spec, weight=replace(spec.weight, bandwidth_rad_s=w))
+
+
+def bandwidth_search(spec: Spec, pieces, steps: int = 7) -> tuple[float, list[dict]]:
+    """Largest W_base bandwidth whose DO keeps the sampled loop's Ms within the limit.
+
+    The weight's bandwidth is the lever that trades PES against Ms; Ms is evaluated
+    exactly on the loop that runs.  Bisection on log(wB) over [wB / 8, 4 wB].
+    """
+    pm, ol, W, P_d, C_d, W_d, delay = pieces
+    limit = spec.synthesis.sensitivity_limit_db
+    fs = spec.sample_rate_hz
+    trace = []
+
+    def trial(w):
+        sp = _with_bandwidth(spec, w)
+        Wc = build_weight(sp.weight)
+        if spec.synthesis.domain == "continuous":
+            G = generalized_plant(pm.P, ol.C, Wc)
+        else:
+            G = generalized_plant(P_d, C_d, c2d(Wc, fs, "tustin", prewarp_rad_s=w), bool(delay))
+        try:
+            syn = _synth(G, sp)
+        except DesignError as e:
+            trace.append({"bandwidth_hz": w / 2 / np.pi, "error": str(e)})
+            return None
+        T = close_loop(G, syn.K)
+        if not T.is_stable() or hinf_norm(T)[0] > syn.gamma * (1 + 1e-6):
+            trace.append({"bandwidth_hz": w / 2 / np.pi, "error": "reconstructed DO fails its bound"})
+            return None
+        K_d = syn.K if G.dt else c2d(balanced(syn.K), fs, spec.implementation.discretization)
+        m = sampled_metrics(P_d, C_d, K_d, delay)
+        trace.append({"bandwidth_hz": w / 2 / np.pi, "ms_db": m.ms_db, "pes_var": m.pes_var, "stable": m.stable})
+        return m if m.stable else None
+
+    w0 = spec.weight.bandwidth_rad_s
+    lo, hi = np.log(w0 / 8), np.log(4 * w0)
+    m = trial(np.exp(lo))
+    if m is None or m.ms_db > limit:
+        got = f"{m.ms_db:.2f} dB" if m is not None else "no stable DO"
+        raise DesignError(f"synthesis.sensitivity_limit_db = {limit:g} dB is not reachable: even with the "
+                          f"weight bandwidth at {np.exp(lo) / 2 / np.pi:.1f} Hz the DO gives Ms {got}")
+    m = trial(np.exp(hi))
+    if m is not None and m.ms_db <= limit:
+        return float(np.exp(hi)), trace
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        m = trial(np.exp(mid))
+        if m is not None and m.ms_db <= limit:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.exp(lo)), trace
 
 
 def design_pieces(spec: Spec):
@@ -161,7 +223,19 @@ def design_pieces(spec: Spec):
 
 
 def design(spec: Spec) -> Design:
-    pm, ol, W, P_d, C_d, W_d, delay = design_pieces(spec)
+    pieces = design_pieces(spec)
+    search = None
+    if spec.synthesis.sensitivity_limit_db is not None and spec.synthesis.sensitivity_limit_method != "lmi":
+        w, trace = bandwidth_search(spec, pieces)
+        search = {"limit_db": spec.synthesis.sensitivity_limit_db,
+                  "spec_bandwidth_hz": spec.weight.bandwidth_rad_s / 2 / np.pi,
+                  "chosen_bandwidth_hz": w / 2 / np.pi, "trials": trace}
+        spec = _with_bandwidth(spec, w)
+        pm, ol, _, P_d, C_d, _, delay = pieces
+        W = build_weight(spec.weight)
+        W_d = c2d(W, spec.sample_rate_hz, "tustin", prewarp_rad_s=w)
+    else:
+        pm, ol, W, P_d, C_d, W_d, delay = pieces
     fs = spec.sample_rate_hz
     if spec.synthesis.domain == "continuous":
         G = generalized_plant(pm.P, ol.C, W, ms_limit=_ms_limit(spec))
@@ -172,9 +246,9 @@ def design(spec: Spec) -> Design:
     if not cert.closed_loop_stable:
         raise DesignError(f"the DO loop is unstable (spectral abscissa {cert.spectral_abscissa:.3g})")
     if not cert.gamma_agrees:
-        raise DesignError(f"certificate failed: the LMI bound gamma = {cert.gamma:.4f} does not match the norm "
-                          f"recomputed from the reconstructed DO, {cert.hinf_norm:.4f} (status {cert.status}); "
-                          "the solver's answer is not trustworthy")
+        raise DesignError(f"certificate failed: synthesis bound gamma = {cert.gamma:.4f}, bounded-real-lemma "
+                          f"gamma {cert.gamma_brl}, norm recomputed from the reconstructed DO {cert.hinf_norm:.4f} "
+                          f"(status {cert.status}): the solver's answer is not trustworthy")
     without = with_do = opt = None
     if not G.dt:
         without = analyse(pm.P, ol.C, None, fs)
@@ -203,7 +277,7 @@ def design(spec: Spec) -> Design:
     td = time_domain_check(P_d, C_d, K_d, delay, shaping)
     sampled = Sampled(P_d, C_d, K_d, delay, shaping, s0, s1, sensitivity_ratio_db(P_d, C_d, K_d, delay), td,
                       narrowband_checks(spec, P_d, C_d, K_d, delay))
-    return Design(spec, pm, ol, W, G, syn, cert, without, with_do, opt, sampled)
+    return Design(spec, pm, ol, W, G, syn, cert, without, with_do, opt, sampled, search)
 
 
 def compare_baselines(spec: Spec, d: Design) -> list[dict]:

@@ -38,6 +38,7 @@ class Realization:
     P_d: StateSpace              # plant ZOH at fs (for the sampled-data checks)
     truncation_error: float      # a-posteriori H-inf error of the DO truncation (0 when none)
     sampled: dict                # sampled-data figures of the loop that runs
+    delay: int = 0
 
 
 def _split_unstable(g: StateSpace) -> tuple[StateSpace, StateSpace | None]:
@@ -85,30 +86,20 @@ def realize_part(g: StateSpace, fs: float, method: str, order: int | None = None
     return Part(bal, tuple(float(x) for x in hsv), nun)
 
 
-def closed_loop_sampled(P_d: StateSpace, parts: list[StateSpace]) -> StateSpace:
-    """Discrete closed loop w -> y with u = sum(parts) y + w (parts already carry their signs)."""
-    from .analysis import disturbance_loop
-    from .lti import parallel
-    Cu = parts[0]
-    for p in parts[1:]:
-        Cu = parallel(Cu, p)
-    return disturbance_loop(P_d, Cu)
-
-
-def sampled_figures(P_d: StateSpace, C: StateSpace, DO: StateSpace) -> dict:
-    from .lti import scale_io
+def sampled_figures(P_d: StateSpace, C: StateSpace, DO: StateSpace, delay: int = 0) -> dict:
+    """Stability and PES of the loop that runs, without and with the DO."""
+    from .sampled import sampled_metrics
     out = {}
-    for label, parts in (("without", [C]), ("with", [C, scale_io(DO, -1.0)])):
-        T = closed_loop_sampled(P_d, parts)
-        st = T.is_stable()
-        out[label] = {"stable": st, "spectral_radius": float(np.max(np.abs(T.poles()))),
-                      "pes_var": output_variance(T) if st else float("inf")}
+    for label, K in (("without", None), ("with", DO)):
+        m = sampled_metrics(P_d, C, K, delay)
+        out[label] = {"stable": m.stable, "spectral_radius": m.spectral_radius, "pes_var": m.pes_var,
+                      "ms_db": m.ms_db}
     out["pes_improvement_pct"] = 100 * (1 - out["with"]["pes_var"] / out["without"]["pes_var"])
     return out
 
 
 def realize(name: str, C: StateSpace, DO: StateSpace, P: StateSpace, fs: float,
-            method: str = "zoh", order: int | None = None) -> Realization:
+            method: str = "zoh", order: int | None = None, delay: int = 0) -> Realization:
     if method not in ("zoh", "tustin"):
         raise CodegenError(f"unknown discretization {method!r}; valid: zoh, tustin")
     Cp = realize_part(C, fs, method)
@@ -123,7 +114,7 @@ def realize(name: str, C: StateSpace, DO: StateSpace, P: StateSpace, fs: float,
                               np.hstack([full.sys.C, -DOp.sys.C]), full.sys.D - DOp.sys.D, full.sys.dt)
             err = hinf_norm(diff)[0]
     P_d = P if P.dt else c2d(P, fs, "zoh")
-    fig = sampled_figures(P_d, Cp.sys, DOp.sys)
+    fig = sampled_figures(P_d, Cp.sys, DOp.sys, delay)
     if not fig["without"]["stable"]:
         raise CodegenError("the sampled-data loop with the discretized outer loop alone is unstable "
                            f"(spectral radius {fig['without']['spectral_radius']:.6f})")
@@ -133,4 +124,4 @@ def realize(name: str, C: StateSpace, DO: StateSpace, P: StateSpace, fs: float,
                            f"{fig['with']['spectral_radius']:.6f}); "
                            + ("choose a higher --order" if order is not None else
                               "the continuous DO does not survive discretization at this rate"))
-    return Realization(name, fs, method, Cp, DOp, P_d, err, fig)
+    return Realization(name, fs, method, Cp, DOp, P_d, err, fig, delay)

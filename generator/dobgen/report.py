@@ -113,6 +113,19 @@ def render_report(d: Design, baselines=None) -> str:
     if d.with_do is not None:
         out += _table2(d)
     out += _sampled(d)
+    if d.ms_search:
+        ms = d.ms_search
+        out += ["## Sensitivity limit", "",
+                f"Ms limit {ms['limit_db']:g} dB on the loop that runs: the W_base bandwidth was searched "
+                f"(bisection on log wB) from the spec's {ms['spec_bandwidth_hz']:.1f} Hz and set to "
+                f"**{ms['chosen_bandwidth_hz']:.1f} Hz**, the widest that keeps Ms within the limit.", "",
+                "| bandwidth (Hz) | Ms (dB) | PES variance |", "|---:|---:|---:|"]
+        for t in ms["trials"]:
+            if "error" in t:
+                out.append(f"| {t['bandwidth_hz']:.1f} | failed | {t['error'][:60]} |")
+            else:
+                out.append(f"| {t['bandwidth_hz']:.1f} | {t['ms_db']:.3f} | {t['pes_var']:.4e} |")
+        out.append("")
     if baselines:
         out += _baselines(baselines)
     out += ["## Certificate", "",
@@ -122,8 +135,11 @@ def render_report(d: Design, baselines=None) -> str:
              f"(stage 2: gamma <= (1 + {syn.gamma_relax:g}) gamma_opt, [[X, I], [I, Y]] >= {syn.xy_margin:g} I, "
              "X, Y bounded)") if syn.regularized else f"- gamma: {c.gamma:.4f} (stage 1 only)",
             f"- ||T_zw||inf recomputed from the reconstructed DO"
-            + (" (sweep on the unit circle)" if d.G.dt else "") + f": {c.hinf_norm:.4f} at {c.hinf_peak_hz:.1f} Hz; "
-            f"agrees with gamma within 1 %: **{'yes' if c.gamma_agrees else 'NO'}**",
+            + (" (sweep on the unit circle)" if d.G.dt else "") + f": {c.hinf_norm:.4f} at {c.hinf_peak_hz:.1f} Hz, "
+            f"below the synthesis bound; bounded-real-lemma LMI of the returned DO: gamma "
+            + (f"{c.gamma_brl:.4f}" if c.gamma_brl is not None else
+               "(not solved by the solver; the synthesis bound is compared instead)")
+            + f"; LMI and sweep agree within 1 %: **{'yes' if c.gamma_agrees else 'NO'}**",
             f"- closed loop T_zw stable: **{'yes' if c.closed_loop_stable else 'NO'}**, "
             + (f"spectral radius {max(abs(complex(*p)) for p in c.closed_loop_poles):.6f}" if d.G.dt else
                f"spectral abscissa {c.spectral_abscissa:.4g} rad/s")

@@ -104,3 +104,17 @@ def balanced(g):
     """Balanced realization of a stable system (same transfer function)."""
     from .lti import similarity
     return similarity(g, balancing_transform(g.A, g.B, g.C, bool(g.dt)))
+
+
+def minimal_balanced(g, tol: float = 1e-9):
+    """Balanced realization of a stable system with the states whose Hankel singular value is
+    below ``tol`` times the largest removed (square-root balanced truncation)."""
+    from .lti import StateSpace
+    Wc, Wo = _gramians(g.A, g.B, g.C, bool(g.dt))
+    Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
+    U, s, Vt = np.linalg.svd(Lo.T @ Lc)
+    keep = max(1, int(np.sum(s > tol * s[0])))
+    sr = np.sqrt(s[:keep])
+    T = Lc @ Vt.T[:, :keep] / sr
+    Ti = (U[:, :keep] / sr).T @ Lo.T
+    return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt)

@@ -80,6 +80,7 @@ class SynthesisSpec:
     noise_for_riccati: float = 1e-4
     pole_radius: float | None = None            # discrete: closed-loop poles in |z| < r
     sensitivity_limit_db: float | None = None   # bound on the combined loop's Ms
+    sensitivity_limit_method: str = "bandwidth_search"  # bandwidth_search | lmi
 
 
 @dataclass(frozen=True)
@@ -366,6 +367,8 @@ def _synthesis(v: Any) -> SynthesisSpec:
         domain=t.string("domain", "discrete", choices=DOMAINS),
         pole_radius=pr,
         sensitivity_limit_db=ms,
+        sensitivity_limit_method=t.string("sensitivity_limit_method", "bandwidth_search",
+                                          choices=("bandwidth_search", "lmi")),
         regularize=bool(t.get("regularize", True)),
         gamma_relax=t.number("gamma_relax", 0.02, positive=True, hi=10.0),
         xy_margin=t.number("xy_margin", 0.03, positive=True, hi=1.0),
