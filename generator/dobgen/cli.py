@@ -137,5 +137,26 @@ def test_cmd(cdir):
     sys.exit(0 if f == 0 else 1)
 
 
+@main.command("sil")
+@click.argument("cdirs", nargs=-1, required=True, type=click.Path(file_okay=False, exists=True))
+@click.option("--steps", type=int, default=10000, show_default=True, help="steps per phase (DO on, then off)")
+@click.option("--inject", default=None, help="faults: drop=P,corrupt=P,delay=MS,kill-node")
+@click.option("--transport", type=click.Choice(["auto", "native", "vm"]), default="auto", show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None)
+@click.option("--candump", is_flag=True, help="record the bus with candump into OUT/<name>.candump")
+def sil_cmd(cdirs, steps, inject, transport, out, candump):
+    """Software-in-the-loop: generated controller node(s) vs the Python plant over SocketCAN."""
+    from .sil.run import sil
+    try:
+        code, text = sil(list(cdirs), steps, inject, transport, out, candump)
+    except (DobgenError, ValueError) as e:
+        if isinstance(e, ValueError):
+            click.echo(f"dobgen: error: {e}", err=True)
+            sys.exit(2)
+        _fail(e)
+    click.echo(text)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
     main()

@@ -234,6 +234,21 @@ def generate(design_json: str | Path, fmt: str, out: str | Path, order: int | No
                     "err_vs_float64_max_lsb_of_full_scale_q31": float(np.max(np.abs(e)) / sc.u_full_scale * 2 ** 31)})
         if np.any(np.abs(e) > f32_abs + f32_rel * m):
             raise CodegenError("internal: numpy float32 emulation exceeds the analytic float32 bound")
+    can = data.get("can", {"sensor_id": 0x100, "command_id": 0x101, "control_id": 0x102})
+    ctx["can"] = {"sensor": can["sensor_id"], "command": can["command_id"], "control": can["control_id"]}
+    model = {"kind": "dobgen-controller-model", "prefix": prefix, "format": fmt, "fs": fs, "delay": delay,
+             "y_full_scale": yfs, "u_full_scale": sc.u_full_scale, "can": can,
+             "P_d": real.P_d.to_dict(), "disturbance": data.get("disturbance", {"kind": "white"}),
+             "predicted": real.sampled if not fixed else fig["quantized"]}
+    if fixed:
+        model["parts"] = {k: {"n": q.n, "ab": q.AB.coef.tolist(), "ab_shift": q.AB.shift.tolist(),
+                              "cd": q.CD.coef.tolist(), "cd_shift": q.CD.shift.tolist()}
+                          for k, q in (("C", qc), ("DO", qd))}
+    else:
+        model["parts"] = {k: {"n": g.n, "ab": np.hstack([g.A, g.B]).astype(np.float32).astype(float).tolist(),
+                              "cd": np.hstack([g.C, g.D]).astype(np.float32).astype(float).tolist()}
+                          for k, g in (("C", real.C.sys), ("DO", real.DO.sys))}
+    ctx["model_json"] = json.dumps(_clean(model), indent=1, sort_keys=True) + "\n"
     for s in scen:
         s["en_c"] = _c_list([int(v) for v in s["en"]], 20)
     ctx["scenarios"] = [{"name": s["name"], "doc": s["doc"], "y": s["y_c"], "u": s["u_c"], "en": s["en_c"]}
@@ -252,6 +267,9 @@ def _write(out, prefix, fmt, ctx, fig) -> Generated:
         f"{prefix}_vectors.h": env.get_template("vectors.h.j2").render(ctx),
         f"test_{prefix}.c": env.get_template("test_controller.c.j2").render(ctx),
         "Makefile": env.get_template("Makefile.j2").render(ctx),
+        "sil_adapter.h": env.get_template("sil_adapter.h.j2").render(ctx),
+        "sil_adapter.c": env.get_template("sil_adapter.c.j2").render(ctx),
+        "model.json": ctx["model_json"],
     }
     outp = Path(out)
     outp.resolve().parent.mkdir(parents=True, exist_ok=True)
@@ -259,7 +277,8 @@ def _write(out, prefix, fmt, ctx, fig) -> Generated:
     try:
         for n, text in files.items():
             (tmp / n).write_text(text)
-        for n in ("dob_fixed.h", "dob_rows.h", f"dob_rows_{kern}.c"):
+        for n in ("dob_fixed.h", "dob_rows.h", f"dob_rows_{kern}.c", "dob_link.h", "dob_link.c",
+                  "dob_socketcan.h", "dob_socketcan.c", "sil_node.c"):
             shutil.copyfile(FIRMWARE / n, tmp / n)
         fig["code_size"] = arm_sizes(tmp, prefix, kern)
         (tmp / "codegen.json").write_text(json.dumps(_clean(fig), indent=1, sort_keys=True) + "\n")

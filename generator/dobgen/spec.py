@@ -98,6 +98,13 @@ class DisturbanceSpec:
 
 
 @dataclass(frozen=True)
+class CanSpec:
+    sensor_id: int = 0x100    # plant -> controller (y)
+    command_id: int = 0x101   # controller -> plant (u)
+    control_id: int = 0x102   # DO on/off, reset, stop
+
+
+@dataclass(frozen=True)
 class BaselineSpec:
     conventional_q_rad_s: float = 0.0   # 0: 1.5 x the outer-loop crossover
 
@@ -118,6 +125,7 @@ class Spec:
     implementation: ImplementationSpec = field(default_factory=ImplementationSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     baselines: BaselineSpec = field(default_factory=BaselineSpec)
+    can: CanSpec = field(default_factory=CanSpec)
     notes: str = ""
     sha256: str = field(default="", compare=False)
 
@@ -408,6 +416,20 @@ def _disturbance(v: Any) -> DisturbanceSpec:
     return DisturbanceSpec("lowpass", w, order)
 
 
+def _can(v: Any) -> CanSpec:
+    t = _Table(v, "can")
+    ids = []
+    for k, dflt in (("sensor_id", 0x100), ("command_id", 0x101), ("control_id", 0x102)):
+        x = t.get(k, dflt)
+        if isinstance(x, bool) or not isinstance(x, int) or not 0 <= x <= 0x7FF:
+            raise SpecError(t.key(k), f"expected an 11-bit CAN identifier 0..0x7FF, got {x!r}")
+        ids.append(x)
+    t.finish()
+    if len(set(ids)) != 3:
+        raise SpecError("can", f"the three CAN identifiers must differ, got {[hex(i) for i in ids]}")
+    return CanSpec(*ids)
+
+
 def _baselines(v: Any) -> BaselineSpec:
     t = _Table(v, "baselines")
     w = t.freq("conventional_q", 0.0)
@@ -467,12 +489,13 @@ def parse_spec(data: dict, sha256: str = "") -> Spec:
     impl = _implementation(t.get("implementation", {}))
     dist = _disturbance(t.get("disturbance", {}))
     base = _baselines(t.get("baselines", {}))
+    can = _can(t.get("can", {}))
     notes = t.string("notes", "")
     t.finish()
     if synth.pole_radius is not None and synth.domain != "discrete":
         raise SpecError("synthesis.pole_radius", "a pole disk applies to discrete designs (domain = \"discrete\")")
     return Spec(name, desc, fs, tuple(sections), nominal, plant_ss, nominal_ss,
-                outer, weight, synth, full_scale, impl, dist, base, notes, sha256)
+                outer, weight, synth, full_scale, impl, dist, base, can, notes, sha256)
 
 
 def load_spec(path: str | Path) -> Spec:

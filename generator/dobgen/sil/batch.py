@@ -1,0 +1,32 @@
+"""Run a list of SIL jobs on a SocketCAN interface and write their results (one Python process).
+
+python -m dobgen.sil.batch JOBS.json RESULTS.json [CHANNEL]
+Used natively and inside the SIL VM (one boot for all jobs).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import traceback
+
+from .harness import run_job
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    jobs = json.loads(open(argv[0]).read())
+    channel = argv[2] if len(argv) > 2 else "vcan0"
+    results = []
+    for job in jobs:
+        try:
+            results.append(run_job(job, channel))
+        except Exception as e:  # report, never hang: the next job still runs
+            results.append({"dir": job.get("dir"), "inject": job.get("inject") or "",
+                            "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-3000:]})
+    with open(argv[1], "w") as f:
+        json.dump(results, f)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""``dobgen sil``: build the nodes, bring up the bus (native vcan0 or the VM), run, report."""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import VerificationError
+from . import vm
+from .frames import write_dbc
+from .harness import Faults
+
+ROOT = Path(__file__).resolve().parents[3]
+VM_TIMEOUT_S = 1800
+
+
+def native_bus(channel: str = "vcan0") -> tuple[bool, str]:
+    """Is there (or can we create) a usable vcan interface on this kernel?"""
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError as e:
+        return False, f"the kernel has no SocketCAN (AF_CAN: errno {e.errno})"
+    try:
+        try:
+            s.bind((channel,))
+            return True, f"native {channel}"
+        except OSError:
+            r = subprocess.run(["sh", "-c", f"ip link add {channel} type vcan && ip link set up {channel}"],
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                return False, f"no {channel} and it cannot be created: {r.stderr.strip()}"
+            return True, f"native {channel} (created)"
+    finally:
+        s.close()
+
+
+def build_node(cdir: Path) -> None:
+    if not (cdir / "model.json").exists() or not (cdir / "Makefile").exists():
+        raise VerificationError(f"{cdir} is not a `dobgen codegen` output directory (no model.json/Makefile)")
+    r = subprocess.run(["make", "-s", "-C", str(cdir), "sil"], capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        raise VerificationError(f"building the SIL node in {cdir} failed:\n{r.stderr[-2000:]}")
+
+
+def run_jobs(jobs: list[dict], transport: str, workdir: Path) -> tuple[list[dict], str, float]:
+    """Run all jobs on one bus; returns (results, path used, wall seconds)."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    jobs_file = workdir / "jobs.json"
+    res_file = workdir / "results.json"
+    res_file.unlink(missing_ok=True)
+    jobs_file.write_text(json.dumps(jobs))
+    t0 = time.monotonic()
+    if transport in ("auto", "native"):
+        ok, why = native_bus()
+        if ok:
+            from .batch import main as batch_main
+            batch_main([str(jobs_file), str(res_file)])
+            return json.loads(res_file.read_text()), why, time.monotonic() - t0
+        if transport == "native":
+            raise VerificationError(f"--transport native: {why}")
+    py = sys.executable
+    env = {"PYTHONDONTWRITEBYTECODE": "1", "HOME": "/tmp", "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
+    rc, log = vm.run_in_vm([py, "-m", "dobgen.sil.batch", str(jobs_file), str(res_file)], workdir, ROOT,
+                           VM_TIMEOUT_S, env)
+    if rc != 0 or not res_file.exists():
+        raise VerificationError(f"the SIL batch in the VM failed (exit {rc}):\n{log[-3000:]}")
+    return json.loads(res_file.read_text()), "vm (qemu, TCG, Debian kernel, vcan0)", time.monotonic() - t0
+
+
+def verdict(r: dict, bound_rel: float = 1e-4) -> tuple[int, list[str]]:
+    """Exit code and messages for one job: 0 ok, 5 mismatch/error, 6 injected faults detected."""
+    msgs = []
+    if "error" in r:
+        return 5, [f"{r['dir']}: harness error: {r['error']}"]
+    inj = Faults.parse(r.get("inject"))
+    code = 0
+    for name, p in r["phases"].items():
+        if "error" in p:
+            return 5, [f"{r['dir']} [{name}]: {p['error']}"]
+        if inj.any:
+            continue
+        if p["missing"] or p["n_events"]:
+            code = 5
+            msgs.append(f"{r['dir']} [{name}]: {p['missing']} replies missing, events: {p['events'][:5]}")
+        if r["format"] == "float32":
+            if p["u_max_abs_diff"] > bound_rel * max(p["u_max_abs"], 1e-30):
+                code = 5
+                msgs.append(f"{r['dir']} [{name}]: float32 u differs by {p['u_max_abs_diff']:.3g} "
+                            f"(> {bound_rel:g} x max|u|)")
+        elif not p["identical"]:
+            code = 5
+            msgs.append(f"{r['dir']} [{name}]: fixed-point traces differ from the bit-exact model "
+                        f"(max |du| {p['u_max_abs_diff']:g} LSB, max |dy| {p['y_max_abs_diff']:g} LSB)")
+    if inj.any:
+        events = [e for p in r["phases"].values() for e in p.get("events", [])]
+        injected = [e for e in events if "(injected)" in e]
+        detected = [e for e in events if "(injected)" not in e]
+        msgs.append(f"{r['dir']}: injected {r['inject']}: {len(injected)} faults injected, {len(detected)} "
+                    f"detections; node {r['node_exit']}")
+        msgs += ["  " + e for e in events[:20]]
+        code = 6 if (detected or "signal" in r["node_exit"] or "exit 3" in r["node_exit"]) else 7
+        if code == 7:
+            msgs.append("  UNDETECTED: the injected faults left no trace")
+    return code, msgs
+
+
+def report(results: list[dict], path_used: str, wall: float, out: Path) -> str:
+    lines = ["# SIL report", "", f"Bus: {path_used}; wall time {wall:.1f} s for {len(results)} job(s).", ""]
+    for r in results:
+        lines.append(f"## {Path(r['dir']).name} {('(inject ' + r['inject'] + ')') if r.get('inject') else ''}")
+        if "error" in r:
+            lines += ["", f"Harness error: {r['error']}", ""]
+            continue
+        lines += ["", f"Node: {r['node_exit']}; {r['steps']} steps per phase.", "",
+                  "| phase | steps | sent | received | missing | steps/s | max latency (ms) | PES bus | PES Python | "
+                  "max abs du | RMS du | identical |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+        for name, p in r["phases"].items():
+            if "error" in p:
+                lines.append(f"| {name} | error: {p['error']} |")
+                continue
+            lines.append(f"| {name} DO | {p['steps_run']} | {p['sent']} | {p['received']} | {p['missing']} | "
+                         f"{p['throughput_steps_s']:.0f} | {p['latency_max_ms']:.1f} | {p['pes_var_bus']:.4e} | "
+                         f"{p['pes_var_ref']:.4e} | {p['u_max_abs_diff']:.3g} | {p['u_rms_diff']:.3g} | "
+                         f"{p['identical']} |")
+        ph = r["phases"]
+        if "with" in ph and "without" in ph and "pes_var_bus" in ph.get("with", {}) and "pes_var_bus" in ph["without"]:
+            a, b = ph["with"]["pes_var_bus"], ph["without"]["pes_var_bus"]
+            lines += ["", f"PES variance with / without the DO over the bus: {a:.4e} / {b:.4e} "
+                      f"({100 * (a / b - 1):+.2f} %)."]
+            model = json.loads((Path(r["dir"]) / "model.json").read_text())
+            pr = model.get("predicted", {})
+            if pr:
+                lines.append(f"Prediction (Lyapunov, this model's loop): {pr['with']['pes_var']:.4e} / "
+                             f"{pr['without']['pes_var']:.4e} ({-pr['pes_improvement_pct']:+.2f} %).")
+        lines.append("")
+    text = "\n".join(lines)
+    (out / "sil_report.md").write_text(text)
+    _plot(results, out)
+    return text
+
+
+def _plot(results, out: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ok = [r for r in results if "error" not in r and "with" in r.get("phases", {}) and
+          "trace_y_bus" in r["phases"]["with"] and not r.get("inject")]
+    if not ok:
+        return
+    fig, axes = plt.subplots(len(ok), 1, figsize=(8, 2.6 * len(ok)), squeeze=False)
+    for ax, r in zip(axes[:, 0], ok):
+        p = r["phases"]["with"]
+        n = min(600, len(p["trace_y_bus"]))
+        ax.plot(p["trace_y_ref"][:n], "k-", lw=2, alpha=0.4, label="Python model")
+        ax.plot(p["trace_y_bus"][:n], "r--", lw=0.8, label="over the bus")
+        ax.set(title=f"{Path(r['dir']).name}: y (wire units), DO on", xlabel="sample")
+        ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(out / "sil.png", dpi=90, metadata={"Software": None})
+    plt.close(fig)
+
+
+def sil(dirs: list[str], steps: int, inject: str | None, transport: str, out: str | None,
+        candump: bool = False) -> tuple[int, str]:
+    Faults.parse(inject)  # validate early
+    cdirs = [Path(d).resolve() for d in dirs]
+    for c in cdirs:
+        build_node(c)
+    outp = Path(out).resolve() if out else Path(tempfile.mkdtemp(prefix="dobgen-sil-"))
+    outp.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for c in cdirs:
+        model = json.loads((c / "model.json").read_text())
+        write_dbc(outp / f"{model['prefix']}.dbc", model)
+        job = {"dir": str(c), "steps": steps, "inject": inject}
+        if candump:
+            job["candump"] = str(outp / f"{model['prefix']}.candump")
+        jobs.append(job)
+    results, used, wall = run_jobs(jobs, transport, outp)
+    (outp / "sil.json").write_text(json.dumps(results))
+    text = report(results, used, wall, outp)
+    codes = []
+    msgs = []
+    for r in results:
+        c, m = verdict(r)
+        codes.append(c)
+        msgs += m
+    code = max(codes) if codes else 5
+    return code, f"dobgen sil: bus: {used}\n" + text + ("\n" + "\n".join(msgs) if msgs else "")

@@ -1,0 +1,143 @@
+"""A small VM that provides a SocketCAN ``vcan0`` where the host kernel has no CAN.
+
+qemu-system-x86_64 (TCG) boots Debian's own kernel with a busybox initramfs that
+loads virtio, 9p and the CAN modules, mounts the host root read-only over
+virtio-9p and a writable results directory, chroots into the host root, creates
+``vcan0`` and runs one command there.  Its exit code comes back through a file.
+Everything it needs is installed by scripts/setup.sh into ``.cache/guest``.
+"""
+from __future__ import annotations
+
+import gzip
+import io
+import os
+import shlex
+import shutil
+import subprocess
+import tarfile
+import tempfile
+from pathlib import Path
+
+from ..errors import VerificationError
+
+ROOT = Path(__file__).resolve().parents[3]
+GUEST = ROOT / ".cache" / "guest"
+MODULES = ["virtio_pci", "9pnet_virtio", "9p", "can_raw", "vcan"]
+BUSYBOX = Path("/bin/busybox")
+
+
+def available() -> tuple[bool, str]:
+    if shutil.which("qemu-system-x86_64") is None:
+        return False, "qemu-system-x86_64 not installed (scripts/setup.sh installs it)"
+    if not (GUEST / "vmlinuz").exists():
+        return False, f"guest kernel missing in {GUEST} (scripts/setup.sh installs it)"
+    if not BUSYBOX.exists():
+        return False, "busybox-static not installed (scripts/setup.sh installs it)"
+    return True, ""
+
+
+def _module_order(kver: str) -> list[Path]:
+    order: list[Path] = []
+    for m in MODULES:
+        r = subprocess.run(["modprobe", "-d", str(GUEST / "modroot"), "-S", kver, "--show-depends", m],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            raise VerificationError(f"guest module {m} not resolvable: {r.stderr.strip()}")
+        for line in r.stdout.splitlines():
+            parts = line.split()
+            if parts and parts[0] == "insmod":
+                p = Path(parts[1])
+                if p not in order:
+                    order.append(p)
+    return order
+
+
+INIT = r"""#!/bin/busybox sh
+/bin/busybox mkdir -p /proc /sys /dev /host /tmp
+/bin/busybox mount -t proc proc /proc
+/bin/busybox mount -t sysfs sys /sys
+/bin/busybox mount -t devtmpfs dev /dev
+for m in $(/bin/busybox cat /modules.order); do /bin/busybox insmod /mod/$m || echo "insmod $m failed"; done
+/bin/busybox mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000,cache=loose,ro hostroot /host || echo "9p hostroot failed"
+/bin/busybox mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000 results /host@RESULTS@ || echo "9p results failed"
+/bin/busybox mount -t proc proc /host/proc
+/bin/busybox mount -t sysfs sys /host/sys
+/bin/busybox mount -t devtmpfs dev /host/dev
+/bin/busybox mount -t tmpfs tmp /host/tmp
+/bin/busybox mount -t tmpfs run /host/run 2>/dev/null
+export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
+/bin/busybox chroot /host /bin/sh @RESULTS@/vm.sh > /host@RESULTS@/vm.log 2>&1
+echo $? > /host@RESULTS@/vm.rc
+/bin/busybox sync
+/bin/busybox poweroff -f
+"""
+
+
+def _initramfs(dest: Path, results: Path, cwd: Path, cmd: list[str], env: dict[str, str]) -> None:
+    kver = (GUEST / "kver").read_text().strip()
+    mods = _module_order(kver)
+    setup = "ip link add vcan0 type vcan && ip link set up vcan0"
+    envs = " ".join(f"{k}={shlex.quote(v)}" for k, v in sorted(env.items()))
+    init = INIT.replace("@RESULTS@", str(results))
+    (results / "vm.sh").write_text(f"set -e\n{setup}\ncd {shlex.quote(str(cwd))}\nset +e\n"
+                                   f"env {envs} " + " ".join(shlex.quote(c) for c in cmd) + "\n")
+    buf = io.BytesIO()
+    # newc cpio written with the cpio tool from a staging tree
+    stage = Path(tempfile.mkdtemp(prefix="dobgen-initrd-"))
+    try:
+        (stage / "bin").mkdir()
+        shutil.copy2(BUSYBOX, stage / "bin" / "busybox")
+        for app in ("sh",):
+            os.symlink("busybox", stage / "bin" / app)
+        (stage / "mod").mkdir()
+        names = []
+        for p in mods:
+            shutil.copy2(p, stage / "mod" / p.name)
+            names.append(p.name)
+        (stage / "modules.order").write_text("\n".join(names) + "\n")
+        (stage / "init").write_text(init)
+        (stage / "init").chmod(0o755)
+        files = subprocess.run(["find", "."], cwd=stage, capture_output=True, text=True, check=True).stdout
+        r = subprocess.run(["cpio", "-o", "-H", "newc", "--quiet"], cwd=stage, input=files.encode(),
+                           capture_output=True, check=True)
+        buf.write(r.stdout)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    dest.write_bytes(gzip.compress(buf.getvalue(), 1))
+
+
+def run_in_vm(cmd: list[str], results: Path, cwd: Path, timeout_s: float, env: dict[str, str] | None = None,
+              memory_mb: int = 2048) -> tuple[int, str]:
+    """Boot, run ``cmd`` in the host root (chroot) with a vcan0, return (exit code, its output)."""
+    ok, why = available()
+    if not ok:
+        raise VerificationError(f"the SIL VM cannot start: {why}")
+    results = results.resolve()
+    results.mkdir(parents=True, exist_ok=True)
+    for f in ("vm.rc", "vm.log"):
+        (results / f).unlink(missing_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="dobgen-vm-"))
+    try:
+        initrd = tmp / "initrd.gz"
+        _initramfs(initrd, results, cwd, cmd, env or {})
+        qemu = ["qemu-system-x86_64", "-machine", "accel=tcg", "-cpu", "max", "-smp", "1", "-m", str(memory_mb),
+                "-kernel", str(GUEST / "vmlinuz"), "-initrd", str(initrd),
+                "-append", "console=ttyS0 quiet panic=-1", "-nographic", "-no-reboot", "-nodefaults",
+                "-serial", f"file:{tmp / 'console.log'}",
+                "-virtfs", "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap",
+                "-virtfs", f"local,path={results},mount_tag=results,security_model=none"]
+        try:
+            subprocess.run(qemu, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           timeout=timeout_s, check=False)
+        except subprocess.TimeoutExpired:
+            raise VerificationError(f"the SIL VM did not finish within {timeout_s:.0f} s") from None
+        log = (results / "vm.log").read_text(errors="replace") if (results / "vm.log").exists() else ""
+        if not (results / "vm.rc").exists():
+            console = (tmp / "console.log").read_text(errors="replace")[-3000:]
+            raise VerificationError("the SIL VM ended without an exit code; console tail:\n" + console)
+        rc = int((results / "vm.rc").read_text().strip() or "1")
+        if rc != 0 and os.environ.get("DOBGEN_VM_DEBUG"):
+            log += "\n--- console ---\n" + (tmp / "console.log").read_text(errors="replace")[-4000:]
+        return rc, log
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
