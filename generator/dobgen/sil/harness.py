@@ -21,6 +21,7 @@ from .models import Plant, controller_model
 
 REPLY_TIMEOUT_S = 0.5
 WATCHDOG_MS = 2000
+LATE_MS = 80.0   # a reply slower than this is reported as late
 
 
 @dataclass
@@ -150,7 +151,10 @@ class _Link:
                     return (flags, value, aux)
                 continue
             if seq in self.sent_at:
-                res.latency_max_ms = max(res.latency_max_ms, 1000 * (time.monotonic() - self.sent_at.pop(seq)))
+                lat = 1000 * (time.monotonic() - self.sent_at.pop(seq))
+                res.latency_max_ms = max(res.latency_max_ms, lat)
+                if lat > LATE_MS:
+                    res.events.append(f"step {k}: reply arrived late ({lat:.0f} ms)")
             if seq == want:
                 return (flags, value, aux)
             ahead = (seq - want) & 0xFF
@@ -227,7 +231,10 @@ def run_bus_phase(link: _Link, model, plant, w, steps) -> PhaseResult:
             if link.node.poll() is not None:
                 res.events.append(f"step {k}: controller process ended with {_exit_text(link.node.returncode)}")
                 break
-            res.events.append(f"step {k}: no reply from the node within {REPLY_TIMEOUT_S * 1000:.0f} ms")
+            if (k + 1) & 0xFF in link.early:
+                res.events.append(f"step {k}: reply missing (the reply to step {k + 1} came first)")
+            else:
+                res.events.append(f"step {k}: no reply from the node within {REPLY_TIMEOUT_S * 1000:.0f} ms")
             u = last_u
             st = -1
         else:

@@ -86,9 +86,10 @@ def verdict(r: dict, bound_rel: float = 1e-4) -> tuple[int, list[str]]:
             return 5, [f"{r['dir']} [{name}]: {p['error']}"]
         if inj.any:
             continue
-        if p["missing"] or p["n_events"]:
+        faults = [e for e in p["events"] if "arrived late" not in e]  # latency is reported, not a fault
+        if p["missing"] or faults:
             code = 5
-            msgs.append(f"{r['dir']} [{name}]: {p['missing']} replies missing, events: {p['events'][:5]}")
+            msgs.append(f"{r['dir']} [{name}]: {p['missing']} replies missing, events: {faults[:5]}")
         if r["format"] == "float32":
             if p["u_max_abs_diff"] > bound_rel * max(p["u_max_abs"], 1e-30):
                 code = 5

@@ -63,7 +63,6 @@ for m in $(/bin/busybox cat /modules.order); do /bin/busybox insmod /mod/$m || e
 /bin/busybox mount -t proc proc /host/proc
 /bin/busybox mount -t sysfs sys /host/sys
 /bin/busybox mount -t devtmpfs dev /host/dev
-/bin/busybox mount -t tmpfs tmp /host/tmp
 /bin/busybox mount -t tmpfs run /host/run 2>/dev/null
 export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 /bin/busybox chroot /host /bin/sh @RESULTS@/vm.sh > /host@RESULTS@/vm.log 2>&1
@@ -77,6 +76,9 @@ def _initramfs(dest: Path, results: Path, cwd: Path, cmd: list[str], env: dict[s
     kver = (GUEST / "kver").read_text().strip()
     mods = _module_order(kver)
     setup = "ip link add vcan0 type vcan && ip link set up vcan0"
+    env = dict(env)
+    env.setdefault("TMPDIR", str(results / "tmp"))  # the host's /tmp stays visible (read-only)
+    (results / "tmp").mkdir(exist_ok=True)
     envs = " ".join(f"{k}={shlex.quote(v)}" for k, v in sorted(env.items()))
     init = INIT.replace("@RESULTS@", str(results))
     (results / "vm.sh").write_text(f"set -e\n{setup}\ncd {shlex.quote(str(cwd))}\nset +e\n"
