@@ -137,6 +137,29 @@ def test_cmd(cdir):
     sys.exit(0 if f == 0 else 1)
 
 
+@main.command("pil")
+@click.argument("cdir", type=click.Path(file_okay=False, exists=True))
+@click.option("--target", "targets", multiple=True, type=click.Choice(["m4f", "m0"]),
+              help="default: both (Cortex-M4F on mps2-an386, Cortex-M0 on microbit)")
+@click.option("--core-mhz", type=float, default=100.0, show_default=True, help="for the CPU-load figure")
+def pil_cmd(cdir, targets, core_mhz):
+    """Processor-in-the-loop: run the generated controller on emulated Cortex-M cores."""
+    import json as _json
+
+    from .pil import render, run_pil
+    try:
+        res = run_pil(cdir, targets or ("m4f", "m0"))
+    except DobgenError as e:
+        _fail(e)
+    model = _json.loads((Path(cdir) / "model.json").read_text())
+    text = render(model["prefix"], res, model["fs"], core_mhz * 1e6)
+    (Path(cdir) / "pil_report.md").write_text(text)
+    click.echo(text)
+    p = sum(1 for r in res if r.passed)
+    click.echo(f"{p} passed, {len(res) - p} failed")
+    sys.exit(0 if p == len(res) else 1)
+
+
 @main.command("sil")
 @click.argument("cdirs", nargs=-1, required=True, type=click.Path(file_okay=False, exists=True))
 @click.option("--steps", type=int, default=10000, show_default=True, help="steps per phase (DO on, then off)")

@@ -270,6 +270,7 @@ def _write(out, prefix, fmt, ctx, fig) -> Generated:
         "sil_adapter.h": env.get_template("sil_adapter.h.j2").render(ctx),
         "sil_adapter.c": env.get_template("sil_adapter.c.j2").render(ctx),
         "model.json": ctx["model_json"],
+        "pil_main.c": env.get_template("pil_main.c.j2").render(ctx),
     }
     outp = Path(out)
     outp.resolve().parent.mkdir(parents=True, exist_ok=True)
