@@ -75,7 +75,7 @@ def test_float32_over_the_bus_within_bound(sil_run):
 
 @pytest.mark.parametrize("i,what", [(2, "node reports lost sensor frames"),
                                     (3, "node reports a corrupted sensor frame"),
-                                    (4, "no reply from the node within 500 ms"),
+                                    (4, "reply arrived late"),
                                     (5, "controller process ended with signal SIGKILL")])
 def test_each_injected_fault_is_detected(sil_run, i, what):
     from dobgen.sil.run import verdict

@@ -9,7 +9,7 @@ import json
 import sys
 import traceback
 
-from .harness import run_job
+from .harness import run_job, run_pingpong
 
 
 def main(argv=None) -> int:
@@ -19,7 +19,7 @@ def main(argv=None) -> int:
     results = []
     for job in jobs:
         try:
-            results.append(run_job(job, channel))
+            results.append(run_pingpong(job, channel) if job.get("kind") == "pingpong" else run_job(job, channel))
         except Exception as e:  # report, never hang: the next job still runs
             results.append({"dir": job.get("dir"), "inject": job.get("inject") or "",
                             "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-3000:]})

@@ -362,3 +362,34 @@ def _compare(model, res: PhaseResult, ref: PhaseResult, dt: float) -> dict:
         "status_sat": int(sum(1 for s in res.status if s >= 0 and s & fr.ST_SAT)),
         "trace_y_bus": y_bus[:2000].tolist(), "trace_y_ref": y_ref[:2000].tolist(),
     }
+
+
+def run_pingpong(job: dict, channel: str) -> dict:
+    """Baseline for the benchmark: raw python-can round trips with the same node, no plant, no model."""
+    import can
+    cdir = Path(job["dir"])
+    model = json.loads((cdir / "model.json").read_text())
+    n = int(job["steps"])
+    node = subprocess.Popen([str(cdir / "build" / "sil_node"), channel, str(WATCHDOG_MS)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False,
+                  can_filters=[{"can_id": model["can"]["command_id"], "can_mask": 0x7FF}])
+    try:
+        time.sleep(0.05)
+        got = 0
+        t0 = time.monotonic()
+        for k in range(n):
+            bus.send(can.Message(arbitration_id=model["can"]["sensor_id"], data=fr.pack(k, 0, 0),
+                                 is_extended_id=False))
+            if bus.recv(timeout=REPLY_TIMEOUT_S) is not None:
+                got += 1
+        dt = time.monotonic() - t0
+        bus.send(can.Message(arbitration_id=model["can"]["control_id"], data=fr.pack(1, fr.CMD_STOP, 0),
+                             is_extended_id=False))
+    finally:
+        bus.shutdown()
+        try:
+            node.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            node.kill()
+    return {"dir": str(cdir), "kind": "pingpong", "round_trips": got, "steps_s": got / dt}
