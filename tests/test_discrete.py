@@ -4,7 +4,7 @@ import pytest
 
 from dobgen.baselines import conventional_do
 from dobgen.errors import DesignError
-from dobgen.genplant import close_loop, generalized_plant
+from dobgen.genplant import close_loop
 from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, freqresp, hinf_norm, siso
 from dobgen.outer_loop import discrete_outer_loop
 from dobgen.sampled import sampled_metrics

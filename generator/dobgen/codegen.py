@@ -22,8 +22,8 @@ from .errors import CodegenError
 from .fixedpoint import (FORMATS, FRAC, ScaledPart, dequantized, l1_state_norms, quantize_part, scale,
                          simulate_fixed, simulate_float)
 from .lti import StateSpace, freqresp
-from .realization import Realization, realize, sampled_figures
-from .serialize import load_design_json, system
+from .realization import realize, sampled_figures
+from .serialize import _clean, load_design_json, system
 
 ROOT = Path(__file__).resolve().parents[2]
 TEMPLATES = ROOT / "templates"
@@ -290,18 +290,6 @@ def _write(out, prefix, fmt, ctx, fig) -> Generated:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return Generated(prefix, fmt, tuple(sorted(files) + ["codegen.json", "codegen.md"]), fig)
-
-
-def _clean(x):
-    if isinstance(x, float) and not np.isfinite(x):
-        return str(x)
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return x
 
 
 def arm_sizes(d: Path, prefix: str, kern: str) -> dict:

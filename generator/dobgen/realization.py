@@ -15,7 +15,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .errors import CodegenError
-from .lti import StateSpace, c2d, hinf_norm, output_variance
+from .lti import StateSpace, c2d, hinf_norm
 from .scaling import _psd_sqrt
 
 MINIMAL_TOL = 1e-9  # relative Hankel singular value below which a state is dropped

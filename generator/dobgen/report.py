@@ -134,7 +134,7 @@ def render_report(d: Design, baselines=None) -> str:
             (f"- gamma: stage-1 optimum {c.gamma_opt:.4f}; returned DO bound {c.gamma:.4f} "
              f"(stage 2: gamma <= (1 + {syn.gamma_relax:g}) gamma_opt, [[X, I], [I, Y]] >= {syn.xy_margin:g} I, "
              "X, Y bounded)") if syn.regularized else f"- gamma: {c.gamma:.4f} (stage 1 only)",
-            f"- ||T_zw||inf recomputed from the reconstructed DO"
+            "- ||T_zw||inf recomputed from the reconstructed DO"
             + (" (sweep on the unit circle)" if d.G.dt else "") + f": {c.hinf_norm:.4f} at {c.hinf_peak_hz:.1f} Hz, "
             f"below the synthesis bound; bounded-real-lemma LMI of the returned DO: gamma "
             + (f"{c.gamma_brl:.4f}" if c.gamma_brl is not None else
@@ -147,7 +147,7 @@ def render_report(d: Design, baselines=None) -> str:
             f"- min eig X = {c.min_eig_X:.3e}, min eig Y = {c.min_eig_Y:.3e}, min eig [[X, I], [I, Y]] = "
             f"{c.min_eig_XIY:.3e} (scaled problem" + ("" if d.G.dt else f", time scale {syn.scaling_w0:.4g} rad/s")
             + ")",
-            f"- fastest DO pole: " + (f"|z| = {max(abs(p) for p in syn.K.poles()):.6f}" if d.G.dt
+            "- fastest DO pole: " + (f"|z| = {max(abs(p) for p in syn.K.poles()):.6f}" if d.G.dt
                                       else f"{c.controller_max_pole_hz:.1f} Hz"),
             f"- Riccati cross-check: {c.riccati_note}"]
     for e in c.extra_channels:

@@ -12,7 +12,7 @@ import numpy as np
 
 from .analysis import disturbance_loop
 from .loop_metrics import loop_figures
-from .lti import StateSpace, output_variance, parallel, scale_io, series, siso
+from .lti import StateSpace, output_variance, parallel, series, siso
 from .outer_loop import loop_gain
 
 SIM_SAMPLES = 2 ** 17

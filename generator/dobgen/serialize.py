@@ -13,6 +13,7 @@ KIND = "dobgen-design"
 
 
 def _clean(x):
+    """JSON-safe copy: non-finite floats as strings, numpy scalars as Python numbers."""
     if isinstance(x, float) and not math.isfinite(x):
         return str(x)
     if isinstance(x, dict):

@@ -214,7 +214,6 @@ def run_bus_phase(link: _Link, model, plant, w, steps) -> PhaseResult:
     plant.reset()
     u_hist: list[float] = []
     last_u = 0 if fmt != "float32" else 0.0
-    xs = [plant.x.copy()]
     y0 = plant.output()
     link.send_sensor(0, plant.quantize_y(y0), res)
     res.y.append(plant.quantize_y(y0))
@@ -277,24 +276,39 @@ def run_reference(model, w, steps, do_on: bool) -> PhaseResult:
     return _loop(model, plant, w, steps, stepper, res)
 
 
+def _start(cdir: Path, channel: str, model: dict, quiet: bool = False):
+    """Start the node process and open the plant side of the bus (receives command frames only)."""
+    import can
+    pipe = subprocess.DEVNULL if quiet else subprocess.PIPE
+    node = subprocess.Popen([str(cdir / "build" / "sil_node"), channel, str(WATCHDOG_MS)], stdout=pipe, stderr=pipe)
+    bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False,
+                  can_filters=[{"can_id": model["can"]["command_id"], "can_mask": 0x7FF}])
+    return node, bus
+
+
+def _shutdown(bus, node) -> None:
+    bus.shutdown()
+    try:
+        node.wait(timeout=3)
+    except subprocess.TimeoutExpired:
+        node.kill()
+        node.wait()
+
+
 def run_job(job: dict, channel: str) -> dict:
     """Run one SIL job; returns a JSON-able summary (traces included)."""
-    import can
     cdir = Path(job["dir"])
     model = json.loads((cdir / "model.json").read_text())
     steps = int(job["steps"])
     faults = Faults.parse(job.get("inject"))
     rng = np.random.default_rng(7)
     fmt = model["format"]
-    node = subprocess.Popen([str(cdir / "build" / "sil_node"), channel, str(WATCHDOG_MS)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    node, bus = _start(cdir, channel, model)
     dump = None
     if job.get("candump"):
         dump = subprocess.Popen(["candump", channel], stdout=open(job["candump"], "w"), stderr=subprocess.DEVNULL)
     t0 = time.monotonic()
     out = {"dir": str(cdir), "format": fmt, "steps": steps, "inject": job.get("inject") or "", "phases": {}}
-    bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False,
-                  can_filters=[{"can_id": model["can"]["command_id"], "can_mask": 0x7FF}])
     try:
         time.sleep(0.05)
         link = _Link(bus, model, node, faults, rng, None)
@@ -320,12 +334,7 @@ def run_job(job: dict, channel: str) -> dict:
         for phase, do_on, w, res, dt in runs:
             out["phases"][phase] = _compare(model, res, run_reference(model, w, steps, do_on), dt)
     finally:
-        bus.shutdown()
-        try:
-            node.wait(timeout=3)
-        except subprocess.TimeoutExpired:
-            node.kill()
-            node.wait()
+        _shutdown(bus, node)
         if dump is not None:
             time.sleep(0.2)
             dump.terminate()
@@ -370,10 +379,7 @@ def run_pingpong(job: dict, channel: str) -> dict:
     cdir = Path(job["dir"])
     model = json.loads((cdir / "model.json").read_text())
     n = int(job["steps"])
-    node = subprocess.Popen([str(cdir / "build" / "sil_node"), channel, str(WATCHDOG_MS)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False,
-                  can_filters=[{"can_id": model["can"]["command_id"], "can_mask": 0x7FF}])
+    node, bus = _start(cdir, channel, model, quiet=True)
     try:
         time.sleep(0.05)
         got = 0
@@ -387,9 +393,5 @@ def run_pingpong(job: dict, channel: str) -> dict:
         bus.send(can.Message(arbitration_id=model["can"]["control_id"], data=fr.pack(1, fr.CMD_STOP, 0),
                              is_extended_id=False))
     finally:
-        bus.shutdown()
-        try:
-            node.wait(timeout=3)
-        except subprocess.TimeoutExpired:
-            node.kill()
+        _shutdown(bus, node)
     return {"dir": str(cdir), "kind": "pingpong", "round_trips": got, "steps_s": got / dt}

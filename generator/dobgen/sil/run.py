@@ -10,8 +10,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import VerificationError
 from . import vm
 from .frames import write_dbc
