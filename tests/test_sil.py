@@ -95,3 +95,21 @@ def test_dbc_decodes_recorded_traffic(sil_run):
     assert r.returncode == 0, r.stderr
     for word in ("sensor(", "command(", "control(", "y:", "u:", "seq:", "cmd: RESET"):
         assert word in r.stdout, word
+
+
+def test_sil_bad_input_fails_fast_and_clearly(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "sil", str(tmp_path)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 5 and "not a `dobgen codegen` output directory" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "sil", str(tmp_path), "--inject", "explode=1"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "valid: drop" in r.stderr
+
+
+def test_verdict_flags_a_fixed_point_mismatch():
+    from dobgen.sil.run import verdict
+    phase = {"events": [], "missing": 0, "n_events": 0, "identical": False, "u_max_abs_diff": 1.0,
+             "y_max_abs_diff": 0.0, "u_max_abs": 10.0}
+    code, msgs = verdict({"dir": "x", "format": "q31", "inject": "", "phases": {"with": phase},
+                          "node_exit": "exit 0 (stop)"})
+    assert code == 5 and "differ from the bit-exact model" in msgs[0]
