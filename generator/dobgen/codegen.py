@@ -75,15 +75,20 @@ def _rel_freq_error(g: StateSpace, h: StateSpace, dt: float) -> float:
     return float(np.max(np.abs(G - H)) / max(np.max(np.abs(G)), 1e-300))
 
 
+def _state_to_output_l1(p: ScaledPart) -> np.ndarray:
+    """l1 norm of the response from a unit error injected in state i to the output, for each i."""
+    n = p.A.shape[0]
+    out = np.zeros(n)
+    for i in range(n):
+        e = np.zeros((n, 1))
+        e[i] = 1.0
+        out[i] = l1_state_norms(StateSpace(p.A, e, p.C, np.zeros((1, 1)), 1.0))[1][0]
+    return out
+
+
 def _rounding_gain(p: ScaledPart) -> float:
     """sum_i l1 of the response from a unit error in state i to the output."""
-    tot = 0.0
-    for i in range(p.A.shape[0]):
-        e = np.zeros((p.A.shape[0], 1))
-        e[i] = 1.0
-        _, ny = l1_state_norms(StateSpace(p.A, e, p.C, np.zeros((1, 1)), 1.0))
-        tot += float(ny[0])
-    return tot
+    return float(np.sum(_state_to_output_l1(p)))
 
 
 def _f32_bound(p: ScaledPart, yfs: float) -> float:
@@ -94,19 +99,12 @@ def _f32_bound(p: ScaledPart, yfs: float) -> float:
     response from state i to the output; the output row adds its own rounding.
     """
     n = p.A.shape[0]
-    nx, ny = l1_state_norms(StateSpace(p.A, p.B * yfs, p.C, p.D * yfs, 1.0))
+    nx, _ = l1_state_norms(StateSpace(p.A, p.B * yfs, p.C, p.D * yfs, 1.0))
     vmax = np.append(nx, yfs)
-    AB = np.hstack([p.A, p.B])
-    CD = np.hstack([p.C, p.D])
     g = (n + 2) * EPS32
-    per_state = g * (np.abs(AB) @ vmax)
-    out = g * float((np.abs(CD) @ vmax)[0])
-    for i in range(n):
-        e = np.zeros((n, 1))
-        e[i] = 1.0
-        _, nyi = l1_state_norms(StateSpace(p.A, e, p.C, np.zeros((1, 1)), 1.0))
-        out += float(nyi[0]) * per_state[i]
-    return out
+    per_state = g * (np.abs(np.hstack([p.A, p.B])) @ vmax)
+    out = g * float((np.abs(np.hstack([p.C, p.D])) @ vmax)[0])
+    return out + float(_state_to_output_l1(p) @ per_state)
 
 
 def _scenarios(fmt: str, frac: int, h_u: np.ndarray, rng: np.random.Generator) -> list[dict]:

@@ -283,8 +283,12 @@ def design(spec: Spec) -> Design:
 def compare_baselines(spec: Spec, d: Design) -> list[dict]:
     """Every DO variant in the same sampled loop (same plant, outer loop, delay, disturbance)."""
     from .baselines import conventional_do
-    pm, ol, W, P_d, C_d, W_d, delay = design_pieces(spec)
+    # the design's own pieces (its plant, outer loop, weight and loop that runs): nothing recomputed
+    pm, ol, W = d.plant, d.outer, d.W
+    P_d, C_d, delay = d.sampled.P_d, d.sampled.C_d, d.sampled.delay
     fs = spec.sample_rate_hz
+    W_d = c2d(W, fs, "tustin", prewarp_rad_s=d.spec.weight.bandwidth_rad_s)
+    spec = d.spec
     sh = d.sampled.shaping
     rows = []
 
