@@ -132,3 +132,14 @@ def test_ms_limit_bandwidth_search_keeps_ms(hdd_discrete):
     for t in trace:
         if t["bandwidth_hz"] > w / 2 / np.pi + 1e-6:
             assert "error" in t or t["ms_db"] > limit
+
+
+def test_output_variance_ignores_unobservable_mode_near_one():
+    """A mode at z = 0.999999 that the output never sees must not spoil the variance
+    (a Kronecker Lyapunov solve returned negative variances on such loops)."""
+    from dobgen.lti import output_variance
+    g = StateSpace(np.diag([0.5, 0.999999]), np.array([[1.0], [1.0]]), np.array([[1.0, 0.0]]),
+                   np.zeros((1, 1)), 1e-4)
+    assert output_variance(g) == pytest.approx(1 / (1 - 0.25), rel=1e-9)
+    h = StateSpace(np.array([[0.9]]), np.array([[1.0]]), np.array([[2.0]]), np.array([[0.5]]), 1e-4)
+    assert output_variance(h) == pytest.approx(4 / (1 - 0.81) + 0.25, rel=1e-9)

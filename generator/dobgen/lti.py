@@ -181,11 +181,35 @@ def c2d(g: StateSpace, fs: float, method: str = "zoh", prewarp_rad_s: float | No
     raise ValueError(f"unknown discretization {method!r}; valid: zoh, tustin")
 
 
+def _impulse_energy(g: StateSpace, max_steps: int = 2_000_000) -> float | None:
+    """sum_k |h[k]|^2 of a stable discrete system, summed until the state has decayed by 1e-10.
+
+    Unlike a Lyapunov solve it is not disturbed by nearly uncontrollable or unobservable modes
+    close to the unit circle (they are neither excited nor seen).  None if it does not converge.
+    """
+    X = g.B.copy()                       # states for every input column
+    acc = float(np.sum(g.D ** 2))
+    peak = float(np.max(np.abs(X))) or 1.0
+    for k in range(max_steps):
+        Y = g.C @ X
+        acc += float(np.sum(Y * Y))
+        X = g.A @ X
+        m = float(np.max(np.abs(X)))
+        peak = max(peak, m)
+        if k > 50 and m < 1e-10 * peak:
+            return acc
+        if not np.isfinite(m):
+            return None
+    return None
+
+
 def output_variance(g: StateSpace) -> float:
     """Stationary output variance under unit-variance white input (discrete) or
     unit-intensity white noise (continuous): trace(C P C') + D D' term."""
     if g.dt:
-        # the Kronecker ("direct") method stays accurate with poles close to z = 1
+        v = _impulse_energy(g)
+        if v is not None:
+            return v
         method = "direct" if g.n <= 40 else "bilinear"
         P = sla.solve_discrete_lyapunov(g.A, g.B @ g.B.T, method=method)
         return float(np.trace(g.C @ P @ g.C.T + g.D @ g.D.T))

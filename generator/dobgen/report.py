@@ -82,8 +82,8 @@ def _sampled(d: Design) -> list[str]:
             f"Time-domain check: a sample-by-sample simulation of the loop, {td['samples']} samples of a "
             f"random-phase multisine (flat spectrum, period {td['period']}; variance over the last period) "
             "gives a PES variance ratio "
-            f"{td['ratio']:.4f} against {s['with']['pes_var'] / s['without']['pes_var']:.4f} from the Lyapunov "
-            f"equation ({s['time_vs_frequency_ratio_error_pct']:+.2f} %).", ""]
+            f"{td['ratio']:.4f} against {s['with']['pes_var'] / s['without']['pes_var']:.4f} from the closed "
+            f"loop's impulse-response energy ({s['time_vs_frequency_ratio_error_pct']:+.2f} %).", ""]
     for nb in s["narrowband"]:
         out.append(f"Narrowband: a sinusoidal input disturbance at {nb['freq_hz']:g} Hz (W_peak depth "
                    f"{nb['weight_depth_db']:g} dB) is changed by {nb['s_ratio_db']:+.2f} dB by the DO "
