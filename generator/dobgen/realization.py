@@ -16,7 +16,7 @@ import scipy.linalg as sla
 
 from .errors import CodegenError
 from .lti import StateSpace, c2d, hinf_norm
-from .scaling import _psd_sqrt
+from .scaling import balanced_truncation
 
 MINIMAL_TOL = 1e-9  # relative Hankel singular value below which a state is dropped
 
@@ -59,18 +59,7 @@ def _split_unstable(g: StateSpace) -> tuple[StateSpace, StateSpace | None]:
 
 def balance_discrete(g: StateSpace, order: int | None = None) -> tuple[StateSpace, np.ndarray]:
     """Balanced (and minimal, optionally truncated) realization of a stable discrete system."""
-    Wc = sla.solve_discrete_lyapunov(g.A, g.B @ g.B.T)
-    Wo = sla.solve_discrete_lyapunov(g.A.T, g.C.T @ g.C)
-    Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
-    U, s, Vt = np.linalg.svd(Lo.T @ Lc)
-    keep = int(np.sum(s > MINIMAL_TOL * s[0])) if s.size and s[0] > 0 else 0
-    if order is not None:
-        keep = min(keep, order)
-    r = slice(0, keep)
-    sr = np.sqrt(s[r])
-    T = Lc @ Vt.T[:, r] / sr          # x = T xb
-    Ti = (U[:, r] / sr).T @ Lo.T      # xb = Ti x
-    return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt), s
+    return balanced_truncation(g, MINIMAL_TOL, order)
 
 
 def realize_part(g: StateSpace, fs: float, method: str, order: int | None = None) -> Part:

@@ -106,15 +106,24 @@ def balanced(g):
     return similarity(g, balancing_transform(g.A, g.B, g.C, bool(g.dt)))
 
 
-def minimal_balanced(g, tol: float = 1e-9):
-    """Balanced realization of a stable system with the states whose Hankel singular value is
-    below ``tol`` times the largest removed (square-root balanced truncation)."""
+def balanced_truncation(g, tol: float = 1e-9, order: int | None = None, min_keep: int = 0):
+    """Square-root balanced truncation of a stable system: keeps the states whose Hankel
+    singular value exceeds ``tol`` times the largest (at most ``order``, at least ``min_keep``).
+    Returns the balanced system and all Hankel singular values."""
     from .lti import StateSpace
     Wc, Wo = _gramians(g.A, g.B, g.C, bool(g.dt))
     Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
     U, s, Vt = np.linalg.svd(Lo.T @ Lc)
-    keep = max(1, int(np.sum(s > tol * s[0])))
+    keep = int(np.sum(s > tol * s[0])) if s.size and s[0] > 0 else 0
+    if order is not None:
+        keep = min(keep, order)
+    keep = max(keep, min_keep)
     sr = np.sqrt(s[:keep])
-    T = Lc @ Vt.T[:, :keep] / sr
-    Ti = (U[:, :keep] / sr).T @ Lo.T
-    return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt)
+    T = Lc @ Vt.T[:, :keep] / sr          # x = T xb
+    Ti = (U[:, :keep] / sr).T @ Lo.T      # xb = Ti x
+    return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt), s
+
+
+def minimal_balanced(g, tol: float = 1e-9):
+    """Balanced realization of a stable system without its states below ``tol`` (at least one)."""
+    return balanced_truncation(g, tol, min_keep=1)[0]
