@@ -56,19 +56,28 @@ int dob_can_recv(int fd, uint32_t *id, uint8_t data[8], int *dlc, int timeout_ms
     struct can_frame f;
     ssize_t n;
     int r;
-    p.fd = fd;
-    p.events = POLLIN;
-    p.revents = 0;
+    /* a frame already queued (the plant keeps two in flight) costs one system call */
     do {
-        r = poll(&p, 1, timeout_ms);
-    } while (r < 0 && errno == EINTR);
-    if (r == 0) {
-        return 0;
-    }
-    if (r < 0) {
+        n = recv(fd, &f, sizeof(f), MSG_DONTWAIT);
+    } while (n < 0 && errno == EINTR);
+    if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK) {
         return -1;
     }
-    n = read(fd, &f, sizeof(f));
+    if (n < 0) {
+        p.fd = fd;
+        p.events = POLLIN;
+        p.revents = 0;
+        do {
+            r = poll(&p, 1, timeout_ms);
+        } while (r < 0 && errno == EINTR);
+        if (r == 0) {
+            return 0;
+        }
+        if (r < 0) {
+            return -1;
+        }
+        n = read(fd, &f, sizeof(f));
+    }
     if (n != (ssize_t)sizeof(f)) {
         return -1;
     }

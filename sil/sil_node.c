@@ -1,12 +1,17 @@
 /*
  * sil_node.c - the SIL controller node: receive y, step, send u, over SocketCAN.
  *
- * usage: sil_node IFNAME [WATCHDOG_MS]
+ * usage: sil_node IFNAME [WATCHDOG_MS [START_MS]]
  * CAN identifiers and the controller come from the generated sil_adapter.c.
- * The watchdog (default 2000 ms) runs from the first frame on; before it the node waits
- * 10 x WATCHDOG_MS for the plant to start (a harness on a slow or remote machine).
- * Exit codes: 0 stop frame received; 2 bad arguments; 3 watchdog (plant silent);
- *             4 CAN socket error.
+ *
+ * Start-up handshake: once its socket is open the node sends one READY frame (a command
+ * frame with the READY status bit, sequence 0) and waits for the plant's first frame for
+ * at most START_MS (default 300000 ms = 5 min: a harness on a slow, loaded or remote
+ * machine).  The watchdog (default 2000 ms) is armed by the first sensor frame of a run
+ * and applies while sensor frames flow; a control frame (RESET, DO on/off) disarms it, so
+ * the plant side may prepare the next run for up to START_MS.
+ * Exit codes: 0 stop frame received; 2 bad arguments; 3 watchdog or start-up limit
+ *             (plant silent); 4 CAN socket error.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -16,116 +21,176 @@
 #include "dob_socketcan.h"
 #include "sil_adapter.h"
 
-int main(int argc, char **argv)
-{
-    uint32_t ids[2];
-    uint8_t buf[8];
-    uint8_t out[8];
-    uint32_t id;
-    int dlc;
-    int fd;
-    int watchdog_ms = 2000;
-    uint8_t expected = 0;
-    uint8_t pending = 0;
-    unsigned lost_total = 0;
-    uint32_t last_u = 0;
-    int started = 0;
-    int heard = 0;
-    sil_ctrl_t ctrl;
+#ifndef DOB_ST_READY
+#define DOB_ST_READY 0x40u /* the node is up and waits for the plant (start-up handshake) */
+#endif
 
-    if (argc < 2) {
-        fprintf(stderr, "usage: %s IFNAME [WATCHDOG_MS]\n", argv[0]);
-        return 2;
+#define SEND_TIMEOUT_MS 1000
+
+typedef struct {
+    int fd;
+    sil_ctrl_t ctrl;
+    uint8_t expected;  /* next sensor sequence number */
+    uint8_t pending;   /* status bits for the next command frame */
+    unsigned lost_total;
+    uint32_t last_u;
+    int started;       /* a sensor frame of this run was seen (sequence checks on) */
+    int armed;         /* the watchdog applies (sensor frames flow) */
+} node_t;
+
+static int parse_ms(const char *s, int *out)
+{
+    char *end = NULL;
+    long v = strtol(s, &end, 10);
+    if (end == s || *end != '\0' || v < 1 || v > 86400000L) {
+        return -1;
     }
-    if (argc > 2) {
-        watchdog_ms = atoi(argv[2]);
+    *out = (int)v;
+    return 0;
+}
+
+static uint8_t status(const node_t *n, uint8_t bits)
+{
+    return (uint8_t)(bits | (sil_ctrl_do_enabled(&n->ctrl) ? DOB_ST_DO_ON : 0u));
+}
+
+static uint8_t lost_byte(const node_t *n)
+{
+    return (uint8_t)(n->lost_total > 255u ? 255u : n->lost_total);
+}
+
+static int reply(const node_t *n, uint8_t seq, uint8_t flags, uint32_t value, uint8_t aux)
+{
+    uint8_t out[8];
+    dob_link_pack(out, seq, flags, value, aux);
+    if (dob_can_send(n->fd, SIL_COMMAND_ID, out, DOB_LINK_DLC, SEND_TIMEOUT_MS) != 0) {
+        perror("sil_node: send failed");
+        return -1;
     }
-    ids[0] = SIL_SENSOR_ID;
-    ids[1] = SIL_CONTROL_ID;
-    fd = dob_can_open(argv[1], ids, 2);
-    if (fd < 0) {
-        perror("sil_node: cannot open CAN socket");
-        return 4;
+    return 0;
+}
+
+/* A control frame: returns 1 on STOP (acknowledged), 0 to go on, -1 on a socket error. */
+static int on_control(node_t *n, uint8_t seq, uint8_t cmd)
+{
+    if (cmd == DOB_CMD_STOP) {
+        (void)reply(n, seq, DOB_ST_ACK, 0, 0);
+        return 1;
     }
-    sil_ctrl_init(&ctrl);
+    if (cmd == DOB_CMD_DO_ON) {
+        sil_ctrl_set_do(&n->ctrl, 1);
+    } else if (cmd == DOB_CMD_DO_OFF) {
+        sil_ctrl_set_do(&n->ctrl, 0);
+    } else if (cmd == DOB_CMD_RESET) {
+        sil_ctrl_reset(&n->ctrl);
+        n->started = 0;
+        n->lost_total = 0;
+        n->pending = 0;
+    }
+    n->armed = 0;
+    return reply(n, seq, status(n, DOB_ST_ACK), 0, 0) == 0 ? 0 : -1;
+}
+
+/* A sensor frame: sequence checks, one controller step, the command frame. */
+static int on_sensor(node_t *n, uint8_t seq, uint32_t value)
+{
+    int sat = 0;
+    if (n->started) {
+        int gap = dob_link_seq_gap(n->expected, seq);
+        if (gap < 0) {
+            n->pending |= DOB_ST_ORDER; /* duplicate / out of order: ignored */
+            return 0;
+        }
+        if (gap > 0) {
+            n->pending |= DOB_ST_LOST;
+            n->lost_total += (unsigned)gap;
+        }
+    }
+    n->started = 1;
+    n->armed = 1;
+    n->expected = (uint8_t)(seq + 1u);
+    n->last_u = sil_ctrl_step(&n->ctrl, value, &sat);
+    if (sat) {
+        n->pending |= DOB_ST_SAT;
+    }
+    if (reply(n, seq, status(n, n->pending), n->last_u, lost_byte(n)) != 0) {
+        return -1;
+    }
+    n->pending = 0;
+    return 0;
+}
+
+static int serve(node_t *n, int watchdog_ms, int start_ms)
+{
     for (;;) {
+        uint8_t buf[8];
+        uint32_t id;
+        int dlc;
         uint8_t seq;
         uint8_t flags;
         uint32_t value;
         uint8_t aux;
-        int wait_ms = heard ? watchdog_ms : 10 * watchdog_ms;
-        int r = dob_can_recv(fd, &id, buf, &dlc, wait_ms);
+        int wait_ms = n->armed ? watchdog_ms : start_ms;
+        int r = dob_can_recv(n->fd, &id, buf, &dlc, wait_ms);
         if (r == 0) {
-            fprintf(stderr, "sil_node: watchdog: no frame for %d ms\n", wait_ms);
-            dob_can_close(fd);
+            if (n->armed) {
+                fprintf(stderr, "sil_node: watchdog: no frame for %d ms during a run\n", wait_ms);
+            } else {
+                fprintf(stderr, "sil_node: start-up limit: no frame from the plant within %d ms\n", wait_ms);
+            }
             return 3;
         }
         if (r < 0) {
             perror("sil_node: receive failed");
             return 4;
         }
-        heard = 1;
         if (dlc != DOB_LINK_DLC || dob_link_unpack(buf, &seq, &flags, &value, &aux) != 0) {
             /* corrupted: do not step; answer at once so the plant side knows */
-            pending |= DOB_ST_CRC;
-            dob_link_pack(out, buf[0], (uint8_t)(pending | (sil_ctrl_do_enabled(&ctrl) ? DOB_ST_DO_ON : 0u)),
-                          last_u, (uint8_t)(lost_total > 255u ? 255u : lost_total));
-            if (dob_can_send(fd, SIL_COMMAND_ID, out, DOB_LINK_DLC, 1000) != 0) {
+            n->pending |= DOB_ST_CRC;
+            if (reply(n, buf[0], status(n, n->pending), n->last_u, lost_byte(n)) != 0) {
                 return 4;
             }
-            pending = 0;
+            n->pending = 0;
             continue;
         }
         if (id == SIL_CONTROL_ID) {
-            if (flags == DOB_CMD_STOP) {
-                dob_link_pack(out, seq, DOB_ST_ACK, 0, 0);
-                (void)dob_can_send(fd, SIL_COMMAND_ID, out, DOB_LINK_DLC, 1000);
-                dob_can_close(fd);
-                return 0;
+            r = on_control(n, seq, flags);
+            if (r != 0) {
+                return r > 0 ? 0 : 4;
             }
-            if (flags == DOB_CMD_DO_ON) {
-                sil_ctrl_set_do(&ctrl, 1);
-            } else if (flags == DOB_CMD_DO_OFF) {
-                sil_ctrl_set_do(&ctrl, 0);
-            } else if (flags == DOB_CMD_RESET) {
-                sil_ctrl_reset(&ctrl);
-                started = 0;
-                lost_total = 0;
-                pending = 0;
-            }
-            dob_link_pack(out, seq, (uint8_t)(DOB_ST_ACK | (sil_ctrl_do_enabled(&ctrl) ? DOB_ST_DO_ON : 0u)), 0, 0);
-            if (dob_can_send(fd, SIL_COMMAND_ID, out, DOB_LINK_DLC, 1000) != 0) {
-                return 4;
-            }
-            continue;
-        }
-        /* sensor frame */
-        if (started) {
-            int gap = dob_link_seq_gap(expected, seq);
-            if (gap < 0) {
-                pending |= DOB_ST_ORDER;   /* duplicate / out of order: ignored */
-                continue;
-            }
-            if (gap > 0) {
-                pending |= DOB_ST_LOST;
-                lost_total += (unsigned)gap;
-            }
-        }
-        started = 1;
-        expected = (uint8_t)(seq + 1u);
-        {
-            int sat = 0;
-            last_u = sil_ctrl_step(&ctrl, value, &sat);
-            if (sat) {
-                pending |= DOB_ST_SAT;
-            }
-        }
-        dob_link_pack(out, seq, (uint8_t)(pending | (sil_ctrl_do_enabled(&ctrl) ? DOB_ST_DO_ON : 0u)), last_u,
-                      (uint8_t)(lost_total > 255u ? 255u : lost_total));
-        if (dob_can_send(fd, SIL_COMMAND_ID, out, DOB_LINK_DLC, 1000) != 0) {
-            perror("sil_node: send failed");
+        } else if (on_sensor(n, seq, value) != 0) {
             return 4;
         }
-        pending = 0;
     }
+}
+
+int main(int argc, char **argv)
+{
+    uint32_t ids[2];
+    int watchdog_ms = 2000;
+    int start_ms = 300000;
+    int rc;
+    node_t n;
+
+    if (argc < 2 || argc > 4 || (argc > 2 && parse_ms(argv[2], &watchdog_ms) != 0) ||
+        (argc > 3 && parse_ms(argv[3], &start_ms) != 0)) {
+        fprintf(stderr, "usage: %s IFNAME [WATCHDOG_MS [START_MS]]  (1..86400000 ms each)\n", argv[0]);
+        return 2;
+    }
+    memset(&n, 0, sizeof(n));
+    ids[0] = SIL_SENSOR_ID;
+    ids[1] = SIL_CONTROL_ID;
+    n.fd = dob_can_open(argv[1], ids, 2);
+    if (n.fd < 0) {
+        perror("sil_node: cannot open CAN socket");
+        return 4;
+    }
+    sil_ctrl_init(&n.ctrl);
+    if (reply(&n, 0, status(&n, DOB_ST_READY), 0, 0) != 0) {
+        dob_can_close(n.fd);
+        return 4;
+    }
+    rc = serve(&n, watchdog_ms, start_ms);
+    dob_can_close(n.fd);
+    return rc;
 }
