@@ -7,6 +7,14 @@
  * mapped to an unsigned one by flipping its sign bit (acc + 2^63 as an unsigned
  * number), shifted logically, and mapped back; no signed overflow can occur for the
  * documented ranges.
+ *
+ * Cost at every optimization level: with GCC and Clang each helper is forced inline
+ * (DOB_INLINE: always_inline), so -O2, -O3 and -Os execute the same straight-line code
+ * (at -Os GCC would otherwise call the rounding helper out of line, nearly doubling the
+ * instructions per step). Other compilers get plain static inline.
+ *
+ * The ACSL contracts (the comments beginning with an at sign) state each helper's range
+ * and result; `dobgen prove` checks them and the absence of run-time errors with Frama-C.
  */
 #ifndef DOB_FIXED_H
 #define DOB_FIXED_H
@@ -20,8 +28,10 @@ extern "C" {
 
 #if defined(__GNUC__)
 #define DOB_ALIGNED(n) __attribute__((aligned(n)))
+#define DOB_INLINE static inline __attribute__((always_inline))
 #else
 #define DOB_ALIGNED(n)
+#define DOB_INLINE static inline
 #endif
 
 #define DOB_F32_MAX 3.40282347e+38f
@@ -30,7 +40,7 @@ extern "C" {
  * dob_sat_q31 - saturate a 64-bit value to the int32 range.
  * Scaling: unchanged. Overflow: values outside [INT32_MIN, INT32_MAX] clamp.
  */
-static inline int32_t dob_sat_q31(int64_t v)
+DOB_INLINE int32_t dob_sat_q31(int64_t v)
 {
     int32_t r;
     if (v > (int64_t)INT32_MAX) {
@@ -47,7 +57,7 @@ static inline int32_t dob_sat_q31(int64_t v)
  * dob_sat_q15 - saturate a 32-bit value to the int16 range.
  * Scaling: unchanged. Overflow: values outside [INT16_MIN, INT16_MAX] clamp.
  */
-static inline int16_t dob_sat_q15(int32_t v)
+DOB_INLINE int16_t dob_sat_q15(int32_t v)
 {
     int16_t r;
     if (v > (int32_t)INT16_MAX) {
@@ -65,7 +75,7 @@ static inline int16_t dob_sat_q15(int32_t v)
  * Valid for 1 <= s <= 62 and |v| < 2^62; s == 0 returns v unchanged.
  * Computed on u = v + 2^63 (the sign bit flipped; 0 <= u < 2^64) with logical shifts.
  */
-static inline int64_t dob_rshift_rnd_s64(int64_t v, uint32_t s)
+DOB_INLINE int64_t dob_rshift_rnd_s64(int64_t v, uint32_t s)
 {
     uint64_t t;
     uint64_t bias;
@@ -84,7 +94,7 @@ static inline int64_t dob_rshift_rnd_s64(int64_t v, uint32_t s)
 /*
  * dob_rshift_rnd_s32 - 32-bit twin of dob_rshift_rnd_s64: valid for 1 <= s <= 30, |v| < 2^30.
  */
-static inline int32_t dob_rshift_rnd_s32(int32_t v, uint32_t s)
+DOB_INLINE int32_t dob_rshift_rnd_s32(int32_t v, uint32_t s)
 {
     uint32_t t;
     uint32_t bias;
@@ -101,28 +111,38 @@ static inline int32_t dob_rshift_rnd_s32(int32_t v, uint32_t s)
 
 /*
  * dob_rnd_sat_q31 - a 64-bit accumulator to Q31: floor((acc + 2^(s-1)) / 2^s) (round to
- * nearest, ties up), saturated. Valid for 1 <= s <= 32 and any acc, and for 32 < s <= 62
- * with |acc| < 2^62 (then the result cannot leave the int32 range).
+ * nearest, ties up), saturated to the int32 range. Valid for 1 <= s <= 62 and any acc.
  * For s <= 32 the value is offset by 2^(s+31) (unsigned arithmetic modulo 2^64), so the
  * logically shifted result lies in [0, 2^32) exactly when it fits int32: one test of the
- * high word decides saturation, the sign of acc its direction. With a constant
- * s (as the generated code passes it) this compiles to a handful of instructions.
+ * high word decides saturation, the sign of acc its direction. The sum wraps modulo 2^64
+ * only for s == 32 and acc >= 2^63 - 2^31 (the rounded value 2^31 then saturates; tested
+ * separately). The saturated value is selected, not branched to, so that GCC does not
+ * duplicate the following rows for a constant saturated value: -O2 and -Os then execute
+ * the same instructions. With a constant s (as the generated code passes it) this is a
+ * handful of instructions.
  */
-static inline int32_t dob_rnd_sat_q31(int64_t acc, uint32_t s)
+/*@ requires 1 <= s <= 62;
+    assigns \nothing;
+    ensures INT32_MIN <= \result <= INT32_MAX;
+*/
+DOB_INLINE int32_t dob_rnd_sat_q31(int64_t acc, uint32_t s)
 {
     int32_t r;
     if (s <= 32u) {
         const uint64_t u = (uint64_t)acc + ((uint64_t)1u << (s - 1u)) + ((uint64_t)1u << (s + 31u));
         const uint64_t w = u >> s;
-        if ((uint32_t)(w >> 32u) != 0u) {
-            r = (acc < 0) ? INT32_MIN : INT32_MAX;
-        } else {
-            r = (int32_t)((int64_t)w - (int64_t)2147483648);
-        }
+        const uint64_t sat = (uint64_t)2147483647u + ((uint64_t)acc >> 63u);   /* 2^31 - 1 or 2^31 */
+        const bool wrapped = (s == 32u) && (acc > (INT64_MAX - (int64_t)2147483648));
+        const bool over = wrapped || ((uint32_t)(w >> 32u) != 0u);
+        const uint64_t v = over ? (sat ^ (uint64_t)0x80000000u) : w;
+        r = (int32_t)((int64_t)(v & (uint64_t)0xFFFFFFFFu) - (int64_t)2147483648);
     } else {
+        /* |result| <= 2^(63-s) <= 2^30: no saturation; acc + 2^(s-1) wraps only for
+         * acc > INT64_MAX - 2^(s-1), whose rounded value is 2^(63-s) */
         const uint64_t bias = (uint64_t)1u << (63u - s);
         const uint64_t t = (((uint64_t)acc ^ ((uint64_t)1u << 63u)) + ((uint64_t)1u << (s - 1u))) >> s;
-        r = (int32_t)((int64_t)t - (int64_t)bias);
+        const bool wrapped = acc > (INT64_MAX - (int64_t)((uint64_t)1u << (s - 1u)));
+        r = wrapped ? (int32_t)bias : (int32_t)((int64_t)t - (int64_t)bias);
     }
     return r;
 }
@@ -140,7 +160,8 @@ static inline int32_t dob_rnd_sat_q31(int64_t acc, uint32_t s)
 #if defined(__ARM_ARCH_6M__)
 typedef uint64_t dob_acc_q31_t;
 
-static inline dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
+/*@ assigns \nothing; */
+DOB_INLINE dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
 {
     /* unsigned 32x32 -> 64 product from four 16x16 products, as two 32-bit words */
     const uint32_t ua = (uint32_t)k;
@@ -163,33 +184,47 @@ static inline dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
     return acc + (((uint64_t)hi << 32u) | (uint64_t)lo);
 }
 
-static inline int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
+/*@ requires 1 <= s <= 62;
+    assigns \nothing;
+    ensures INT32_MIN <= \result <= INT32_MAX;
+*/
+DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 {
     int32_t r;
+    const uint64_t neg = acc >> 63u;   /* the sign of the signed sum acc stands for */
     if (s <= 32u) {
         const uint64_t u = acc + ((uint64_t)1u << (s - 1u)) + ((uint64_t)1u << (s + 31u));
         const uint64_t w = u >> s;
-        if ((uint32_t)(w >> 32u) != 0u) {
-            r = ((acc >> 63u) != 0u) ? INT32_MIN : INT32_MAX;
-        } else {
-            r = (int32_t)((int64_t)w - (int64_t)2147483648);
-        }
+        const uint64_t sat = (uint64_t)2147483647u + neg;
+        const bool wrapped = (s == 32u) && (neg == 0u) && (acc >= (((uint64_t)1u << 63u) - 2147483648u));
+        const bool over = wrapped || ((uint32_t)(w >> 32u) != 0u);
+        const uint64_t v = over ? (sat ^ (uint64_t)0x80000000u) : w;
+        r = (int32_t)((int64_t)(v & (uint64_t)0xFFFFFFFFu) - (int64_t)2147483648);
     } else {
         const uint64_t bias = (uint64_t)1u << (63u - s);
         const uint64_t t = ((acc ^ ((uint64_t)1u << 63u)) + ((uint64_t)1u << (s - 1u))) >> s;
-        r = (int32_t)((int64_t)t - (int64_t)bias);
+        const bool wrapped = (neg == 0u) && (acc > (((uint64_t)1u << 63u) - 1u - ((uint64_t)1u << (s - 1u))));
+        r = wrapped ? (int32_t)bias : (int32_t)((int64_t)t - (int64_t)bias);
     }
     return r;
 }
 #else
 typedef int64_t dob_acc_q31_t;
 
-static inline dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
+/*@ requires INT64_MIN <= acc + (integer)k * x <= INT64_MAX;
+    assigns \nothing;
+    ensures \result == acc + (integer)k * x;
+*/
+DOB_INLINE dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
 {
-    return acc + (int64_t)k * (int64_t)x;
+    return acc + ((int64_t)k * (int64_t)x);
 }
 
-static inline int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
+/*@ requires 1 <= s <= 62;
+    assigns \nothing;
+    ensures INT32_MIN <= \result <= INT32_MAX;
+*/
+DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 {
     return dob_rnd_sat_q31(acc, s);
 }
@@ -197,24 +232,31 @@ static inline int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 
 /*
  * dob_rnd_sat_q15 - a 32-bit accumulator to Q15: floor((acc + 2^(s-1)) / 2^s), saturated.
- * Valid for 1 <= s <= 16 and any acc, and for 16 < s <= 30 with |acc| < 2^30; the same
- * offset scheme as dob_rnd_sat_q31 (offset 2^(s+15)).
+ * Valid for 1 <= s <= 30 and any acc; the same offset scheme as dob_rnd_sat_q31 (offset
+ * 2^(s+15); the sum wraps modulo 2^32 only for s == 16 and acc >= 2^31 - 2^15). Here a
+ * branch measures cheaper than the select of dob_rnd_sat_q31 at -O2 and -Os alike.
  */
-static inline int16_t dob_rnd_sat_q15(int32_t acc, uint32_t s)
+/*@ requires 1 <= s <= 30;
+    assigns \nothing;
+    ensures INT16_MIN <= \result <= INT16_MAX;
+*/
+DOB_INLINE int16_t dob_rnd_sat_q15(int32_t acc, uint32_t s)
 {
     int16_t r;
     if (s <= 16u) {
         const uint32_t u = (uint32_t)acc + ((uint32_t)1u << (s - 1u)) + ((uint32_t)1u << (s + 15u));
         const uint32_t w = u >> s;
-        if ((w >> 16u) != 0u) {
+        const bool wrapped = (s == 16u) && (acc > (INT32_MAX - (int32_t)32768));
+        if (wrapped || ((w >> 16u) != 0u)) {
             r = (acc < 0) ? INT16_MIN : INT16_MAX;
         } else {
-            r = (int16_t)((int32_t)w - (int32_t)32768);
+            r = (int16_t)((int32_t)(w & 0xFFFFu) - (int32_t)32768);
         }
     } else {
         const uint32_t bias = (uint32_t)1u << (31u - s);
         const uint32_t t = (((uint32_t)acc ^ ((uint32_t)1u << 31u)) + ((uint32_t)1u << (s - 1u))) >> s;
-        r = (int16_t)((int32_t)t - (int32_t)bias);
+        const bool wrapped = acc > (INT32_MAX - (int32_t)((uint32_t)1u << (s - 1u)));
+        r = wrapped ? (int16_t)bias : (int16_t)((int32_t)t - (int32_t)bias);
     }
     return r;
 }
@@ -222,7 +264,7 @@ static inline int16_t dob_rnd_sat_q15(int32_t acc, uint32_t s)
 /*
  * dob_sub_sat_q31 - a - b saturated to int32 (computed in 64 bits, no overflow).
  */
-static inline int32_t dob_sub_sat_q31(int32_t a, int32_t b)
+DOB_INLINE int32_t dob_sub_sat_q31(int32_t a, int32_t b)
 {
     return dob_sat_q31((int64_t)a - (int64_t)b);
 }
@@ -230,7 +272,7 @@ static inline int32_t dob_sub_sat_q31(int32_t a, int32_t b)
 /*
  * dob_sub_sat_q15 - a - b saturated to int16 (computed in 32 bits, no overflow).
  */
-static inline int16_t dob_sub_sat_q15(int16_t a, int16_t b)
+DOB_INLINE int16_t dob_sub_sat_q15(int16_t a, int16_t b)
 {
     return dob_sat_q15((int32_t)a - (int32_t)b);
 }
@@ -239,7 +281,7 @@ static inline int16_t dob_sub_sat_q15(int16_t a, int16_t b)
  * dob_mul_q31 - (a * b) in Q31, rounded to nearest, saturated.
  * The 64-bit product cannot overflow; only INT32_MIN * INT32_MIN saturates.
  */
-static inline int32_t dob_mul_q31(int32_t a, int32_t b)
+DOB_INLINE int32_t dob_mul_q31(int32_t a, int32_t b)
 {
     return dob_rnd_sat_q31((int64_t)a * (int64_t)b, 31u);
 }
@@ -248,7 +290,7 @@ static inline int32_t dob_mul_q31(int32_t a, int32_t b)
  * dob_mul_q15 - (a * b) in Q15, rounded to nearest, saturated.
  * Only INT16_MIN * INT16_MIN saturates.
  */
-static inline int16_t dob_mul_q15(int16_t a, int16_t b)
+DOB_INLINE int16_t dob_mul_q15(int16_t a, int16_t b)
 {
     return dob_rnd_sat_q15((int32_t)a * (int32_t)b, 15u);
 }
@@ -257,7 +299,7 @@ static inline int16_t dob_mul_q15(int16_t a, int16_t b)
  * dob_finite_f32 - true unless v is NaN or +-Inf (no <math.h> needed; relies on IEEE
  * comparisons, so do not build with -ffast-math / -ffinite-math-only).
  */
-static inline bool dob_finite_f32(float v)
+DOB_INLINE bool dob_finite_f32(float v)
 {
     return (v == v) && ((v - v) == 0.0f);
 }

@@ -33,6 +33,21 @@ long m0_mac_mismatches(void)
         if (dob_rnd_sat_acc_q31(acc, s) != dob_rnd_sat_q31(exact, s)) {
             bad++;
         }
+        /* the whole int64 range and every shift 1..62, both ends included */
+        exact = (int64_t)(st >> 1);
+        if ((i % 3) == 0) {
+            exact = -exact - 1;
+        }
+        if ((i % 5) == 1) {
+            exact = INT64_MAX - (int64_t)(st % 4096u);
+        }
+        if ((i % 5) == 2) {
+            exact = INT64_MIN + (int64_t)(st % 4096u);
+        }
+        s = 1u + (uint32_t)(i % 62);
+        if (dob_rnd_sat_acc_q31((uint64_t)exact, s) != dob_rnd_sat_q31(exact, s)) {
+            bad++;
+        }
     }
     return bad;
 }

@@ -89,16 +89,18 @@ static void test_rows_f32(void)
     TEST_ASSERT_TRUE(out[0] == -2.5f);
 }
 
-/* reference: floor((acc + 2^(s-1)) / 2^s) by integer division, then clamp */
+/* reference: floor((acc + 2^(s-1)) / 2^s) by integer division, then clamp; no intermediate
+ * leaves the int64 range (floor quotient and remainder of acc, then the rounding carry) */
 static int64_t ref_rnd(int64_t acc, unsigned s)
 {
     int64_t d = (int64_t)1 << s;
-    int64_t n = acc + (d >> 1);
-    int64_t q = n / d;
-    if ((n % d != 0) && (n < 0)) {
+    int64_t q = acc / d;
+    int64_t r = acc % d;
+    if (r < 0) {
         q -= 1;
+        r += d;
     }
-    return q;
+    return q + ((r >= (d >> 1)) ? 1 : 0);
 }
 
 static void test_rnd_sat_q31_matches_floor_division(void)
@@ -123,6 +125,29 @@ static void test_rnd_sat_q31_matches_floor_division(void)
         }
     }
     TEST_ASSERT_TRUE(dob_rnd_sat_q31(((int64_t)1 << 61) - 1, 30u) == INT32_MAX);
+    /* the whole int64 range, every shift 1..62 (sign flips at the edge were the old failure) */
+    for (s = 1; s <= 62; s++) {
+        for (i = 0; i < 3000; i++) {
+            int64_t acc;
+            int64_t r;
+            st ^= st << 13; st ^= st >> 7; st ^= st << 17;
+            acc = (int64_t)(st >> 1);
+            if (i % 3 == 0) acc = -acc - 1;
+            if (i % 5 == 1) acc = INT64_MAX - (int64_t)(st % 4096u);
+            if (i % 5 == 2) acc = INT64_MIN + (int64_t)(st % 4096u);
+            if (i % 5 == 3 && s < 62u) acc = INT64_MAX - ((int64_t)1 << (s - 1)) + (int64_t)(st % 5u) - 2;
+            r = ref_rnd(acc, s);
+            r = r > INT32_MAX ? INT32_MAX : (r < INT32_MIN ? INT32_MIN : r);
+            TEST_ASSERT_TRUE(dob_rnd_sat_q31(acc, s) == (int32_t)r);
+        }
+    }
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MAX, 32u) == INT32_MAX);
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MAX - ((int64_t)1 << 31) + 1, 32u) == INT32_MAX);
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MAX - ((int64_t)1 << 31), 32u) == INT32_MAX);
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MAX - ((int64_t)1 << 31) - 1, 32u) == INT32_MAX);
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MIN, 32u) == INT32_MIN);
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MAX, 33u) == (1 << 30));
+    TEST_ASSERT_TRUE(dob_rnd_sat_q31(INT64_MIN, 62u) == -2);
     TEST_ASSERT_TRUE(dob_rnd_sat_q31(-((int64_t)1 << 61), 30u) == INT32_MIN);
     TEST_ASSERT_TRUE(dob_rnd_sat_q31(-((int64_t)1 << 61) - ((int64_t)1 << 29), 30u) == INT32_MIN);
 }
@@ -140,6 +165,23 @@ static void test_rnd_sat_q15_matches_floor_division(void)
         TEST_ASSERT_TRUE(dob_rnd_sat_q15(-(1 << (s - 1)), s) == 0);      /* -0.5 -> 0 */
         TEST_ASSERT_TRUE(dob_rnd_sat_q15(-(3 << (s - 1)), s) == -1);     /* -1.5 -> -1 */
     }
+    /* the whole int32 range near both ends, every shift 1..30 */
+    for (s = 1; s <= 30; s++) {
+        int32_t k;
+        for (k = 0; k < 70000; k++) {
+            const int32_t hi = INT32_MAX - k;
+            const int32_t lo = INT32_MIN + k;
+            int64_t r = ref_rnd(hi, s);
+            r = r > INT16_MAX ? INT16_MAX : (r < INT16_MIN ? INT16_MIN : r);
+            TEST_ASSERT_TRUE(dob_rnd_sat_q15(hi, s) == (int16_t)r);
+            r = ref_rnd(lo, s);
+            r = r > INT16_MAX ? INT16_MAX : (r < INT16_MIN ? INT16_MIN : r);
+            TEST_ASSERT_TRUE(dob_rnd_sat_q15(lo, s) == (int16_t)r);
+        }
+    }
+    TEST_ASSERT_EQUAL_INT(INT16_MAX, dob_rnd_sat_q15(INT32_MAX, 16u));
+    TEST_ASSERT_EQUAL_INT(INT16_MAX, dob_rnd_sat_q15(INT32_MAX - 32767, 16u));
+    TEST_ASSERT_EQUAL_INT(1 << 14, dob_rnd_sat_q15(INT32_MAX, 17u));
 }
 
 long m0_mac_mismatches(void);
