@@ -27,12 +27,12 @@ def best_of(f, n=3):
 
 
 def main():
-    from dobgen.convex import bounds_from_spec, build_problem, limit_of_performance, solve, synthesize_convex, \
+    from dobgen.convex.convex import bounds_from_spec, build_problem, limit_of_performance, solve, synthesize_convex, \
         _variants
-    from dobgen.design import _synth, design, design_pieces, disturbance_shaping
-    from dobgen.genplant import generalized_plant
-    from dobgen.spec import load_spec
-    from dobgen.youla import running_loop
+    from dobgen.pipeline.design import _synth, design, design_pieces, disturbance_shaping
+    from dobgen.hinf.genplant import generalized_plant
+    from dobgen.spec.parse import load_spec
+    from dobgen.convex.youla import running_loop
 
     spec = load_spec(ROOT / "examples" / "hdd_convex.toml")
     _, _, _, P_d, C_d, W_d, delay = design_pieces(spec)

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import scipy.signal as sig
 
-from dobgen import pil
-from dobgen.codegen import _c_float, generate
-from dobgen.resources import firmware_dir
-from dobgen.serialize import load_design_json, system
+from dobgen.verify import pil
+from dobgen.codegen.generate import _c_float, generate
+from dobgen.app.resources import firmware_dir
+from dobgen.pipeline.design_json import load_design_json, system
 
 FORMATS = ("q31", "q15", "float32")
 STEPS = pil.BENCH_STEPS

@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 def main(cdir: str, steps: int = 3000):
-    from dobgen.sil.run import build_node, run_jobs
+    from dobgen.verify.sil.run import build_node, run_jobs
     c = Path(cdir).resolve()
     build_node(c)
     work = Path(tempfile.mkdtemp(prefix="dobgen-bench-sil-", dir=str(c.parent)))

@@ -11,10 +11,10 @@ ROOT = Path(__file__).resolve().parents[1]
 def main(n: int = 2 ** 15):
     from scipy.signal import dlsim
 
-    from dobgen.analysis import disturbance_loop
-    from dobgen.design import design
-    from dobgen.sampled import running_controller, simulate_loop
-    from dobgen.spec import load_spec
+    from dobgen.loop.analysis import disturbance_loop
+    from dobgen.pipeline.design import design
+    from dobgen.loop.sampled import running_controller, simulate_loop
+    from dobgen.spec.parse import load_spec
 
     d = design(load_spec(ROOT / "examples" / "hdd_discrete.toml"))
     s = d.sampled

@@ -27,7 +27,7 @@ SPEC = ROOT / "examples" / "hdd_population_hinf.toml"
 
 
 def throughput(workers_list, grid, population, chunk, simulate):
-    from dobgen.sweep import rows_csv, run_sweep
+    from dobgen.verify.sweep import rows_csv, run_sweep
     out = []
     ref = None
     for n in workers_list:
@@ -51,8 +51,8 @@ def throughput(workers_list, grid, population, chunk, simulate):
 
 
 def targets():
-    from dobgen.design import design
-    from dobgen.spec import load_spec
+    from dobgen.pipeline.design import design
+    from dobgen.spec.parse import load_spec
     sp = load_spec(ROOT / "examples" / "hdd_population.toml")
     t0 = time.perf_counter()
     d = design(sp)

@@ -34,11 +34,11 @@ def _best(fn, repeats):
 
 def continuous_rows(repeats: int = 3):
     import control
-    from dobgen.design import design_pieces
-    from dobgen.genplant import generalized_plant
-    from dobgen.scaling import scale_plant
-    from dobgen.spec import load_spec
-    from dobgen.synthesis import solve_lmi
+    from dobgen.pipeline.design import design_pieces
+    from dobgen.hinf.genplant import generalized_plant
+    from dobgen.hinf.conditioning import scale_plant
+    from dobgen.spec.parse import load_spec
+    from dobgen.hinf.lmi import solve_lmi
 
     spec = load_spec(ROOT / "examples" / "hdd.toml")
     pm, ol, W, *_ = design_pieces(spec)
@@ -54,12 +54,12 @@ def continuous_rows(repeats: int = 3):
 
 
 def discrete_rows(repeats: int = 3):
-    from dobgen.certificate import riccati_crosscheck
-    from dobgen.design import design_pieces
-    from dobgen.genplant import generalized_plant
-    from dobgen.scaling import scale_plant
-    from dobgen.spec import load_spec
-    from dobgen.synthesis import solve_lmi, synthesize
+    from dobgen.hinf.certificate import riccati_crosscheck
+    from dobgen.pipeline.design import design_pieces
+    from dobgen.hinf.genplant import generalized_plant
+    from dobgen.hinf.conditioning import scale_plant
+    from dobgen.spec.parse import load_spec
+    from dobgen.hinf.lmi import solve_lmi, synthesize
 
     spec = load_spec(ROOT / "examples" / "hdd_discrete.toml")
     _, _, _, P_d, C_d, W_d, delay = design_pieces(spec)

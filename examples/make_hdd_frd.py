@@ -2,7 +2,7 @@
 
 Deterministic (fixed seed, fixed formatting): re-running it reproduces the committed file
 byte for byte.  400 log-spaced points from 10 Hz to 30 kHz; columns freq_hz, mag_db,
-phase_deg (the format dobgen.frd documents).  Noise: H (1 + 0.01 (n1 + j n2) / sqrt 2),
+phase_deg (the format dobgen.plant.frd documents).  Noise: H (1 + 0.01 (n1 + j n2) / sqrt 2),
 n1, n2 standard normal, i.e. 1 % RMS relative error.
 
     python examples/make_hdd_frd.py [OUT.csv]
@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from dobgen.lti import siso
-from dobgen.plant import build_plant
-from dobgen.spec import load_spec
+from dobgen.plant.build import build_plant
+from dobgen.spec.parse import load_spec
 
 HERE = Path(__file__).resolve().parent
 

@@ -11,19 +11,19 @@ warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 @pytest.fixture(scope="session")
 def hdd_spec():
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     return load_spec(EXAMPLES / "hdd.toml")
 
 
 @pytest.fixture(scope="session")
 def hdd_design(hdd_spec):
-    from dobgen.design import design
+    from dobgen.pipeline.design import design
     return design(hdd_spec)
 
 
 def _design(name):
-    from dobgen.design import design
-    from dobgen.spec import load_spec
+    from dobgen.pipeline.design import design
+    from dobgen.spec.parse import load_spec
     return design(load_spec(EXAMPLES / f"{name}.toml"))
 
 

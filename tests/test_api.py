@@ -11,9 +11,9 @@ from conftest import EXAMPLES
 
 def test_import_is_light_and_api_names_are_functions():
     code = ("import sys, dobgen; assert 'cvxpy' not in sys.modules and 'matplotlib' not in sys.modules; "
-            "import dobgen.design, dobgen.codegen; "
+            "import dobgen.pipeline.design, dobgen.codegen.generate; "
             "assert callable(dobgen.design) and callable(dobgen.codegen), (dobgen.design, dobgen.codegen); "
-            "from dobgen.design import Design; print(dobgen.__version__)")
+            "from dobgen.pipeline.design import Design; print(dobgen.__version__)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "0.1.0"
@@ -46,8 +46,8 @@ def test_spec_from_control_models_arrays_and_overrides(hdd_design, tmp_path, mon
     from dobgen.api import spec_from
     from dobgen.errors import SpecError
     from dobgen.lti import siso
-    from dobgen.plant import build_plant
-    from dobgen.weights import build_weight
+    from dobgen.plant.build import build_plant
+    from dobgen.hinf.weights import build_weight
     P, Pn = hdd_design.plant_ss(), hdd_design.plant_ss(nominal=True)
     num, den = control.tfdata(control.tf(Pn))
     sp = spec_from(EXAMPLES / "hdd.toml", plant=control.tf(P), nominal=(np.ravel(num[0][0]), np.ravel(den[0][0])),
@@ -67,7 +67,7 @@ def test_spec_from_control_models_arrays_and_overrides(hdd_design, tmp_path, mon
     mat = {"A": np.array(P.A), "B": np.array(P.B), "C": np.array(P.C), "D": np.array(P.D), "__header__": b""}
     sp = spec_from(EXAMPLES / "hdd.toml", plant=mat, nominal=Pn)
     assert np.allclose(siso(build_plant(sp).P, w), siso(hdd_design.plant.P, w), rtol=1e-6)
-    from dobgen.frd import load_frd
+    from dobgen.plant.frd import load_frd
     fr = load_frd(EXAMPLES / "hdd_frd.csv")
     monkeypatch.setenv("DOBGEN_CACHE_DIR", str(tmp_path))  # the FRD is stored in the cache
     sp = spec_from(EXAMPLES / "hdd.toml", plant=control.frd(fr.H, fr.w), nominal=Pn, plant__fit__max_error=0.05)
@@ -87,14 +87,14 @@ def test_figures_are_matplotlib_figures_and_make_plots_creates_its_dir(hdd_desig
     import matplotlib.figure
 
     from dobgen.api import figures
-    from dobgen.plots import make_plots
+    from dobgen.report.plots import make_plots
     figs = figures(hdd_design)
     assert set(figs) == {"weights", "open_loops", "nyquist", "sensitivity", "torque", "pes"}
     assert all(isinstance(f, matplotlib.figure.Figure) for f in figs.values())
     names = make_plots(hdd_design, tmp_path / "a" / "b")
     assert sorted(p.name for p in (tmp_path / "a" / "b").iterdir()) == sorted(names) and len(names) == 6
     # importing dobgen's plots keeps the user's backend
-    code = ("import matplotlib; matplotlib.use('svg'); import dobgen.plots, dobgen.sil.run; "
+    code = ("import matplotlib; matplotlib.use('svg'); import dobgen.report.plots, dobgen.verify.sil.run; "
             "print(matplotlib.get_backend())")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "svg", r.stderr

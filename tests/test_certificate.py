@@ -5,15 +5,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dobgen.genplant import close_loop
+from dobgen.hinf.genplant import close_loop
 from dobgen.lti import StateSpace, c2d, hinf_norm, hinf_norm_grid, siso, tf2ss
-from dobgen.spec import PeakSpec, WeightSpec, load_spec
+from dobgen.spec.parse import PeakSpec, WeightSpec, load_spec
 
 SPECS = Path(__file__).resolve().parent / "specs"
 
 
 def _design(name):
-    from dobgen.design import design
+    from dobgen.pipeline.design import design
     return design(load_spec(SPECS / f"{name}.toml"))
 
 
@@ -126,7 +126,7 @@ def test_rhp_zero_discrete_ms_change_against_independent_factors(rhp):
     # stage 1 is inaccurate on this plant: the certificate does not call it optimal
     assert d.certificate.lmi_stages[0]["status"].startswith("inaccurate")
     assert d.certificate.verdict("LMI solver status") == "not established"
-    from dobgen.report import render_report
+    from dobgen.report.design import render_report
     assert "| LMI solver status optimal at every stage | **NOT ESTABLISHED** |" in render_report(d)
 
 
@@ -148,7 +148,7 @@ def test_galvanometer_discrete_synthesis_and_certificate(galvo):
     w = 2 * np.pi * np.concatenate([np.geomspace(1.0, fs / 2 * 0.999, 3000), [c.hinf_peak_hz]])
     z1 = np.exp(-1j * w / fs)
     P, C, K = _direct(s.P_d, w), _direct(s.C_d, w), _direct(d.synthesis.K, w)
-    from dobgen.weights import discrete_weight
+    from dobgen.hinf.weights import discrete_weight
     Wd = _direct(discrete_weight(d.spec.weight, fs), w)
     ref = np.abs(Wd * (1 - z1 * K * P / (1 - z1 * P * (C - K))))
     assert np.max(ref) <= c.hinf_norm * (1 + 1e-6)
@@ -166,7 +166,7 @@ def test_perturbed_hdd_continuous_is_not_rejected(perturbed):
 
 
 def test_brl_that_cannot_complete_is_not_established(hdd_discrete, monkeypatch):
-    from dobgen import certificate as cert
+    from dobgen.hinf import certificate as cert
     monkeypatch.setattr(cert, "_brl_feasible", lambda h, g, solver: (None, None, "solver error: forced"))
     c = cert.certify(hdd_discrete.G, hdd_discrete.synthesis, 1e-4)
     assert c.gamma_brl is None and c.brl_verdict == "not established" and not c.gamma_agrees
@@ -180,7 +180,7 @@ def test_brl_that_cannot_complete_is_not_established(hdd_discrete, monkeypatch):
 
 def test_brl_rejects_an_unverified_solver_point():
     """A P returned by the solver counts only if numpy confirms the LMI."""
-    from dobgen.certificate import _brl_form, _verified
+    from dobgen.hinf.certificate import _brl_form, _verified
     g = tf2ss([1.0], [1.0, 0.2, 1.0])
     h, _ = _brl_form(g)
     assert _verified(h, -np.eye(h.n), 10.0) is None          # P not positive definite
@@ -192,7 +192,7 @@ def test_brl_rejects_an_unverified_solver_point():
 
 
 def test_peak_section_discretized_at_its_own_frequency():
-    from dobgen.weights import build_weight, discrete_weight
+    from dobgen.hinf.weights import build_weight, discrete_weight
     fs = 10680.0
     ws = WeightSpec(0.0, -14.0, 2 * np.pi * 100, 1, (PeakSpec(2 * np.pi * 480, 0.05, -20.0),))
     w = np.array([2 * np.pi * 480])
@@ -210,7 +210,7 @@ def test_hdd_peak_narrowband_met_at_480_hz(hdd_peak):
 
 
 def test_labels_of_the_loop_that_runs(hdd_design, hdd_discrete):
-    from dobgen.sampled import sensitivity_ratio_db
+    from dobgen.loop.sampled import sensitivity_ratio_db
     s = hdd_discrete.sampled
     r = sensitivity_ratio_db(s.P_d, s.C_d, s.K_d, s.delay, (1.0, 5339.0, 5340.0, 6000.0))
     assert list(r) == ["1", "5339"]          # at and above Nyquist (5340 Hz) dropped
@@ -227,8 +227,8 @@ def test_labels_of_the_loop_that_runs(hdd_design, hdd_discrete):
 
 
 def test_figure_whose_two_ways_disagree_is_not_printed():
-    from dobgen.report import _f
-    from dobgen.sampled import SampledMetrics, pes_two_ways
+    from dobgen.report.design import _f
+    from dobgen.loop.sampled import SampledMetrics, pes_two_ways
     m = SampledMetrics(True, 0.9, 1.0, 6.0, 40.0, 1.0, 5.0, 0.0, 1.0, 1.0)
     chk = pes_two_ways(m, m, {"var_without": 1.0, "var_with": 1.05})
     assert chk["verdict"] == "not established"
@@ -236,8 +236,8 @@ def test_figure_whose_two_ways_disagree_is_not_printed():
 
 
 def test_outer_loop_form_is_named_by_what_runs(hdd_discrete):
-    from dobgen.outer_loop import discrete_outer_loop
-    from dobgen.sampled import running_outer_form
+    from dobgen.loop.outer import discrete_outer_loop
+    from dobgen.loop.sampled import running_outer_form
     d = hdd_discrete
     fs, Pn = d.spec.sample_rate_hz, d.plant.Pn
     pred = discrete_outer_loop(d.outer, Pn, fs, "prediction", 1)
@@ -252,7 +252,7 @@ def test_outer_loop_form_is_named_by_what_runs(hdd_discrete):
 def test_ms_limit_relative_to_the_exact_baseline():
     import tomllib
     from dobgen.errors import SpecError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     root = Path(__file__).resolve().parents[1]
     data = tomllib.loads((root / "examples" / "hdd_mslimit.toml").read_text())
     sp = parse_spec(data)
@@ -266,7 +266,8 @@ def test_ill_conditioned_do_realization_is_made_minimal_and_balanced():
     """A DO realization with a nearly cancelled pole/zero pair in badly scaled coordinates (the
     RHP-stage report evaluated its loop through a realization of condition number 1.8e21):
     well_conditioned keeps the transfer function and drops the state."""
-    from dobgen.synthesis import minimal_plant, well_conditioned
+    from dobgen.balance import well_conditioned
+    from dobgen.hinf.lmi import minimal_plant
     from dobgen.lti import parallel, similarity
     dt = 1e-4
     g = StateSpace(np.array([[0.9, 0.1], [0.0, 0.5]]), np.array([[1.0], [1.0]]), np.array([[1.0, 0.3]]),
@@ -278,8 +279,8 @@ def test_ill_conditioned_do_realization_is_made_minimal_and_balanced():
     w = 2 * np.pi * np.array([1.0, 100.0, 1000.0, 4000.0])
     assert np.allclose(_direct(Kw, w), _direct(g, w), rtol=1e-9)
     # the generalized plant is reduced the same way before the LMIs (hdd_discrete: 12 -> 10 states)
-    from dobgen.design import design_pieces
-    from dobgen.genplant import generalized_plant
+    from dobgen.pipeline.design import design_pieces
+    from dobgen.hinf.genplant import generalized_plant
     sp = load_spec(Path(__file__).resolve().parents[1] / "examples" / "hdd_discrete.toml")
     _, _, _, P_d, C_d, W_d, delay = design_pieces(sp)
     G = generalized_plant(P_d, C_d, W_d, bool(delay))

@@ -75,7 +75,7 @@ def test_sil_options_are_validated_before_any_work(tmp_path, args, words):
                                                   (True, None, "got True"), (10, "drop=nan", "[0, 0.5]"),
                                                   (10, "delay=1e9", "0..10000 ms")])
 def test_sil_library_call_validates_before_any_work(tmp_path, steps, inject, words):
-    from dobgen.sil.run import sil
+    from dobgen.verify.sil.run import sil
     out = tmp_path / "o"
     with pytest.raises(ValueError) as e:
         sil([str(tmp_path)], steps, inject, "auto", str(out))   # tmp_path is no codegen dir: not reached
@@ -92,7 +92,7 @@ def test_threads_option_and_env_are_validated():
 def test_limited_threads_pins_blas_to_one(monkeypatch):
     from threadpoolctl import threadpool_info
 
-    from dobgen.threads import limited_threads, thread_count
+    from dobgen.app.threads import limited_threads, thread_count
     monkeypatch.delenv("DOBGEN_THREADS", raising=False)
     assert thread_count() == 1 and thread_count("auto") is None and thread_count(0) is None
     monkeypatch.setenv("DOBGEN_THREADS", "3")
@@ -103,7 +103,7 @@ def test_limited_threads_pins_blas_to_one(monkeypatch):
 
 
 def _design_json(tmp_path, hdd_design, edit):
-    from dobgen.serialize import design_to_dict
+    from dobgen.pipeline.design_json import design_to_dict
     d = design_to_dict(hdd_design)
     text = edit(d, json.dumps(d, indent=1))
     p = tmp_path / "design.json"
@@ -125,7 +125,7 @@ def _design_json(tmp_path, hdd_design, edit):
 ])
 def test_hostile_design_json_is_refused(tmp_path, hdd_design, edit, words):
     from dobgen.errors import CodegenError
-    from dobgen.serialize import load_design_json
+    from dobgen.pipeline.design_json import load_design_json
     p = _design_json(tmp_path, hdd_design, edit)
     with pytest.raises(CodegenError) as e:
         load_design_json(p)
@@ -180,8 +180,8 @@ def test_sil_bus_phase_reports_a_step_bar():
     """The SIL step loop reports a bar to the installed reporter (shown on a terminal, native bus)."""
     import numpy as np
 
-    from dobgen.progress import RecordingReporter, reporting
-    from dobgen.sil.harness import run_bus_phase
+    from dobgen.app.progress import RecordingReporter, reporting
+    from dobgen.verify.sil.harness import run_bus_phase
 
     class Plant:
         A, B, x = np.array([[0.5]]), np.array([1.0]), np.zeros(1)
@@ -224,7 +224,7 @@ def test_sil_bus_phase_reports_a_step_bar():
 def test_console_reporter_shows_stages_and_detail_only_when_asked():
     import io
 
-    from dobgen import progress
+    from dobgen.app import progress
     for show, verbose in ((False, False), (True, False), (False, True)):
         buf = io.StringIO()
         with progress.reporting(progress.ConsoleReporter(show, verbose, stream=buf)):
@@ -248,7 +248,7 @@ def test_collect_warnings_counts_numerical_warnings_once_each_kind():
 
     from scipy.linalg import LinAlgWarning
 
-    from dobgen import progress
+    from dobgen.app import progress
     rec = progress.RecordingReporter()
     with progress.reporting(rec), progress.collect_warnings() as got:
         for _ in range(3):

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from dobgen.errors import OutputError
-from dobgen.outdir import MARKER, prepare_output
+from dobgen.app.outdir import MARKER, prepare_output
 
 from conftest import ROOT
 

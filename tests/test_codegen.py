@@ -13,7 +13,7 @@ FORMATS = ("float32", "q31", "q15")
 
 @pytest.fixture(scope="session")
 def design_json(tmp_path_factory, hdd_design):
-    from dobgen.serialize import write_json
+    from dobgen.pipeline.design_json import write_json
     p = tmp_path_factory.mktemp("design") / "design.json"
     write_json(hdd_design, p)
     return p
@@ -21,7 +21,7 @@ def design_json(tmp_path_factory, hdd_design):
 
 @pytest.fixture(scope="session")
 def generated(tmp_path_factory, design_json):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     base = tmp_path_factory.mktemp("c")
     return {f: (generate(design_json, f, base / f), base / f) for f in FORMATS}
 
@@ -53,7 +53,7 @@ def test_symbols_prefixed_and_no_mutable_globals(generated, fmt):
 
 
 def test_regeneration_is_byte_identical(generated, design_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     g, d = generated["q31"]
     generate(design_json, "q31", tmp_path / "again")
     for n in g.files:
@@ -63,7 +63,7 @@ def test_regeneration_is_byte_identical(generated, design_json, tmp_path):
 def test_fixed_model_matches_independent_python_ints(generated):
     """The integer model of the generated q31 program against plain Python integers (floor
     division, explicit clamp), replayed from model.json."""
-    from dobgen.cmodel import controller_model
+    from dobgen.codegen.cmodel import controller_model
     _, d = generated["q31"]
     model = json.loads((d / "model.json").read_text())
     ctrl = controller_model(model)
@@ -108,7 +108,7 @@ def test_cross_compiled_sizes_reported(generated):
 
 
 def test_bad_design_file_version(tmp_path, design_json):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     d = json.loads(design_json.read_text())
     d["format_version"] = 99
     p = tmp_path / "d.json"
@@ -122,7 +122,7 @@ def test_bad_design_file_version(tmp_path, design_json):
 
 
 def test_order_that_breaks_loop_or_is_invalid_is_refused(tmp_path, design_json):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     with pytest.raises(CodegenError, match="order must be >= 1"):
         generate(design_json, "float32", tmp_path / "c", order=0)
     # a DO whose gain is 30x too high destabilizes the sampled loop: refused, nothing written
@@ -137,7 +137,7 @@ def test_order_that_breaks_loop_or_is_invalid_is_refused(tmp_path, design_json):
 
 
 def test_truncation_reports_error(tmp_path, design_json):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     g = generate(design_json, "float32", tmp_path / "c", order=6, method="tustin")
     f = g.figures
     assert f["order_DO"] == 6
@@ -147,7 +147,7 @@ def test_truncation_reports_error(tmp_path, design_json):
 
 
 def test_runtime_unity_tests():
-    from dobgen.hosttest import unity_dir
+    from dobgen.verify.unity import unity_dir
     for san in ("0", "1"):
         r = subprocess.run(["make", "-s", "-C", str(ROOT / "host_tests"), "test", f"UNITY_DIR={unity_dir()}",
                             f"SAN={san}"], capture_output=True, text=True)

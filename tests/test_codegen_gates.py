@@ -19,7 +19,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 @pytest.fixture(scope="module")
 def disc_json(tmp_path_factory, hdd_discrete):
-    from dobgen.serialize import write_json
+    from dobgen.pipeline.design_json import write_json
     p = tmp_path_factory.mktemp("gates") / "design.json"
     write_json(hdd_discrete, p)
     return p
@@ -34,7 +34,7 @@ def _loss(f):
 
 
 def test_pes_collapse_is_refused_with_both_loops_and_an_allowance_passes(disc_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     r = subprocess.run([sys.executable, "-m", "dobgen.cli", "codegen", str(disc_json), "--format", "float32",
                         "--realization", "dense", "--order", "2", "--out", str(tmp_path / "r2")],
                        capture_output=True, text=True)
@@ -62,9 +62,9 @@ def test_pes_collapse_is_refused_with_both_loops_and_an_allowance_passes(disc_js
 def test_spec_max_pes_loss_is_used_and_recorded_and_the_cli_overrides_it(hdd_discrete, tmp_path):
     import dataclasses
 
-    from dobgen.codegen import generate
-    from dobgen.serialize import write_json
-    from dobgen.spec import CodegenSpec
+    from dobgen.codegen.generate import generate
+    from dobgen.pipeline.design_json import write_json
+    from dobgen.spec.parse import CodegenSpec
     cg = CodegenSpec(format="float32", realization="dense", max_pes_loss_pct=20.0)
     p = tmp_path / "design.json"       # the spec's [codegen] table, carried by design.json
     write_json(dataclasses.replace(hdd_discrete, spec=dataclasses.replace(hdd_discrete.spec, codegen=cg)), p)
@@ -80,8 +80,8 @@ def test_spec_max_pes_loss_is_used_and_recorded_and_the_cli_overrides_it(hdd_dis
 
 
 def test_order_that_keeps_the_figures_passes_the_default_and_codegen_reports_its_stages(disc_json, tmp_path):
-    from dobgen.codegen import generate
-    from dobgen.progress import RecordingReporter, reporting
+    from dobgen.codegen.generate import generate
+    from dobgen.app.progress import RecordingReporter, reporting
     rec = RecordingReporter()
     with reporting(rec):
         g = generate(disc_json, "q31", tmp_path / "o4", order=4)
@@ -99,9 +99,9 @@ def test_order_that_keeps_the_figures_passes_the_default_and_codegen_reports_its
 
 
 def test_tradeoff_reports_a_bar_over_its_points():
-    from dobgen.progress import RecordingReporter, reporting
-    from dobgen.spec import parse_spec
-    from dobgen.tradeoff import tradeoff
+    from dobgen.app.progress import RecordingReporter, reporting
+    from dobgen.spec.parse import parse_spec
+    from dobgen.convex.tradeoff import tradeoff
     import tomllib
     src = (EXAMPLES / "hdd_convex.toml").read_text()
     src = src.split("[population]")[0].replace("n_params = 20\n", "n_params = 20\ngrid_points = 400\n")

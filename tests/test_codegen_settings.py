@@ -14,7 +14,7 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "hdd_discrete.toml"
 
 
 def _spec_with(tmp_path, table: str):
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     p = tmp_path / "s.toml"
     text = EXAMPLE.read_text()
     if "\n[codegen]" in text:  # the example may carry its own table: replace it
@@ -24,7 +24,7 @@ def _spec_with(tmp_path, table: str):
 
 
 def test_codegen_table_parsed_and_bad_values_refused_with_the_choices(tmp_path):
-    from dobgen.spec import CodegenSpec
+    from dobgen.spec.parse import CodegenSpec
     sp = _spec_with(tmp_path, 'realization = "modal"\nerror_budget_factor = 2.5\ndo_ramp_samples = 32\n'
                               'max_ms_loss_db = 1.0\nformat = "q15"\nmax_pes_loss_pct = 5')
     assert sp.codegen == CodegenSpec("modal", 2.5, 32, 1.0, "q15", 5.0)
@@ -59,8 +59,8 @@ def test_codegen_table_parsed_and_bad_values_refused_with_the_choices(tmp_path):
 def spec_json(tmp_path_factory, hdd_discrete):
     """design.json of the discrete HDD design whose spec says [codegen] realization = "modal",
     format = "q31", do_ramp_samples = 8 (the design itself does not depend on [codegen])."""
-    from dobgen.spec import CodegenSpec
-    from dobgen.serialize import write_json
+    from dobgen.spec.parse import CodegenSpec
+    from dobgen.pipeline.design_json import write_json
     cg = CodegenSpec(realization="modal", format="q31", do_ramp_samples=8)
     d = dataclasses.replace(hdd_discrete, spec=dataclasses.replace(hdd_discrete.spec, codegen=cg))
     p = tmp_path_factory.mktemp("cgset") / "design.json"
@@ -69,8 +69,8 @@ def spec_json(tmp_path_factory, hdd_discrete):
 
 
 def test_spec_key_chooses_the_realization_and_the_c_stays_bit_exact(spec_json, tmp_path):
-    from dobgen.codegen import generate
-    from dobgen.hosttest import run_make
+    from dobgen.codegen.generate import generate
+    from dobgen.verify.unity import run_make
     data = json.loads(spec_json.read_text())
     assert data["codegen"] == {"realization": "modal", "format": "q31", "do_ramp_samples": 8}
     g = generate(spec_json, None, tmp_path / "c")
@@ -106,7 +106,7 @@ def test_cli_options_override_the_spec(spec_json, tmp_path):
 
 
 def test_hand_edited_codegen_block_is_a_codegen_error(spec_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     data = json.loads(spec_json.read_text())
     for block, msg in [({"realization": "cascade"}, "codegen.realization: got 'cascade'; valid choices: auto, "
                                                     "dense, modal, sos"),
@@ -128,7 +128,7 @@ def test_hand_edited_codegen_block_is_a_codegen_error(spec_json, tmp_path):
 
 def test_spec_max_ms_loss_is_the_order_reduction_limit(spec_json, tmp_path):
     """codegen.max_ms_loss_db is what --order is checked against (and an argument overrides it)."""
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     data = json.loads(spec_json.read_text())
     data["codegen"] = {"format": "float32", "realization": "dense", "max_ms_loss_db": 10.0,
                        "max_pes_loss_pct": 100.0}   # order 2 loses ~17 points of PES improvement

@@ -15,7 +15,7 @@ from dobgen.errors import CodegenError
 
 @pytest.fixture(scope="session")
 def disc_json(tmp_path_factory, hdd_discrete):
-    from dobgen.serialize import write_json
+    from dobgen.pipeline.design_json import write_json
     p = tmp_path_factory.mktemp("sdesign") / "design.json"
     write_json(hdd_discrete, p)
     return p
@@ -24,7 +24,7 @@ def disc_json(tmp_path_factory, hdd_discrete):
 @pytest.fixture(scope="session")
 def gen(tmp_path_factory, disc_json):
     """generate(fmt, realization) -> (Generated, dir), cached for the session."""
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     base = tmp_path_factory.mktemp("sgen")
     cache = {}
 
@@ -38,7 +38,7 @@ def gen(tmp_path_factory, disc_json):
 
 
 def _make(d, target):
-    from dobgen.hosttest import run_make
+    from dobgen.verify.unity import run_make
     return run_make(d, target)
 
 
@@ -100,7 +100,7 @@ def test_straight_line_code_has_no_loops_or_runtime_tables(gen):
 
 
 def test_two_controllers_of_one_format_link_into_one_image_and_cxx_links(gen, disc_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     g1, d1 = gen("q31", "sos")
     data = json.loads(disc_json.read_text())
     data["name"] = "second_axis"
@@ -126,8 +126,8 @@ def test_two_controllers_of_one_format_link_into_one_image_and_cxx_links(gen, di
 
 def test_design_named_like_a_runtime_file_does_not_overwrite_it(gen, disc_json, tmp_path):
     """The name check refuses ``dob_rows`` up front; codegen's own file plan cannot collide either."""
-    from dobgen.codegen import generate, output_files
-    from dobgen.resources import firmware_dir
+    from dobgen.codegen.generate import generate, output_files
+    from dobgen.app.resources import firmware_dir
     data = json.loads(disc_json.read_text())
     data["name"] = "dob_rows"
     p = tmp_path / "d.json"
@@ -162,7 +162,7 @@ def _with_extra_pole(disc_json, tmp_path, z, gain):
 
 def test_slow_stable_do_pole_generates_in_fixed_point(disc_json, tmp_path):
     """|z| = 0.99991 (the galvanometer's slowest DO pole): scaled and generated in q31."""
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     p = _with_extra_pole(disc_json, tmp_path, 0.99991, 1e-3)
     g = generate(p, "q31", tmp_path / "c")
     f = g.figures
@@ -171,7 +171,7 @@ def test_slow_stable_do_pole_generates_in_fixed_point(disc_json, tmp_path):
 
 
 def test_integrator_in_the_do_is_refused_in_fixed_point_and_runs_in_float32(disc_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     p = _with_extra_pole(disc_json, tmp_path, 1.0, 1e-4)
     with pytest.raises(CodegenError, match=r"DO has a marginal or unstable mode \(z = 1.000000.*float32"):
         generate(p, "q15", tmp_path / "q")
@@ -183,7 +183,7 @@ def test_integrator_in_the_do_is_refused_in_fixed_point_and_runs_in_float32(disc
 
 
 def test_order_reduction_prints_both_loops_and_refuses_a_collapse(disc_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     ok = generate(disc_json, "float32", tmp_path / "o2", order=2, realization="dense", max_ms_loss_db=10.0,
                   max_pes_loss_pct=100.0)
     f = ok.figures
@@ -207,7 +207,7 @@ def test_order_reduction_prints_both_loops_and_refuses_a_collapse(disc_json, tmp
 
 
 def test_bad_realization_options(disc_json, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     with pytest.raises(CodegenError, match="unknown realization 'cascade'"):
         generate(disc_json, "q31", tmp_path / "a", realization="cascade")
     with pytest.raises(CodegenError, match="power of two"):
@@ -220,8 +220,8 @@ def test_bad_realization_options(disc_json, tmp_path):
 def test_codegen_figures_use_the_spec_disturbance_model_and_say_so(ois_design, tmp_path):
     """OIS has a low-pass plant-input disturbance: codegen's PES of the loop that runs is the
     design's (same shaping), and the header labels the loop and the disturbance model."""
-    from dobgen.codegen import generate
-    from dobgen.serialize import write_json
+    from dobgen.codegen.generate import generate
+    from dobgen.pipeline.design_json import write_json
     write_json(ois_design, tmp_path / "design.json")
     g = generate(tmp_path / "design.json", "float32", tmp_path / "c", realization="dense")
     f = g.figures

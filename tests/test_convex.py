@@ -10,9 +10,9 @@ from conftest import EXAMPLES
 
 @pytest.fixture(scope="module")
 def hdd_loop():
-    from dobgen.design import design_pieces
-    from dobgen.spec import load_spec
-    from dobgen.youla import running_loop
+    from dobgen.pipeline.design import design_pieces
+    from dobgen.spec.parse import load_spec
+    from dobgen.convex.youla import running_loop
     sp = load_spec(EXAMPLES / "hdd_convex.toml")
     _, _, _, P_d, C_d, _, delay = design_pieces(sp)
     return sp, running_loop(P_d, C_d, delay)
@@ -21,9 +21,9 @@ def hdd_loop():
 def test_youla_parameter_of_a_given_do_is_exact(hdd_discrete):
     """S with the H-inf DO equals S_0 (1 + G Q) with its Q, and Q -> C_DO returns the DO."""
     from dobgen.lti import siso
-    from dobgen.outer_loop import loop_gain
-    from dobgen.sampled import running_controller
-    from dobgen.youla import N, YM, do_from_q, q_from_do, running_loop
+    from dobgen.loop.outer import loop_gain
+    from dobgen.loop.sampled import running_controller
+    from dobgen.convex.youla import N, YM, do_from_q, q_from_do, running_loop
     s = hdd_discrete.sampled
     loop = running_loop(s.P_d, s.C_d, s.delay)
     Q = q_from_do(s.K_d, loop.G)
@@ -38,8 +38,8 @@ def test_youla_parameter_of_a_given_do_is_exact(hdd_discrete):
 
 @pytest.mark.parametrize("kind", ["fir", "laguerre", "kautz"])
 def test_basis_is_orthonormal(hdd_loop, kind):
-    from dobgen.convex import _impulse
-    from dobgen.youla import fir_basis, kautz_basis, laguerre_basis
+    from dobgen.convex.convex import _impulse
+    from dobgen.convex.youla import fir_basis, kautz_basis, laguerre_basis
     _, loop = hdd_loop
     dt = loop.sys.dt
     b = {"fir": lambda: fir_basis(12, dt), "laguerre": lambda: laguerre_basis(12, 0.9, dt),
@@ -51,7 +51,7 @@ def test_basis_is_orthonormal(hdd_loop, kind):
 
 
 def _solve(sp, loop, **kw):
-    from dobgen.convex import bounds_from_spec, build_problem, solve
+    from dobgen.convex.convex import bounds_from_spec, build_problem, solve
     cs = replace(sp.convex, margin_db=0.0, sensor_noise=0.0, variant_ms_delta_db=None, **kw)
     prob = build_problem(loop, cs)
     return prob, solve(prob, cs, bounds_from_spec(prob, cs))
@@ -61,9 +61,9 @@ def test_convex_optimum_matches_the_independent_computation(hdd_loop):
     """Issue 9's table (20-tap FIR Q, hdd_discrete loop): -70.8 % at Ms + 0.5 dB, -36.7 % with the
     output noise capped at +10 % (Ms then 0.38 dB below the loop without DO), and the least
     output noise for PES <= -20.9 %."""
-    from dobgen.convex import db
-    from dobgen.sampled import sampled_metrics
-    from dobgen.youla import do_from_q
+    from dobgen.convex.convex import db
+    from dobgen.loop.sampled import sampled_metrics
+    from dobgen.convex.youla import do_from_q
     sp, loop = hdd_loop
     prob, a = _solve(sp, loop, ms_delta_db=0.5, noise_cap_pct=None)
     assert a.status == "optimal" and 100 * (a.pes / prob.base.pes - 1) == pytest.approx(-70.8, abs=0.2)
@@ -87,7 +87,7 @@ def test_convex_optimum_matches_the_independent_computation(hdd_loop):
 
 
 def test_enforced_do_stability_keeps_re_r_positive(hdd_loop):
-    from dobgen.convex import frequency_grid
+    from dobgen.convex.convex import frequency_grid
     from dobgen.lti import siso
     sp, loop = hdd_loop
     prob, s = _solve(sp, loop, ms_delta_db=0.5, noise_cap_pct=None, do_stability="enforce")
@@ -98,7 +98,7 @@ def test_enforced_do_stability_keeps_re_r_positive(hdd_loop):
 
 
 def test_infeasible_problem_names_the_bound_and_the_smallest_allowance(hdd_loop):
-    from dobgen.convex import Bounds, build_problem, solve, synthesize_convex
+    from dobgen.convex.convex import Bounds, build_problem, solve, synthesize_convex
     from dobgen.errors import DesignError
     sp, loop = hdd_loop
     cs = replace(sp.convex, margin_db=0.0, variant_ms_delta_db=None, noise_cap_pct=None)
@@ -115,11 +115,11 @@ def test_infeasible_problem_names_the_bound_and_the_smallest_allowance(hdd_loop)
 def test_an_optimum_that_needs_an_unstable_do_is_refused():
     """OIS with the output noise unconstrained: the optimal Q gives a DO with a pole outside the
     unit circle, which could not run switched off; the error says so and names the remedy."""
-    from dobgen.convex import synthesize_convex
-    from dobgen.design import design_pieces, disturbance_shaping
+    from dobgen.convex.convex import synthesize_convex
+    from dobgen.pipeline.design import design_pieces, disturbance_shaping
     from dobgen.errors import DesignError
-    from dobgen.spec import load_spec
-    from dobgen.youla import running_loop
+    from dobgen.spec.parse import load_spec
+    from dobgen.convex.youla import running_loop
     sp = load_spec(EXAMPLES / "ois.toml")
     _, _, _, P_d, C_d, _, delay = design_pieces(sp)
     with pytest.raises(DesignError, match=r"needs an unstable DO \(pole at \|z\| = 1\.\d+.*do_stability"):
@@ -153,10 +153,10 @@ def test_hdd_convex_design_meets_the_issue_targets(hdd_convex_design):
 
 
 def test_convex_design_goes_through_design_json_and_codegen(hdd_convex_design, tmp_path):
-    from dobgen.codegen import generate
+    from dobgen.codegen.generate import generate
     from dobgen.lti import StateSpace, siso
-    from dobgen.report import render_report
-    from dobgen.serialize import load_design_json, write_json
+    from dobgen.report.design import render_report
+    from dobgen.pipeline.design_json import load_design_json, write_json
     d = hdd_convex_design
     p = tmp_path / "design.json"
     write_json(d, p)
@@ -174,7 +174,7 @@ def test_convex_design_goes_through_design_json_and_codegen(hdd_convex_design, t
 
 
 def test_limit_of_performance_of_the_hinf_design(hdd_discrete):
-    from dobgen.convex import limit_of_performance
+    from dobgen.convex.convex import limit_of_performance
     lp = limit_of_performance(hdd_discrete)
     assert lp["status"] == "optimal"
     # the shipped DO is a candidate: the optimum is at least as good
@@ -219,7 +219,7 @@ def test_convex_spec_errors(extra, match):
     import tomllib
 
     from dobgen.errors import SpecError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     src = (EXAMPLES / "hdd_convex.toml").read_text()
     head = src.split("[convex]")[0] + src[src.index("[population]"):]
     data = tomllib.loads(head + extra)
@@ -231,7 +231,7 @@ def test_convex_needs_the_discrete_domain():
     import tomllib
 
     from dobgen.errors import SpecError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     data = tomllib.loads((EXAMPLES / "hdd_convex.toml").read_text())
     data["synthesis"]["domain"] = "continuous"
     with pytest.raises(SpecError, match="synthesis.method"):
@@ -242,9 +242,9 @@ def test_every_bound_holds_on_the_exact_loop_and_binds(hdd_loop):
     """|T|, |K S|, low-frequency rejection, the robust-Ms condition and the variance of u: each one,
     imposed alone with the +10 % noise cap, holds for the exact C_DO(Q) in the loop that runs (on a
     12000-point grid; variances by impulse-response energy) and costs PES."""
-    from dobgen.convex import bounds_from_spec, build_problem, do_figures, frequency_grid, solve
-    from dobgen.spec import RejectionSpec
-    from dobgen.youla import do_from_q
+    from dobgen.convex.convex import bounds_from_spec, build_problem, do_figures, frequency_grid, solve
+    from dobgen.spec.parse import RejectionSpec
+    from dobgen.convex.youla import do_from_q
     sp, loop = hdd_loop
     cs = replace(sp.convex, margin_db=0.0, variant_ms_delta_db=None, sensor_noise=0.0)
     prob = build_problem(loop, cs)
@@ -270,9 +270,9 @@ def test_every_bound_holds_on_the_exact_loop_and_binds(hdd_loop):
 def test_uncertainty_fitted_from_the_population_guarantees_ms_on_every_member(hdd_loop):
     """|delta(w)| = max_i |P_i / P - 1|: the robust condition |S| + Ms |delta| |T| <= Ms then
     bounds |S_i| <= Ms on every member (checked exactly, not through the affine maps)."""
-    from dobgen.convex import _variants, bounds_from_spec, build_problem, db, solve
-    from dobgen.sampled import sampled_metrics
-    from dobgen.youla import do_from_q
+    from dobgen.convex.convex import _variants, bounds_from_spec, build_problem, db, solve
+    from dobgen.loop.sampled import sampled_metrics
+    from dobgen.convex.youla import do_from_q
     sp, loop = hdd_loop
     vs, _ = _variants(sp)
     cs = replace(sp.convex, margin_db=0.0, uncertainty_from_population=True, variant_ms_delta_db=None)
@@ -289,10 +289,10 @@ def test_uncertainty_fitted_from_the_population_guarantees_ms_on_every_member(hd
 def test_narrowband_term_reduces_the_peak_frequency_response():
     """With the weight's 480 Hz peak as a narrowband disturbance in the objective, |y / w| at
     480 Hz drops well below the broadband optimum's."""
-    from dobgen.convex import bounds_from_spec, build_problem, solve
-    from dobgen.design import design_pieces
-    from dobgen.spec import load_spec
-    from dobgen.youla import running_loop
+    from dobgen.convex.convex import bounds_from_spec, build_problem, solve
+    from dobgen.pipeline.design import design_pieces
+    from dobgen.spec.parse import load_spec
+    from dobgen.convex.youla import running_loop
     sp = load_spec(EXAMPLES / "hdd_peak.toml")
     _, _, _, P_d, C_d, _, delay = design_pieces(sp)
     loop = running_loop(P_d, C_d, delay)
@@ -313,13 +313,13 @@ def test_every_closed_loop_map_is_affine_in_q(delay):
     S = S_0 (1 + G Q), y/w = T_yw (1 + G Q) and a stable loop, with and without the delay."""
     import tomllib
 
-    from dobgen.analysis import disturbance_loop
-    from dobgen.design import design_pieces
+    from dobgen.loop.analysis import disturbance_loop
+    from dobgen.pipeline.design import design_pieces
     from dobgen.lti import siso
-    from dobgen.outer_loop import loop_gain
-    from dobgen.sampled import running_controller
-    from dobgen.spec import parse_spec
-    from dobgen.youla import N, W, Y, YM, do_from_q, fir_basis, running_loop
+    from dobgen.loop.outer import loop_gain
+    from dobgen.loop.sampled import running_controller
+    from dobgen.spec.parse import parse_spec
+    from dobgen.convex.youla import N, W, Y, YM, do_from_q, fir_basis, running_loop
     data = tomllib.loads((EXAMPLES / "hdd_convex.toml").read_text())
     data["implementation"]["delay_samples"] = delay
     data.pop("population")

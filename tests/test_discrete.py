@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from dobgen.baselines import conventional_do
+from dobgen.loop.baselines import conventional_do
 from dobgen.errors import DesignError
-from dobgen.genplant import close_loop
+from dobgen.hinf.genplant import close_loop
 from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, freqresp, hinf_norm, siso
-from dobgen.outer_loop import discrete_outer_loop
-from dobgen.sampled import sampled_metrics
+from dobgen.loop.outer import discrete_outer_loop
+from dobgen.loop.sampled import sampled_metrics
 
 
 def test_current_estimator_sampled_margins_match_independent_check(hdd_design):
@@ -56,7 +56,7 @@ def test_discrete_design_certificate_and_sampled_truth(hdd_discrete):
 
 
 def test_continuous_do_does_not_survive_zoh_but_discrete_does(hdd_discrete):
-    from dobgen.design import compare_baselines
+    from dobgen.pipeline.design import compare_baselines
     rows = {r["label"]: r for r in compare_baselines(hdd_discrete.spec, hdd_discrete)}
     assert rows["no DO"]["pes_change_pct"] == 0.0
     disc = rows["discrete optimal DO"]
@@ -69,7 +69,7 @@ def test_continuous_do_does_not_survive_zoh_but_discrete_does(hdd_discrete):
 
 def test_conventional_do_matches_fig1_algebra(hdd_design):
     """u = (C - Q Pn^-1) y / (1 - Q) from d_hat = Q Pn^-1 y - Q u, u = C y - d_hat."""
-    from dobgen.baselines import binomial_q, relative_degree
+    from dobgen.loop.baselines import binomial_q, relative_degree
     from dobgen.lti import c2d, tf2ss
     d = hdd_design
     fs = d.spec.sample_rate_hz
@@ -86,7 +86,7 @@ def test_conventional_do_matches_fig1_algebra(hdd_design):
 
 
 def test_pole_disk_smaller_than_weight_pole_is_reported(hdd_discrete):
-    from dobgen.synthesis import synthesize
+    from dobgen.hinf.lmi import synthesize
     zw = max(abs(z) for z in hdd_discrete.G.fixed_modes)
     with pytest.raises(DesignError, match="fixed mode"):
         synthesize(hdd_discrete.G, pole_radius=zw * 0.99)
@@ -121,7 +121,7 @@ def test_narrowband_peak_attenuates_its_sinusoid(hdd_peak):
 
 def test_ms_limit_bandwidth_search_keeps_ms(hdd_discrete):
     from dataclasses import replace
-    from dobgen.design import bandwidth_search, design_pieces
+    from dobgen.pipeline.design import bandwidth_search, design_pieces
     sp = hdd_discrete.spec
     limit = hdd_discrete.sampled.without.ms_db + 0.5
     sp = replace(sp, synthesis=replace(sp.synthesis, sensitivity_limit_db=limit))

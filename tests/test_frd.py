@@ -9,7 +9,7 @@ from conftest import EXAMPLES
 
 
 def _frd():
-    from dobgen.frd import load_frd
+    from dobgen.plant.frd import load_frd
     return load_frd(EXAMPLES / "hdd_frd.csv")
 
 
@@ -22,9 +22,9 @@ def test_example_data_is_reproduced_by_its_script(tmp_path):
 
 
 def test_vector_fit_recovers_the_model_poles_from_clean_data(hdd_spec):
-    from dobgen.frd import vector_fit
+    from dobgen.plant.frd import vector_fit
     from dobgen.lti import siso
-    from dobgen.plant import build_plant
+    from dobgen.plant.build import build_plant
     P = build_plant(hdd_spec).P
     w = 2 * np.pi * np.geomspace(10, 30e3, 300)
     fit = vector_fit(w, siso(P, w), 6)
@@ -35,7 +35,7 @@ def test_vector_fit_recovers_the_model_poles_from_clean_data(hdd_spec):
 
 def test_noisy_data_fit_order_error_and_refusal():
     from dobgen.errors import SpecError
-    from dobgen.frd import fit_order
+    from dobgen.plant.frd import fit_order
     frd = _frd()
     fit = fit_order(frd, 0, 12, 0.05)
     # 1 % RMS complex noise: the smallest order within 5 % is the model's (6), its error is the noise's
@@ -48,7 +48,7 @@ def test_noisy_data_fit_order_error_and_refusal():
 def test_csv_npz_mat_and_column_forms_agree(tmp_path):
     from scipy.io import savemat
 
-    from dobgen.frd import load_frd
+    from dobgen.plant.frd import load_frd
     frd = _frd()
     f, H = frd.f_hz, frd.H
     np.savez(tmp_path / "a.npz", freq_hz=f, response=H)
@@ -62,7 +62,7 @@ def test_csv_npz_mat_and_column_forms_agree(tmp_path):
 
 def test_bad_data_files_are_refused_clearly(tmp_path):
     from dobgen.errors import SpecError
-    from dobgen.frd import load_frd
+    from dobgen.plant.frd import load_frd
     (tmp_path / "a.csv").write_text("freq_hz,mag_db\n" + "\n".join(f"{i + 1},0" for i in range(10)) + "\n")
     with pytest.raises(SpecError, match="expected mag_db|mag with phase_deg"):
         load_frd(tmp_path / "a.csv")
@@ -76,7 +76,7 @@ def test_bad_data_files_are_refused_clearly(tmp_path):
 
 def test_spec_rejects_a_missing_file_and_two_plant_forms(tmp_path):
     from dobgen.errors import SpecError
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     text = (EXAMPLES / "hdd_frd.toml").read_text()
     (tmp_path / "s.toml").write_text(text)  # hdd_frd.csv is not next to it
     with pytest.raises(SpecError, match="plant.frd.*cannot read"):
@@ -108,18 +108,18 @@ def test_design_from_measured_data_matches_the_model_design(hdd_design):
         assert abs(chk["sampled"][k]["fc_hz"] / chk["sampled"][k + "_model"]["fc_hz"] - 1) < 0.01
     # the outer loop was searched on the fitted plant for the spec's targets: met on the data
     assert abs(chk["without"]["fc_hz"] / 914.0 - 1) < 0.01
-    from dobgen.report import render_report
+    from dobgen.report.design import render_report
     rep = render_report(d)
     assert "## On the measured data" in rep and "order 6" in rep
     assert d.metrics()["measured_data"]["fit"]["max_rel_error"] < 0.05
-    from dobgen.plots import _plant_fit
+    from dobgen.report.plots import _plant_fit
     fig = _plant_fit(d)   # data against the fit, and the fit error per frequency
     assert len(fig.axes) == 3 and fig.axes[2].lines[0].get_ydata().size == 400
 
 
 def test_unknown_plant_key_names_every_plant_form(tmp_path):
     from dobgen.errors import SpecError
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     (tmp_path / "s.toml").write_text((EXAMPLES / "hdd.toml").read_text().replace(
         "input_full_scale = 1.0\n", "input_full_scale = 1.0\nmodel = 3\n", 1))
     with pytest.raises(SpecError, match=r"plant\.model: unknown key.*plant\.state_space.*plant\.frd"):

@@ -1,9 +1,9 @@
 import numpy as np
 
 from dobgen.lti import siso
-from dobgen.outer_loop import design_outer_loop, loop_gain
-from dobgen.plant import build_plant
-from dobgen.spec import OuterLoopSpec, PolePair
+from dobgen.loop.outer import design_outer_loop, loop_gain
+from dobgen.plant.build import build_plant
+from dobgen.spec.parse import OuterLoopSpec, PolePair
 
 
 def test_hdd_plant_matches_eq18(hdd_spec):
@@ -60,14 +60,14 @@ def test_pole_method_places_the_poles(hdd_spec):
 # --- any nominal order (issue 10 item 4) -----------------------------------------------------
 
 def _dcmotor():
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     from conftest import ROOT
     return load_spec(ROOT / "tests" / "specs" / "dcmotor_targets.toml")
 
 
 def test_first_order_targets_search_meets_crossover_and_pm():
-    from dobgen.progress import RecordingReporter, reporting
-    from dobgen.spec import RealPole
+    from dobgen.app.progress import RecordingReporter, reporting
+    from dobgen.spec.parse import RealPole
     sp = _dcmotor()
     pm = build_plant(sp)
     assert pm.Pn.n == 1
@@ -90,7 +90,7 @@ def test_first_order_targets_search_meets_crossover_and_pm():
 
 
 def test_one_state_state_space_nominal_with_real_poles():
-    from dobgen.spec import OuterLoopSpec, RealPole
+    from dobgen.spec.parse import OuterLoopSpec, RealPole
     from dobgen.lti import StateSpace
     P = StateSpace(np.array([[-20.0]]), np.array([[1.0]]), np.array([[1000.0]]), np.zeros((1, 1)))
     spec = OuterLoopSpec("poles", controller_poles=(RealPole(300.0),), estimator_poles=(RealPole(1500.0),),
@@ -105,8 +105,8 @@ def test_one_state_state_space_nominal_with_real_poles():
 
 
 def test_third_order_nominal_targets_search_puts_the_rest_at_multiples():
-    from dobgen.outer_loop import dominant_poles
-    from dobgen.spec import PolePair, RealPole
+    from dobgen.loop.outer import dominant_poles
+    from dobgen.spec.parse import PolePair, RealPole
     ps = dominant_poles(100.0, 0.6, 5)
     assert ps == (PolePair(100.0, 0.6), PolePair(200.0, 0.7), RealPole(300.0))
     assert sum(p.order for p in ps) == 5
@@ -130,9 +130,9 @@ def test_crossover_above_half_the_sample_rate_is_refused_before_synthesis():
     import pytest
 
     from conftest import EXAMPLES
-    from dobgen.design import design_pieces
+    from dobgen.pipeline.design import design_pieces
     from dobgen.errors import DesignError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     d = tomllib.loads((EXAMPLES / "hdd.toml").read_text())
     d["sample_rate_hz"] = 2000.0
     d["weight"]["base"]["bandwidth_hz"] = 50.0

@@ -69,7 +69,7 @@ def test_installed_wheel_core_only_runs_design_codegen_test_pil_from_outside(whe
     dobgen = [py, work / "core.py"]
     spec = work / "hdd.toml"
     spec.write_text((EXAMPLES / "hdd.toml").read_text())
-    where = _run([py, "-c", "import dobgen, dobgen.resources as r; print(dobgen.__file__); "
+    where = _run([py, "-c", "import dobgen, dobgen.app.resources as r; print(dobgen.__file__); "
                   "print(r.templates_dir()); print(r.firmware_dir()); print(r.sil_dir())"], cwd=work).stdout.split()
     for p in where:  # the wheel's files, nothing from the source tree
         assert Path(p).resolve().is_relative_to(venv["purelib"].resolve()), where
@@ -101,7 +101,7 @@ def test_installed_wheel_core_only_runs_design_codegen_test_pil_from_outside(whe
     # SIL with the extra: the node builds from the wheel's sil/ files and the VM finds its guest files
     _run(["make", "-s", "-C", c, "sil"], cwd=work)
     assert (c / "build" / "sil_node").exists()
-    ok = _run([py, "-c", "from dobgen.sil import vm; import json; print(json.dumps(vm.available()))"], cwd=work)
+    ok = _run([py, "-c", "from dobgen.verify.sil import vm; import json; print(json.dumps(vm.available()))"], cwd=work)
     assert json.loads(ok.stdout) == [True, ""]
     # the DBC written by codegen carries the spec's physical units
     import cantools

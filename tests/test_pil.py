@@ -5,8 +5,8 @@ import pytest
 @pytest.fixture(scope="session")
 def pil_dirs(tmp_path_factory, hdd_discrete):
     """The discrete HDD controller in every format (auto realization) and q31 in each realization."""
-    from dobgen.codegen import generate
-    from dobgen.serialize import write_json
+    from dobgen.codegen.generate import generate
+    from dobgen.pipeline.design_json import write_json
     base = tmp_path_factory.mktemp("pil")
     write_json(hdd_discrete, base / "design.json")
     out = {}
@@ -18,7 +18,7 @@ def pil_dirs(tmp_path_factory, hdd_discrete):
 
 @pytest.mark.parametrize("fmt", ["float32", "q31", "q15"])
 def test_pil_matches_python_model_on_both_cores(pil_dirs, fmt):
-    from dobgen.pil import run_pil
+    from dobgen.verify.pil import run_pil
     g, d = pil_dirs[(fmt, "auto")]
     res = run_pil(d, ("m4f", "m0"))
     for r in res:
@@ -37,7 +37,7 @@ def test_pil_matches_python_model_on_both_cores(pil_dirs, fmt):
 @pytest.mark.parametrize("real", ["dense", "modal"])
 def test_pil_covers_each_realization(pil_dirs, real):
     """Bit-exact on the M4F for the other structures too; the cost order the model predicts holds."""
-    from dobgen.pil import run_pil
+    from dobgen.verify.pil import run_pil
     g, d = pil_dirs[("q31", real)]
     (r,) = run_pil(d, ("m4f",))
     assert r.passed and r.mismatches == 0, r.console
@@ -49,7 +49,7 @@ def test_pil_covers_each_realization(pil_dirs, real):
 
 
 def test_instruction_counter_counts_between_markers(tmp_path):
-    from dobgen.pil import count_instructions
+    from dobgen.verify.pil import count_instructions
     t = tmp_path / "t.txt"
     t.write_text("\n".join(f"Trace 0: 0x1 [00000000/{pc:08x}/00000000/0] f" for pc in
                            (0x10, 0x100, 0x104, 0x108, 0x10c, 0x200, 0x204)))
@@ -57,7 +57,7 @@ def test_instruction_counter_counts_between_markers(tmp_path):
 
 
 def test_pil_report_says_when_a_step_does_not_fit_the_sample_period():
-    from dobgen.pil import PilResult, render
+    from dobgen.verify.pil import PilResult, render
     slow = PilResult("m0", "Cortex-M0", True, 12500, 0, 20000.0, 1, 0, 0, 8, "")
     fast = PilResult("m4f", "Cortex-M4F", True, 12500, 0, 180.0, 1, 0, 0, 8, "")
     text = render("x", [fast, slow], 10680.0, 100e6)

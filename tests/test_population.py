@@ -4,8 +4,8 @@ import pytest
 
 from dobgen.errors import SpecError
 from dobgen.lti import siso
-from dobgen.population import flip_mode, members, scale_damping, scale_frequency
-from dobgen.spec import load_spec, parse_spec
+from dobgen.plant.population import flip_mode, members, scale_damping, scale_frequency
+from dobgen.spec.parse import load_spec, parse_spec
 
 from conftest import EXAMPLES
 
@@ -84,9 +84,9 @@ def test_variants_and_asymmetric_ranges():
 def test_sample_overrides_for_verify_and_sweep():
     import tomllib
 
-    from dobgen.population import member_at, member_count
-    from dobgen.sweep import point_spec
-    from dobgen.verify import with_samples
+    from dobgen.plant.population import member_at, member_count
+    from dobgen.verify.sweep import point_spec
+    from dobgen.verify.population import with_samples
     sp = load_spec(EXAMPLES / "hdd_population.toml")
     assert member_count(with_samples(sp, 3)) == 1 + 32 + 3
     base = tomllib.loads((EXAMPLES / "hdd_population.toml").read_text())
@@ -102,7 +102,7 @@ def test_sample_overrides_for_verify_and_sweep():
 
 
 def test_measured_drive_as_a_variant(tmp_path):
-    from dobgen.population import build_member
+    from dobgen.plant.population import build_member
     sp0 = load_spec(EXAMPLES / "hdd_discrete.toml")
     true = build_member(sp0, "x", {"resonance_1.frequency": 1.03}).P        # the "measured" drive
     f = np.geomspace(10.0, 20000.0, 400)

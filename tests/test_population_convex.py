@@ -1,17 +1,17 @@
 """The disturbance set in convex synthesis through the spec (issue 13 item 3): objective
 ``convex.objective = "disturbance_set"`` and the PES 3-sigma cap, checked against the
-independent state-space figures of dobgen.disturbances on the loop that runs."""
+independent state-space figures of dobgen.loop.disturbances on the loop that runs."""
 import json
 import tomllib
 
 import pytest
 
-from dobgen.design import design
-from dobgen.disturbances import disturbance_set, figures
+from dobgen.pipeline.design import design
+from dobgen.loop.disturbances import disturbance_set, figures
 from dobgen.errors import SpecError
-from dobgen.sampled import running_controller
-from dobgen.spec import parse_spec
-from dobgen.verify import verify_population
+from dobgen.loop.sampled import running_controller
+from dobgen.spec.parse import parse_spec
+from dobgen.verify.population import verify_population
 
 from conftest import EXAMPLES
 
@@ -40,8 +40,8 @@ def default_and_set():
 
 
 def test_disturbance_set_objective_beats_the_default_objective_under_the_same_bounds(default_and_set, tmp_path):
-    from dobgen.report import render_report
-    from dobgen.serialize import write_json
+    from dobgen.report.design import render_report
+    from dobgen.pipeline.design_json import write_json
     d0, d1 = default_and_set
     assert d0.convex.bounds == d1.convex.bounds             # the same hard bounds, solved two ways
     none, p0 = _p3s(d0)
@@ -57,7 +57,7 @@ def test_disturbance_set_objective_beats_the_default_objective_under_the_same_bo
     assert d1.convex.certificate["all_met"]
     # every bound holds on every member, evaluated exactly on the loop that runs
     s = d1.sampled
-    from dobgen.population import members
+    from dobgen.plant.population import members
     rep = verify_population(members(d1.spec), s.C_d, s.K_d, s.delay, d1.spec, simulate=False)
     for r in rep.results:
         assert r.with_do.stable and r.with_do.ms_db <= r.without.ms_db + 0.5 + 0.01
@@ -76,7 +76,7 @@ def test_disturbance_set_objective_beats_the_default_objective_under_the_same_bo
     assert j["convex"]["objective"]["name"] == "disturbance_set"
     assert j["convex"]["objective"]["pes_3sigma_realized"] == pytest.approx(p1, rel=1e-9)
     # the CLI summary gives the objective's own figure, not only the plant-input PES headline
-    from dobgen.convex import cli_summary
+    from dobgen.convex.convex import cli_summary
     for d, p, name in ((d1, p1, "disturbance_set"), (d0, p0, "pes")):
         line = cli_summary(d).splitlines()[0]
         assert (f"disturbance set (objective {name}): PES 3-sigma {p:.4g}, without the DO {none:.4g} "
@@ -119,7 +119,7 @@ def test_disturbance_set_keys_are_checked():
 
 def test_runout_peak_to_peak_cap_binds_and_holds(default_and_set):
     """convex.rro_pp_max: the steady-state runout error (linear in Q at the sectors) capped below
-    what the default objective gives; the realized DO meets it (dobgen.disturbances' DFT)."""
+    what the default objective gives; the realized DO meets it (dobgen.loop.disturbances' DFT)."""
     d0, _ = default_and_set
     s = d0.sampled
     rpp0 = figures(s.P_d, running_controller(s.C_d, s.K_d, s.delay), disturbance_set(d0.spec),
@@ -154,10 +154,10 @@ def test_an_unreachable_pes_3sigma_cap_is_diagnosed(default_and_set):
 
 def test_nrpe_cap_binds_and_holds(default_and_set):
     """convex.nrpe_3sigma_max: the expected NRPE over the set's revolutions as a quadratic in Q;
-    its value without the DO and the realized DO's are dobgen.disturbances.nrpe_variance's."""
+    its value without the DO and the realized DO's are dobgen.loop.disturbances.nrpe_variance's."""
     import numpy as np
 
-    from dobgen.disturbances import nrpe_variance
+    from dobgen.loop.disturbances import nrpe_variance
     d0, _ = default_and_set
     s = d0.sampled
     ds = disturbance_set(d0.spec)

@@ -3,11 +3,11 @@ import dataclasses
 
 import pytest
 
-from dobgen.design import design_pieces
-from dobgen.population import members
-from dobgen.robust import do_at_bandwidth, report_lines, robust_bandwidth_search
-from dobgen.spec import PopulationSpec, load_spec
-from dobgen.verify import verify_population
+from dobgen.pipeline.design import design_pieces
+from dobgen.plant.population import members
+from dobgen.hinf.bandwidth import do_at_bandwidth, report_lines, robust_bandwidth_search
+from dobgen.spec.parse import PopulationSpec, load_spec
+from dobgen.verify.population import verify_population
 
 from conftest import EXAMPLES
 

@@ -33,7 +33,7 @@ def _cli(*args, env=None, timeout=120):
                                                 (".npz", b"hi\n", "cannot be read: not an .npz archive")])
 def test_corrupt_mat_or_npz_is_a_spec_error_not_an_internal_error(tmp_path, suffix, content, msg):
     from dobgen.errors import SpecError
-    from dobgen.frd import load_frd
+    from dobgen.plant.frd import load_frd
     f = tmp_path / f"drive{suffix}"
     f.write_bytes(content)
     with pytest.raises(SpecError, match=f"drive\\{suffix}: {msg}"):   # .mat was an internal error
@@ -42,7 +42,7 @@ def test_corrupt_mat_or_npz_is_a_spec_error_not_an_internal_error(tmp_path, suff
 
 def test_fit_order_above_the_size_limit_names_the_fit_key(tmp_path):
     from dobgen.errors import SpecError
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     shutil.copy(EXAMPLES / "hdd_frd.csv", tmp_path)
     text = (EXAMPLES / "hdd_frd.toml").read_text().replace("max_order = 12", "max_order = 30")
     (tmp_path / "s.toml").write_text(text)
@@ -53,7 +53,7 @@ def test_fit_order_above_the_size_limit_names_the_fit_key(tmp_path):
 
 def test_relative_range_message_reads_as_arithmetic():
     from dobgen.errors import SpecError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     import tomllib
     data = tomllib.loads((EXAMPLES / "hdd_population.toml").read_text())
     data["population"]["loop_gain"] = 1.5
@@ -115,7 +115,7 @@ def test_api_wrong_argument_types_say_what_was_expected():
 
 def test_verify_design_json_without_delay_is_refused_not_guessed(hdd_spec):
     from dobgen.errors import CodegenError
-    from dobgen.verify import controllers_from_json
+    from dobgen.verify.population import controllers_from_json
     data = {"sample_rate_hz": hdd_spec.sample_rate_hz, "systems": {"P": {}}}
     with pytest.raises(CodegenError, match="delay_samples"):   # was a KeyError (internal error)
         controllers_from_json(data, hdd_spec)
@@ -134,7 +134,7 @@ def test_verify_design_json_without_delay_is_refused_not_guessed(hdd_spec):
                                       ("weight.base.bandwidth_hz", "key=v1")])
 def test_sweep_grid_syntax_errors_are_usage_errors(item, msg):
     from dobgen.errors import UsageError
-    from dobgen.sweep import parse_grid
+    from dobgen.verify.sweep import parse_grid
     with pytest.raises(UsageError, match=msg):
         parse_grid([item])
 
@@ -149,7 +149,7 @@ def test_sweep_cli_empty_grid_value_exits_2_before_any_work(tmp_path):
 def test_scheduler_that_accepts_and_never_answers_times_out():
     from distributed import Client
     from dobgen.errors import UsageError
-    from dobgen.sweep import _connect
+    from dobgen.verify.sweep import _connect
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen(4)                       # accepts TCP, never speaks the Dask protocol
@@ -167,7 +167,7 @@ def test_scheduler_that_accepts_and_never_answers_times_out():
 
 
 def test_setup_check_writes_nothing(tmp_path, monkeypatch):
-    from dobgen.provision import setup
+    from dobgen.app.provision import setup
     monkeypatch.setenv("DOBGEN_CACHE_DIR", str(tmp_path / "cache"))
     steps = setup(("unity", "guest"), fetch=False, log=lambda m: None)
     assert {s.status for s in steps} == {"missing"}
@@ -189,7 +189,7 @@ def test_setup_unwritable_cache_is_a_clear_error(tmp_path, sub):
 
 def test_sil_channel_cannot_inject_a_shell_command(tmp_path):
     from dobgen.errors import UsageError
-    from dobgen.sil.bus import BusConfig
+    from dobgen.verify.sil.bus import BusConfig
     with pytest.raises(UsageError, match="not a Linux network interface name"):
         BusConfig(channel="vcan0;touch x").validate()
     with pytest.raises(UsageError, match="not a Linux network interface name"):
@@ -202,8 +202,8 @@ def test_sil_channel_cannot_inject_a_shell_command(tmp_path):
 
 def test_sil_remote_kill_node_is_a_usage_error(tmp_path):
     from dobgen.errors import UsageError
-    from dobgen.sil.bus import BusConfig
-    from dobgen.sil.run import sil
+    from dobgen.verify.sil.bus import BusConfig
+    from dobgen.verify.sil.run import sil
     bus = BusConfig(interface="virtual", channel="x", node="remote")
     with pytest.raises(UsageError, match="kill-node needs a local node"):   # CLI: exit 2, was an internal error
         sil([str(tmp_path)], 10, "kill-node", "auto", None, False, bus)
@@ -215,7 +215,7 @@ def test_sil_remote_kill_node_is_a_usage_error(tmp_path):
 
 def test_sweep_refuses_absurd_local_worker_counts_before_spawning():
     from dobgen.errors import UsageError
-    from dobgen.sweep import _client
+    from dobgen.verify.sweep import _client
     with pytest.raises(UsageError, match="--workers: 100000 local worker processes"):
         _client(100000, None)
 
@@ -225,7 +225,7 @@ def test_sweep_refuses_absurd_local_worker_counts_before_spawning():
 
 
 def test_population_file_finds_measured_variants_next_to_itself(hdd_spec, tmp_path):
-    from dobgen.verify import with_population_file
+    from dobgen.verify.population import with_population_file
     sub = tmp_path / "sub"
     sub.mkdir()
     shutil.copy(EXAMPLES / "hdd_frd.csv", sub / "drive17.csv")
@@ -238,8 +238,8 @@ def test_population_file_finds_measured_variants_next_to_itself(hdd_spec, tmp_pa
 
 def test_measured_variant_error_names_the_variant(hdd_spec, tmp_path):
     from dobgen.errors import SpecError
-    from dobgen.population import _variant
-    from dobgen.spec import PlantVariant
+    from dobgen.plant.population import _variant
+    from dobgen.spec.parse import PlantVariant
     with pytest.raises(SpecError) as e:
         _variant(hdd_spec, PlantVariant("d17", frd=str(tmp_path / "gone.csv")))
     assert e.value.path == "population.variants[d17].frd" and "gone.csv" in e.value.message
@@ -250,7 +250,7 @@ def test_units_that_would_break_the_dbc_are_spec_errors(unit):
     import tomllib
 
     from dobgen.errors import SpecError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     data = tomllib.loads((EXAMPLES / "hdd.toml").read_text())
     data["plant"]["y_unit"] = unit
     with pytest.raises(SpecError, match="plant.y_unit"):
@@ -262,7 +262,7 @@ def test_units_that_would_break_the_dbc_are_spec_errors(unit):
 def test_frd_csv_as_spreadsheets_write_it(tmp_path):
     """A byte-order mark (Excel's UTF-8 CSV) and ';' / tab separators read as the plain file."""
     from dobgen.errors import SpecError
-    from dobgen.frd import load_frd
+    from dobgen.plant.frd import load_frd
     ref = load_frd(EXAMPLES / "hdd_frd.csv")
     body = [ln for ln in (EXAMPLES / "hdd_frd.csv").read_text().splitlines() if not ln.startswith("#")]
     (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + "\r\n".join(body).encode())
@@ -278,9 +278,9 @@ def test_frd_csv_as_spreadsheets_write_it(tmp_path):
 
 def test_run_pil_takes_one_target_as_a_string(monkeypatch, tmp_path):
     import dobgen
-    import dobgen.pil
+    import dobgen.verify.pil
     seen = []
-    monkeypatch.setattr(dobgen.pil, "run_pil", lambda cdir, targets: seen.append(targets) or [])
+    monkeypatch.setattr(dobgen.verify.pil, "run_pil", lambda cdir, targets: seen.append(targets) or [])
     dobgen.run_pil(tmp_path, targets="m4f")      # was split into ('m', '4', 'f')
     dobgen.run_pil(tmp_path, targets=["m0"])
     assert seen == [("m4f",), ("m0",)]
@@ -288,13 +288,13 @@ def test_run_pil_takes_one_target_as_a_string(monkeypatch, tmp_path):
 
 def test_sweep_workers_with_a_scheduler_is_refused():
     from dobgen.errors import UsageError
-    from dobgen.sweep import _client
+    from dobgen.verify.sweep import _client
     with pytest.raises(UsageError, match="give one of them"):   # --workers was silently ignored
         _client(3, "tcp://127.0.0.1:1")
 
 
 def test_relative_cache_dir_is_made_absolute(monkeypatch, tmp_path):
-    from dobgen.resources import cache_dir
+    from dobgen.app.resources import cache_dir
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("DOBGEN_CACHE_DIR", "rel/cache")   # handed to make -C CDIR as UNITY_DIR: must not be relative
     assert cache_dir() == tmp_path / "rel" / "cache"
@@ -304,13 +304,13 @@ def test_verify_population_keeps_numerical_warnings_inside(monkeypatch):
     import warnings
 
     import dobgen
-    import dobgen.verify
+    import dobgen.verify.population
 
     def noisy(d, spec=None, limit=None, simulate=True):
         warnings.warn('Input "a" has an eigenvalue pair whose sum is very close to zero', RuntimeWarning)
         return ("report", d, spec, limit, simulate)
 
-    monkeypatch.setattr(dobgen.verify, "verify_design", noisy)
+    monkeypatch.setattr(dobgen.verify.population, "verify_design", noisy)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         got = dobgen.verify_population("d", limit=3, simulate=False)   # was verify_design itself: leaked them
@@ -319,9 +319,9 @@ def test_verify_population_keeps_numerical_warnings_inside(monkeypatch):
 
 
 def test_sil_candump_options_checked_before_any_build(tmp_path, monkeypatch):
-    import dobgen.sil.run as run
+    import dobgen.verify.sil.run as run
     from dobgen.errors import UsageError, VerificationError
-    from dobgen.sil.bus import BusConfig
+    from dobgen.verify.sil.bus import BusConfig
     remote = BusConfig(interface="virtual", channel="x", node="remote")
     with pytest.raises(UsageError, match="--candump: needs --out"):      # the recording went to a temp dir
         run.sil([str(tmp_path)], 10, None, "auto", None, True, BusConfig())
@@ -334,7 +334,7 @@ def test_sil_candump_options_checked_before_any_build(tmp_path, monkeypatch):
 
 
 def test_verify_headline_gives_no_worst_case_ms_when_a_member_is_unstable():
-    from dobgen.verify import headline
+    from dobgen.verify.population import headline
 
     class Rep:
         def __init__(self, stable_with):
@@ -355,7 +355,7 @@ def test_verify_headline_gives_no_worst_case_ms_when_a_member_is_unstable():
 
 
 def test_sweep_summary_has_no_worst_case_over_an_unstable_member():
-    from dobgen.sweep import SweepResult, parse_grid, summary
+    from dobgen.verify.sweep import SweepResult, parse_grid, summary
     row = {"error": "", "stable_with": True, "stable_without": True, "ms_db_with": 6.0, "ms_db_without": 5.0,
            "pes_var_with": 1.0, "pes_var_without": 2.0, "pes_change_pct": -50.0}
     rows = ({"point": 0, "member_index": 0, **row},
@@ -370,7 +370,7 @@ def test_sweep_summary_has_no_worst_case_over_an_unstable_member():
 
 def test_sweep_population_n_needs_ranges():
     from dobgen.errors import SpecError
-    from dobgen.sweep import population_tables
+    from dobgen.verify.sweep import population_tables
     data = {"population": {"corners": False, "variants": [{"name": "d17", "frd": "d.csv"}]}}
     with pytest.raises(SpecError, match="need ranges to sample"):   # dropped the variants: 1 member, not 3
         population_tables(data, 3)
@@ -379,7 +379,7 @@ def test_sweep_population_n_needs_ranges():
 
 
 def test_setup_never_replaces_a_folder_it_did_not_install(tmp_path, monkeypatch):
-    from dobgen import provision
+    from dobgen.app import provision
     from dobgen.errors import DobgenError
     monkeypatch.setenv("DOBGEN_CACHE_DIR", str(tmp_path))      # e.g. the user's own project folder
     (tmp_path / "guest").mkdir()
@@ -400,7 +400,7 @@ def test_setup_never_replaces_a_folder_it_did_not_install(tmp_path, monkeypatch)
 
 
 def test_sil_verdict_names_the_failed_phase_and_a_remote_node():
-    from dobgen.sil.run import verdict
+    from dobgen.verify.sil.run import verdict
     r = {"dir": "d", "inject": None, "phases": {"with": {"error": "node did not acknowledge the control frame"}},
          "node_exit": "remote (on the target; its exit is not seen here)", "node_stderr": ""}
     code, msgs = verdict(r)     # was only "phases run: ['with'] (node no exit: )"
@@ -419,7 +419,7 @@ def test_api_codegen_order_must_be_whole(tmp_path):
 def test_scheduler_without_workers_is_an_error_not_a_hang(monkeypatch):
     from distributed import LocalCluster
 
-    import dobgen.sweep as sweep
+    import dobgen.verify.sweep as sweep
     from dobgen.errors import UsageError
     monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT_S", 2.0)
     with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cl:
@@ -435,7 +435,7 @@ def test_population_variations_that_do_nothing_are_refused(var, key):
     import tomllib
 
     from dobgen.errors import SpecError
-    from dobgen.spec import parse_spec
+    from dobgen.spec.parse import parse_spec
     data = tomllib.loads((EXAMPLES / "hdd_population.toml").read_text())
     data["plant"]["sections"] += [{"name": "k", "kind": "gain", "value": 2.0},
                                   {"name": "lag", "kind": "tf", "num": [1e5], "den": [1.0, 1e5]},
@@ -449,7 +449,7 @@ def test_population_variations_that_do_nothing_are_refused(var, key):
 
 
 def test_frd_loop_figures_beyond_the_data_are_not_established():
-    from dobgen.frd import _data_figures, report_lines
+    from dobgen.plant.frd import _data_figures, report_lines
     w = 2 * np.pi * np.geomspace(10, 490, 200)          # data ending below the crossover (~900 Hz)
     L = 1e6 / (1j * w) ** 2 * np.exp(-1j * w * 1e-4)
     r = _data_figures(w, L * 2 / abs(L[-1]))            # |L| = 2 at the last point: not crossed yet

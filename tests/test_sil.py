@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from dobgen.sil.frames import crc8, pack, unpack, write_dbc
-from dobgen.sil.harness import Faults
+from dobgen.verify.sil.frames import crc8, pack, unpack, write_dbc
+from dobgen.verify.sil.harness import Faults
 
 
 def test_frame_layout_and_crc():
@@ -34,9 +34,9 @@ CONVEX_STEPS = 1000      # the convex DO (issue 9 item 5): q31 over the same bus
 
 @pytest.fixture(scope="session")
 def sil_run(tmp_path_factory, hdd_discrete, hdd_convex, wheel_venv):
-    from dobgen.codegen import generate
-    from dobgen.serialize import write_json
-    from dobgen.sil.run import build_node, run_jobs
+    from dobgen.codegen.generate import generate
+    from dobgen.pipeline.design_json import write_json
+    from dobgen.verify.sil.run import build_node, run_jobs
     base = tmp_path_factory.mktemp("sil")
     (base / "run").mkdir()
     write_json(hdd_discrete, base / "design.json")
@@ -58,14 +58,14 @@ def sil_run(tmp_path_factory, hdd_discrete, hdd_convex, wheel_venv):
     generate(base / "convex.json", "q31", dirs["convex"])
     build_node(dirs["convex"])
     jobs.append({"dir": str(dirs["convex"]), "steps": CONVEX_STEPS})     # results[6]
-    from dobgen.sil.bus import BusConfig
+    from dobgen.verify.sil.bus import BusConfig
     # the harness runs from the wheel installed outside the tree (issue 12: sil works from a pip install)
     results, used, wall = run_jobs(jobs, "auto", base / "run", BusConfig(channel="vcan1"), python=str(wheel_venv["py"]))
     return {"results": results, "used": used, "wall": wall, "base": base, "dirs": dirs}
 
 
 def test_q31_over_the_bus_is_bit_exact(sil_run):
-    from dobgen.sil.run import verdict
+    from dobgen.verify.sil.run import verdict
     r = sil_run["results"][0]
     code, msgs = verdict(r)
     assert code == 0, msgs
@@ -79,7 +79,7 @@ def test_q31_over_the_bus_is_bit_exact(sil_run):
 def test_convex_do_q31_over_the_bus_is_bit_exact(sil_run, hdd_convex):
     """The convex (Youla) DO runs unchanged through codegen and SIL: bit-exact over the bus, and
     the PES reduction the model predicts."""
-    from dobgen.sil.run import verdict
+    from dobgen.verify.sil.run import verdict
     r = sil_run["results"][6]
     code, msgs = verdict(r)
     assert code == 0, msgs
@@ -91,7 +91,7 @@ def test_convex_do_q31_over_the_bus_is_bit_exact(sil_run, hdd_convex):
 
 
 def test_float32_over_the_bus_within_bound(sil_run):
-    from dobgen.sil.run import verdict
+    from dobgen.verify.sil.run import verdict
     r = sil_run["results"][1]
     code, msgs = verdict(r)
     assert code == 0, msgs
@@ -104,7 +104,7 @@ def test_float32_over_the_bus_within_bound(sil_run):
                                     (4, "reply arrived late"),
                                     (5, "controller process ended with signal SIGKILL")])
 def test_each_injected_fault_is_detected(sil_run, i, what):
-    from dobgen.sil.run import verdict
+    from dobgen.verify.sil.run import verdict
     r = sil_run["results"][i]
     code, msgs = verdict(r)
     assert code == 6, msgs
@@ -134,7 +134,7 @@ def test_sil_bad_input_fails_fast_and_clearly(tmp_path):
 
 
 def test_verdict_flags_a_fixed_point_mismatch():
-    from dobgen.sil.run import verdict
+    from dobgen.verify.sil.run import verdict
     phase = {"events": [], "missing": 0, "n_events": 0, "identical": False, "u_max_abs_diff": 1.0,
              "y_max_abs_diff": 0.0, "u_max_abs": 10.0}
     ok = dict(phase, identical=True, u_max_abs_diff=0.0)
@@ -152,7 +152,7 @@ def test_verdict_flags_a_fixed_point_mismatch():
 def test_dbc_signals_scale_to_physical_units(tmp_path):
     import cantools
 
-    from dobgen.sil.dbc import render_dbc
+    from dobgen.codegen.dbc import render_dbc
     model = {"prefix": "x_q15", "format": "q15", "can": {"sensor_id": 0x100, "command_id": 0x101, "control_id": 0x102},
              "y_full_scale": 2.0, "u_full_scale": 3.0, "units": {"y": "um", "u": "A"}}
     (tmp_path / "a.dbc").write_text(render_dbc(model))
@@ -164,7 +164,7 @@ def test_dbc_signals_scale_to_physical_units(tmp_path):
     model = dict(model, format="float32")
     (tmp_path / "b.dbc").write_text(render_dbc(model))
     db = cantools.database.load_file(str(tmp_path / "b.dbc"))
-    from dobgen.sil.frames import encode_value
+    from dobgen.verify.sil.frames import encode_value
     assert db.decode_message(0x101, pack(1, 0, encode_value("float32", 1.25)))["u"] == pytest.approx(1.25)
 
 
@@ -172,7 +172,7 @@ def test_bus_options_validated_and_passed_to_python_can(monkeypatch):
     import can
 
     from dobgen.errors import UsageError
-    from dobgen.sil.bus import BusConfig
+    from dobgen.verify.sil.bus import BusConfig
     with pytest.raises(UsageError, match="unknown python-can interface 'nope'"):
         BusConfig("nope").validate()
     with pytest.raises(UsageError, match="--node remote"):
@@ -190,8 +190,8 @@ def _emulated_node(model, channel, stop):
     """A stand-in for the node on a target: the bit-exact model answering over python-can's virtual bus."""
     import can
 
-    from dobgen.sil import frames as fr
-    from dobgen.sil.models import controller_model
+    from dobgen.verify.sil import frames as fr
+    from dobgen.verify.sil.models import controller_model
     ctrl = controller_model(model)
     ids = model["can"]
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
@@ -223,10 +223,10 @@ def test_harness_with_a_remote_node_on_another_python_can_interface(tmp_path, hd
     """--interface virtual --node remote: nothing is started locally; the loop runs over python-can."""
     import threading
 
-    from dobgen.codegen import generate
-    from dobgen.serialize import write_json
-    from dobgen.sil.bus import BusConfig
-    from dobgen.sil.run import run_jobs, verdict
+    from dobgen.codegen.generate import generate
+    from dobgen.pipeline.design_json import write_json
+    from dobgen.verify.sil.bus import BusConfig
+    from dobgen.verify.sil.run import run_jobs, verdict
     write_json(hdd_discrete, tmp_path / "design.json")
     generate(tmp_path / "design.json", "q31", tmp_path / "c")
     model = json.loads((tmp_path / "c" / "model.json").read_text())
@@ -245,6 +245,6 @@ def test_harness_with_a_remote_node_on_another_python_can_interface(tmp_path, hd
     assert code == 0, msgs
     assert r["phases"]["with"]["steps_run"] == 300 and r["phases"]["with"]["identical"]
     assert r["phases"]["with"]["pes_var_bus"] < r["phases"]["without"]["pes_var_bus"]
-    from dobgen.sil.run import sil
+    from dobgen.verify.sil.run import sil
     with pytest.raises(ValueError, match="kill-node needs a local node"):
         sil([str(tmp_path / "c")], 10, "kill-node", "auto", None, False, bus)

@@ -5,7 +5,7 @@ import tomllib
 import pytest
 
 from dobgen.errors import SpecError
-from dobgen.spec import parse_spec
+from dobgen.spec.parse import parse_spec
 
 from conftest import EXAMPLES, ROOT
 
@@ -55,7 +55,7 @@ def test_cli_not_toml(tmp_path):
 
 
 def test_unreachable_targets_are_refused(tmp_path):
-    from dobgen.design import design
+    from dobgen.pipeline.design import design
     from dobgen.errors import DesignError
     d = base()
     d["outer_loop"].update(gain_margin_db=40.0, phase_margin_deg=85.0)
@@ -118,7 +118,7 @@ def test_peak_above_nyquist():
 
 
 def test_plant_modes_above_nyquist_are_a_note_not_an_error():
-    from dobgen.spec import sampling_notes
+    from dobgen.spec.parse import sampling_notes
     notes = sampling_notes(parse_spec(base()))   # the paper's HDD: 8.5 and 13 kHz modes, Nyquist 5.34 kHz
     assert len(notes) == 1 and "8500, 13000 Hz" in notes[0] and "aliased" in notes[0]
 
@@ -154,7 +154,7 @@ def test_high_order_state_space_nominal_is_refused():
 # --- poles of any order (issue 10 item 4) ---------------------------------------------------
 
 def test_pole_lists_count_orders_and_accept_real_poles():
-    from dobgen.spec import PolePair, RealPole
+    from dobgen.spec.parse import PolePair, RealPole
     d = base()
     d["outer_loop"] = {"method": "poles", "controller_poles": [{"freq_hz": 600.0}, {"real_rad_s": -5000.0}],
                        "estimator_poles": [{"freq_hz": 2500.0, "zeta": 0.7}]}
@@ -186,7 +186,7 @@ def test_overflowing_numbers_are_spec_errors(mutate, path, words):
 
 def test_plant_that_cannot_be_realized_is_a_design_error():
     from dobgen.errors import DesignError
-    from dobgen.plant import build_plant
+    from dobgen.plant.build import build_plant
     d = tomllib.loads((ROOT / "tests" / "specs" / "dcmotor_targets.toml").read_text())
     d["plant"]["sections"][1]["num"] = [1e30]
     with pytest.raises(DesignError, match="cannot be realized numerically"):

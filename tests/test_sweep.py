@@ -27,7 +27,7 @@ def sweep_spec(tmp_path_factory):
 
 
 def test_sweep_same_results_for_one_and_two_workers(sweep_spec, hdd_discrete, tmp_path):
-    from dobgen.sweep import rows_csv, run_sweep, summary, write_outputs
+    from dobgen.verify.sweep import rows_csv, run_sweep, summary, write_outputs
     r1 = run_sweep(sweep_spec, ["weight.base.bandwidth_hz=200"], workers=1, chunk=1)
     r2 = run_sweep(sweep_spec, ["weight.base.bandwidth_hz=200"], workers=2, chunk=1)
     assert r1.workers == 1 and r2.workers == 2
@@ -58,7 +58,7 @@ def test_sweep_bad_grid_is_refused_before_any_work(sweep_spec):
 def test_failed_design_gives_rows_with_the_error(sweep_spec):
     import tomllib
 
-    from dobgen.sweep import member_task, render, SweepResult, parse_grid, summary
+    from dobgen.verify.sweep import member_task, render, SweepResult, parse_grid, summary
     base = tomllib.loads(sweep_spec.read_text())
     (rows, _), _ = member_task(base, {"weight.base.bandwidth_hz": 5.0}, None,
                                ({"ok": False, "error": "DesignError: no DO"}, 0), (0, 1), 1, False)

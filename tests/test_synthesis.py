@@ -1,7 +1,7 @@
 import numpy as np
 import control
 
-from dobgen.genplant import close_loop
+from dobgen.hinf.genplant import close_loop
 from dobgen.lti import StateSpace, freqresp, hinf_norm, siso
 
 
@@ -55,8 +55,8 @@ def test_do_improves_pes_and_shapes_low_frequency_sensitivity(hdd_design):
     # ... while the headline is the loop that runs (issue 10 item 8: -22.1 % vs -8.9 %)
     assert d.pes_improvement_pct == d.sampled.pes_improvement_pct
     assert 0.0 < d.pes_improvement_pct < d.continuous_pes_improvement_pct
-    from dobgen.analysis import controller_with_do
-    from dobgen.outer_loop import loop_gain
+    from dobgen.loop.analysis import controller_with_do
+    from dobgen.loop.outer import loop_gain
     w = np.array([2 * np.pi * 1.0])
     for f in (1.0, 10.0, 100.0, 1000.0):
         w = np.array([2 * np.pi * f])

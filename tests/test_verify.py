@@ -7,13 +7,13 @@ import sys
 import numpy as np
 import pytest
 
-from dobgen.disturbances import INPUT, OUTPUT, SENSOR, DisturbanceSet, Channel, figures, flutter_filter, simulate
+from dobgen.loop.disturbances import INPUT, OUTPUT, SENSOR, DisturbanceSet, Channel, figures, flutter_filter, simulate
 from dobgen.lti import siso
-from dobgen.outer_loop import loop_gain
-from dobgen.population import members
-from dobgen.sampled import running_controller
-from dobgen.spec import PopulationSpec
-from dobgen.verify import verify_design
+from dobgen.loop.outer import loop_gain
+from dobgen.plant.population import members
+from dobgen.loop.sampled import running_controller
+from dobgen.spec.parse import PopulationSpec
+from dobgen.verify.population import verify_design
 
 from conftest import EXAMPLES
 
@@ -81,7 +81,7 @@ def test_population_verification_matches_the_design_and_a_scaled_loop(hdd_discre
 
 
 def test_cli_verify_design_json(hdd_discrete, tmp_path):
-    from dobgen.serialize import write_json
+    from dobgen.pipeline.design_json import write_json
     write_json(hdd_discrete, tmp_path / "design.json")
     pop = tmp_path / "pop.toml"
     pop.write_text("[population]\nloop_gain = 0.1\n")
@@ -112,7 +112,7 @@ def test_cli_verify_design_json(hdd_discrete, tmp_path):
 
 
 def test_hdd_population_spec_has_at_least_30_members():
-    from dobgen.spec import load_spec
+    from dobgen.spec.parse import load_spec
     for name in ("hdd_population", "hdd_population_hinf"):
         sp = load_spec(EXAMPLES / f"{name}.toml")
         assert len(members(sp)) >= 30
@@ -122,7 +122,7 @@ def test_hdd_population_spec_has_at_least_30_members():
 def test_nrpe_exact_against_simulation(hdd_discrete):
     """Few revolutions (R = 4): the per-sector mean takes ~1/R of the variance, so the finite-R
     formula and the stationary 3-sigma differ by ~13 %; the simulations (40 seeds) side with the former."""
-    from dobgen.disturbances import _gain
+    from dobgen.loop.disturbances import _gain
     P_d, Cu = _loop(hdd_discrete)
     fs = hdd_discrete.spec.sample_rate_hz
     ch = (Channel("force", INPUT, _gain(1.0, 1 / fs)), Channel("sensor", SENSOR, _gain(5e-4, 1 / fs)),

@@ -1,8 +1,8 @@
 import numpy as np
 
 from dobgen.lti import siso
-from dobgen.spec import PeakSpec, WeightSpec
-from dobgen.weights import build_weight
+from dobgen.spec.parse import PeakSpec, WeightSpec
+from dobgen.hinf.weights import build_weight
 
 
 def _db(x):

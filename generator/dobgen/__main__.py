@@ -1,5 +1,5 @@
 """``python -m dobgen``: the command line."""
-from .cli import main
+from dobgen.cli import main
 
 if __name__ == "__main__":
     main(prog_name="dobgen")

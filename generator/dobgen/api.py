@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import MissingExtra, SpecError
+from dobgen.errors import MissingExtra, SpecError
 
 
 def _control():
@@ -85,7 +85,7 @@ def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]
     -------
     tuple of numpy.ndarray
     """
-    from .lti import StateSpace
+    from dobgen.lti import StateSpace
     if isinstance(sys, dict) and {"A", "B", "C", "D"} <= set(sys):   # e.g. scipy.io.loadmat of a MATLAB model
         sys = tuple(sys[k] for k in "ABCD")
     if isinstance(sys, StateSpace):
@@ -136,13 +136,13 @@ def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]
 
 def _frd_file(frd) -> str:
     """A control.FrequencyResponseData written (content-addressed) into the cache as .npz for plant.frd."""
-    from .resources import cache_dir
+    from dobgen.app.resources import cache_dir
     if frd.ninputs != 1 or frd.noutputs != 1:
         raise SpecError("plant", f"expected a SISO frequency response, got {frd.ninputs}x{frd.noutputs}")
     w = np.asarray(frd.omega, float)
     H = np.asarray(getattr(frd, "frdata", None) if hasattr(frd, "frdata") else frd.fresp,
                    complex).reshape(-1, w.size)[0]
-    from .frd import _from_columns
+    from dobgen.plant.frd import _from_columns
     _from_columns({"freq_rad_s": w, "response": H}, "plant (control.FrequencyResponseData)")  # refused up front
     h = hashlib.sha256(w.tobytes() + H.tobytes()).hexdigest()[:16]
     d = cache_dir() / "frd"
@@ -154,7 +154,7 @@ def _frd_file(frd) -> str:
                 np.savez(tmp, freq_rad_s=w, response=H)
             Path(tmp.name).replace(f)
     except OSError as e:
-        from .resources import CACHE_ENV
+        from dobgen.app.resources import CACHE_ENV
         raise SpecError("plant", f"cannot store the measured response in the cache {d}: {e.strerror or e} "
                         f"(set ${CACHE_ENV} to a writable directory)") from None
     return str(f)
@@ -180,14 +180,14 @@ def load_spec(path: str | Path):
 
     Returns
     -------
-    dobgen.spec.Spec
+    dobgen.spec.parse.Spec
 
     Raises
     ------
     dobgen.errors.SpecError
         Naming the key path and what was expected.
     """
-    from .spec import load_spec as _load
+    from dobgen.spec.parse import load_spec as _load
     return _load(path)
 
 
@@ -217,7 +217,7 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
         ``plant`` the ``nominal`` must be given too (unless the base already has a
         state-space nominal).  ``plant`` may also be a measured
         ``control.FrequencyResponseData``: it becomes ``plant.frd`` (fitted by
-        :mod:`dobgen.frd`, options as ``plant__fit__max_error=...``; the nominal model
+        :mod:`dobgen.plant.frd`, options as ``plant__fit__max_error=...``; the nominal model
         given or fitted with ``plant__fit__nominal_order``).
     weight_factor : LTI, optional
         An extra factor of the weight: W = W_base * prod W_peak * weight_factor (the
@@ -228,7 +228,7 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
 
     Returns
     -------
-    dobgen.spec.Spec
+    dobgen.spec.parse.Spec
 
     Examples
     --------
@@ -236,7 +236,7 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
     >>> P = control.tf([4.84e4], [1, 407, 4.6e5])
     >>> spec = spec_from("examples/hdd.toml", plant=P, nominal=P)   # doctest: +SKIP
     """
-    from .spec import _resolve_frd, parse_spec
+    from dobgen.spec.parse import _resolve_frd, parse_spec
     where = None
     if base is None:
         data: dict = {}
@@ -257,7 +257,7 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
     p = data.setdefault("plant", {})
     if not isinstance(p, dict):
         raise SpecError("plant", "expected a table")
-    if plant is not None and isinstance(plant, _control().FrequencyResponseData):   # measured: fitted by dobgen.frd
+    if plant is not None and isinstance(plant, _control().FrequencyResponseData):   # measured: fitted by dobgen.plant.frd
         for k in ("sections", "nominal", "state_space"):
             p.pop(k, None)
         p["frd"] = _frd_file(plant)
@@ -291,7 +291,7 @@ def design(spec):
 
     Parameters
     ----------
-    spec : dobgen.spec.Spec, str or pathlib.Path
+    spec : dobgen.spec.parse.Spec, str or pathlib.Path
         A spec, or the path of a TOML spec.
 
     Returns
@@ -304,8 +304,8 @@ def design(spec):
     ------
     dobgen.errors.SpecError, dobgen.errors.DesignError
     """
-    from .design import design as _design
-    from .spec import Spec
+    from dobgen.pipeline.design import design as _design
+    from dobgen.spec.parse import Spec
     if isinstance(spec, (str, Path)):
         spec = load_spec(spec)
     if not isinstance(spec, Spec):
@@ -328,8 +328,8 @@ def figures(d) -> dict:
         Keys ``weights``, ``open_loops`` (Bode), ``nyquist``, ``sensitivity``, ``torque``,
         ``pes``.  Nothing is saved and no backend is chosen (``dobgen[plots]``).
     """
-    from .design import Design
-    from .plots import figures as _figures
+    from dobgen.pipeline.design import Design
+    from dobgen.report.plots import figures as _figures
     if not isinstance(d, Design):
         raise TypeError(f"figures: expected a Design (dobgen.design), got {type(d).__name__}")
     with _quiet():
@@ -342,7 +342,7 @@ def verify_population(d, spec=None, limit: int | None = None, simulate: bool = T
     Parameters
     ----------
     d : dobgen.design.Design
-    spec : dobgen.spec.Spec, optional
+    spec : dobgen.spec.parse.Spec, optional
         A spec whose ``[population]`` (and ``[disturbance_set]``) are used (default: the
         design's own spec; without a population, the nominal member only).
     limit : int, optional
@@ -352,10 +352,10 @@ def verify_population(d, spec=None, limit: int | None = None, simulate: bool = T
 
     Returns
     -------
-    dobgen.verify.PopulationReport
+    dobgen.verify.population.PopulationReport
         ``summary()``: worst case, distribution and fraction stable.
     """
-    from .verify import verify_design
+    from dobgen.verify.population import verify_design
     with _quiet():
         return verify_design(d, spec, limit, simulate)
 
@@ -399,10 +399,10 @@ def codegen(design_or_json, fmt: str, out: str | Path, order: int | None = None,
     GeneratedCode
         The C, Unity tests, Makefile, ``model.json`` and the DBC of the CAN node.
     """
-    from .codegen import generate
-    from .design import Design
-    from .errors import CodegenError
-    from .serialize import write_json
+    from dobgen.codegen.generate import generate
+    from dobgen.pipeline.design import Design
+    from dobgen.errors import CodegenError
+    from dobgen.pipeline.design_json import write_json
     if order is not None and (isinstance(order, bool) or not isinstance(order, (int, np.integer))):
         raise CodegenError(f"order must be a whole number of states, got {order!r}")
     with _quiet():
@@ -448,7 +448,7 @@ def run_unity(generated) -> UnitySummary:
     -------
     UnitySummary
     """
-    from .hosttest import run_tests
+    from dobgen.verify.unity import run_tests
     runs = run_tests(_cdir(generated))
     return UnitySummary(sum(r.passed for r in runs), sum(r.failed for r in runs), tuple(runs))
 
@@ -463,9 +463,9 @@ def run_pil(generated, targets=("m4f", "m0")) -> list:
 
     Returns
     -------
-    list of dobgen.pil.PilResult
+    list of dobgen.verify.pil.PilResult
     """
-    from .pil import run_pil
+    from dobgen.verify.pil import run_pil
     return run_pil(_cdir(generated), (targets,) if isinstance(targets, str) else tuple(targets))
 
 
@@ -486,7 +486,7 @@ def run_sil(generated, steps: int = 2000, inject: str | None = None, transport: 
     out : str or pathlib.Path, optional
         Report directory.
     interface, channel, bitrate, node
-        The bus (see :class:`dobgen.sil.bus.BusConfig`).
+        The bus (see :class:`dobgen.verify.sil.bus.BusConfig`).
 
     Returns
     -------
@@ -494,8 +494,8 @@ def run_sil(generated, steps: int = 2000, inject: str | None = None, transport: 
         The exit code the CLI would give (0 ok, 5 mismatch, 6/7 faults detected/undetected)
         and the report text.
     """
-    from .sil.bus import BusConfig
-    from .sil.run import sil as _sil
+    from dobgen.verify.sil.bus import BusConfig
+    from dobgen.verify.sil.run import sil as _sil
     items = generated if isinstance(generated, (list, tuple)) else [generated]
     bus = BusConfig(interface, channel, bitrate, node).validate()
     return _sil([str(_cdir(g)) for g in items], steps, inject, transport, str(out) if out else None, False, bus)

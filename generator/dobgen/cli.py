@@ -17,8 +17,8 @@ from pathlib import Path
 
 import click
 
-from . import __version__
-from .errors import EXIT_INTERNAL, DobgenError, MissingExtra, UsageError
+from dobgen._version import __version__
+from dobgen.errors import EXIT_INTERNAL, DobgenError, MissingExtra, UsageError
 
 SETTINGS = ("quiet", "verbose", "threads")
 
@@ -68,8 +68,8 @@ def run(body):
 
     ``body`` returns an exit code (or None for 0).
     """
-    from .progress import ConsoleReporter, collect_warnings, reporting
-    from .threads import limited_threads, thread_count
+    from dobgen.app.progress import ConsoleReporter, collect_warnings, reporting
+    from dobgen.app.threads import limited_threads, thread_count
     s = _settings()
     quiet, verbose = bool(s.get("quiet")), bool(s.get("verbose"))
     code = 0
@@ -140,26 +140,26 @@ def design(spec, out, force, as_json, compare):
     """Design the DO for SPEC (TOML) in the spec's domain (synthesis.domain)."""
 
     def body():
-        from . import progress
-        from .outdir import prepare_output
-        from .spec import load_spec, sampling_notes
+        from dobgen.app import progress
+        from dobgen.app.outdir import prepare_output
+        from dobgen.spec.parse import load_spec, sampling_notes
 
         od = prepare_output(out, "design", force) if out else None
         progress.stage("reading the spec")
         sp = load_spec(spec)
-        from .design import design as run_design
-        from .serialize import _clean, write_json
+        from dobgen.pipeline.design import design as run_design
+        from dobgen.pipeline.design_json import _clean, write_json
         for n in sampling_notes(sp):
             echo(f"dobgen: note: {n}", err=True)
         d = run_design(sp)
         rows = None
         if compare:
-            from .design import compare_baselines
+            from dobgen.pipeline.design import compare_baselines
             progress.stage("baselines")
             rows = compare_baselines(sp, d)
         if od is not None:
-            from .plots import make_plots
-            from .report import render_report
+            from dobgen.report.plots import make_plots
+            from dobgen.report.design import render_report
             progress.stage("writing the report and plots")
             with od.staging() as tmp:
                 write_json(d, tmp / "design.json", rows)
@@ -167,7 +167,7 @@ def design(spec, out, force, as_json, compare):
                 try:
                     make_plots(d, tmp)
                     if d.population is not None:  # Ms / PES per member, |S| envelope
-                        from .verify import make_plots as population_plots
+                        from dobgen.verify.population import make_plots as population_plots
                         population_plots(d.population, tmp)
                 except MissingExtra as e:  # the design and report stand without the figures
                     echo(f"dobgen: note: plots skipped: {e}", err=True)
@@ -186,13 +186,13 @@ def design(spec, out, force, as_json, compare):
                     if d.continuous_pes_improvement_pct is not None else "") + f", wrote {out}/")
             c = d.certificate
             if d.convex is not None:
-                from .convex import cli_summary
+                from dobgen.convex.convex import cli_summary
                 echo(cli_summary(d))
             else:
                 echo(f"dobgen: LMI solve {c.solve_time_s:.2f} s (both stages, {c.solver}); "
                      f"Riccati cross-check {c.riccati_time_s:.2f} s: {c.riccati_note}")
         else:
-            from .report import render_report
+            from dobgen.report.design import render_report
             echo(render_report(d, rows))
 
     run(body)
@@ -230,9 +230,9 @@ def codegen(design_json, fmt, order, discretization, out, force, realization, er
     """Generate C for DESIGN_JSON in the given number format."""
 
     def body():
-        from . import progress
-        from .codegen import generate
-        from .outdir import prepare_output
+        from dobgen.app import progress
+        from dobgen.codegen.generate import generate
+        from dobgen.app.outdir import prepare_output
         od = prepare_output(out, "codegen", force)
         progress.stage(f"generating {fmt} C" if fmt else "generating C in the spec's [codegen] format")
         g = generate(design_json, fmt, od, order, discretization, realization, error_budget, do_ramp, max_ms_loss,
@@ -257,9 +257,9 @@ def test_cmd(cdir):
     """Build and run the Unity tests of a generated controller (plain, then ASan/UBSan)."""
 
     def body():
-        from . import progress
-        from .errors import EXIT_VERIFICATION
-        from .hosttest import run_tests
+        from dobgen.app import progress
+        from dobgen.errors import EXIT_VERIFICATION
+        from dobgen.verify.unity import run_tests
         progress.stage("building and running the Unity tests (plain, then ASan/UBSan)")
         runs = run_tests(cdir)
         for label, r in zip(("host", "asan+ubsan"), runs):
@@ -286,9 +286,9 @@ def pil_cmd(cdir, targets, core_mhz):
     """Processor-in-the-loop: run the generated controller on emulated Cortex-M cores."""
 
     def body():
-        from . import progress
-        from .errors import EXIT_VERIFICATION
-        from .pil import render, run_pil
+        from dobgen.app import progress
+        from dobgen.errors import EXIT_VERIFICATION
+        from dobgen.verify.pil import render, run_pil
         progress.stage("processor-in-the-loop on emulated Cortex-M cores")
         res = run_pil(cdir, targets or ("m4f", "m0"))
         model = json.loads((Path(cdir) / "model.json").read_text())
@@ -322,18 +322,18 @@ def sil_cmd(cdirs, steps, inject, transport, out, candump, interface, channel, b
     """Software-in-the-loop: generated controller node(s) vs the Python plant over CAN (vcan0 by default)."""
 
     def body():
-        from .sil.harness import Faults
-        from .sil.run import MAX_STEPS, sil
+        from dobgen.verify.sil.harness import Faults
+        from dobgen.verify.sil.run import MAX_STEPS, sil
         if not 1 <= steps <= MAX_STEPS:  # before any build, VM boot or output
             raise UsageError("--steps", f"expected a whole number of steps per phase, 1..{MAX_STEPS}, got {steps}")
         try:
             Faults.parse(inject)
         except ValueError as e:
             raise UsageError("--inject", str(e)) from None
-        from .sil.bus import BusConfig
+        from dobgen.verify.sil.bus import BusConfig
         bus = BusConfig(interface, channel, bitrate, node).validate()
-        from . import progress
-        from .outdir import prepare_output
+        from dobgen.app import progress
+        from dobgen.app.outdir import prepare_output
         od = prepare_output(out, "sil", force) if out else None
         progress.stage(f"SIL: building {len(cdirs)} node(s), bringing up the bus ({transport}; the VM boots where "
                        f"the kernel has no CAN) and running {steps} steps per phase, DO on then off")
@@ -358,8 +358,8 @@ def setup_cmd(check, only):
     """
 
     def body():
-        from .provision import setup
-        from .resources import cache_dir
+        from dobgen.app.provision import setup
+        from dobgen.app.resources import cache_dir
         steps = setup(tuple(only) or ("unity", "guest"), fetch=not check, log=lambda m: echo(m, err=True))
         for st in steps:
             echo(f"{st.name}: {st.status} ({st.path})" + (f"; {st.note}" if st.note else ""))
@@ -390,10 +390,10 @@ def verify_cmd(target, spec_path, population, samples, limit, no_sim, out, force
     Exit code 5 when the DO is unstable on any member."""
 
     def body():
-        from .errors import EXIT_VERIFICATION
-        from .outdir import prepare_output
-        from .serialize import _clean
-        from .verify import headline, render, run_verify, write_outputs
+        from dobgen.errors import EXIT_VERIFICATION
+        from dobgen.app.outdir import prepare_output
+        from dobgen.pipeline.design_json import _clean
+        from dobgen.verify.population import headline, render, run_verify, write_outputs
         od = prepare_output(out, "verify", force) if out else None
         rep = run_verify(target, spec_path, population, samples, limit, not no_sim)
         if od is not None:
@@ -417,10 +417,10 @@ def tradeoff_cmd(spec, out, force, as_json):
     """Limit of performance of SPEC's loop: convex-optimal PES vs Ms allowance and vs output-noise cap."""
 
     def body():
-        from .outdir import prepare_output
-        from .serialize import _clean
-        from .spec import load_spec
-        from .tradeoff import render, tradeoff, write_outputs
+        from dobgen.app.outdir import prepare_output
+        from dobgen.pipeline.design_json import _clean
+        from dobgen.spec.parse import load_spec
+        from dobgen.convex.tradeoff import render, tradeoff, write_outputs
         od = prepare_output(out, "tradeoff", force) if out else None
         t = tradeoff(load_spec(spec))
         if od is not None:
@@ -451,8 +451,8 @@ def sweep_cmd(spec, grid, population, workers, scheduler, chunk, batch, sim, out
     """Design and verify SPEC over a parameter grid x a plant population, on Dask."""
 
     def body():
-        from .outdir import prepare_output
-        from .sweep import render, run_sweep, write_outputs
+        from dobgen.app.outdir import prepare_output
+        from dobgen.verify.sweep import render, run_sweep, write_outputs
         od = prepare_output(out, "sweep", force) if out else None
         res = run_sweep(spec, list(grid), population, workers, scheduler, chunk, batch, sim)
         if od is not None:

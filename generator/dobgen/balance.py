@@ -1,0 +1,101 @@
+"""Balanced realizations and balanced truncation of LTI systems.
+
+Square-root balancing (gramians by scipy's Lyapunov solvers, their square roots by a
+symmetric eigendecomposition that tolerates semidefinite gramians), balanced truncation with
+its Hankel singular values, and ``well_conditioned``: the realization every controller and DO
+is shipped in.  Used by the plant, the loop, both DO methods and the code generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from dobgen.lti import StateSpace, similarity
+
+__all__ = ["balancing_transform", "balanced", "balanced_truncation", "minimal_balanced",
+           "well_conditioned"]
+
+
+def _psd_sqrt(M: np.ndarray) -> np.ndarray:
+    """Factor R with R R' = M for a symmetric PSD M (eigen-based, tolerates rank loss)."""
+    lam, V = np.linalg.eigh((M + M.T) / 2)
+    lam = np.clip(lam, lam.max() * 1e-30, None)
+    return V * np.sqrt(lam)
+
+
+def balancing_transform(A, B, C, discrete: bool) -> np.ndarray:
+    """T such that the realization (T^-1 A T, T^-1 B, C T) is balanced (square-root method)."""
+    if discrete:
+        Wc = sla.solve_discrete_lyapunov(A, B @ B.T)
+        Wo = sla.solve_discrete_lyapunov(A.T, C.T @ C)
+    else:
+        Wc = sla.solve_continuous_lyapunov(A, -B @ B.T)
+        Wo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+    Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
+    U, s, Vt = np.linalg.svd(Lo.T @ Lc)
+    s = np.clip(s, s[0] * 1e-14, None)
+    return Lc @ Vt.T / np.sqrt(s)
+
+
+def _gramians(A, B, C, discrete):
+    if discrete:
+        return sla.solve_discrete_lyapunov(A, B @ B.T), sla.solve_discrete_lyapunov(A.T, C.T @ C)
+    return sla.solve_continuous_lyapunov(A, -B @ B.T), sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+
+
+def balanced(g):
+    """Balanced realization of a stable system (same transfer function)."""
+    return similarity(g, balancing_transform(g.A, g.B, g.C, bool(g.dt)))
+
+
+def balanced_truncation(g, tol: float = 1e-9, order: int | None = None, min_keep: int = 0):
+    """Square-root balanced truncation of a stable system: keeps the states whose Hankel
+    singular value exceeds ``tol`` times the largest (at most ``order``, at least ``min_keep``).
+    Returns the balanced system and all Hankel singular values."""
+    Wc, Wo = _gramians(g.A, g.B, g.C, bool(g.dt))
+    Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
+    U, s, Vt = np.linalg.svd(Lo.T @ Lc)
+    keep = int(np.sum(s > tol * s[0])) if s.size and s[0] > 0 else 0
+    if order is not None:
+        keep = min(keep, order)
+    keep = max(keep, min_keep)
+    sr = np.sqrt(s[:keep])
+    T = Lc @ Vt.T[:, :keep] / sr          # x = T xb
+    Ti = (U[:, :keep] / sr).T @ Lo.T      # xb = Ti x
+    return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt), s
+
+
+def minimal_balanced(g, tol: float = 1e-9):
+    """Balanced realization of a stable system without its states below ``tol`` (at least one)."""
+    return balanced_truncation(g, tol, min_keep=1)[0]
+
+
+def well_conditioned(K: StateSpace, tol: float = 1e-10) -> tuple[StateSpace, dict]:
+    """A minimal balanced realization of a stable controller (square-root balanced truncation of
+    the states whose Hankel singular value is below ``tol`` times the largest, which changes the
+    transfer function by at most 2 n tol of its Hankel norm), else a real Schur realization
+    (an orthogonal, perfectly conditioned similarity).  Returns it with what was done."""
+    if K.n == 0:
+        return K, {"realization": "static gain", "states": 0}
+    if K.is_stable():
+        # first equalize each state's input and output coupling (a diagonal similarity in powers
+        # of two, exact): in coordinates scaled by 1e8 / 1e-8 the gramians lose the tiny Hankel
+        # singular values of nearly cancelled modes in rounding noise
+        b, c = np.linalg.norm(K.B, axis=1), np.linalg.norm(K.C, axis=0)
+        ok = (b > 0) & (c > 0)
+        d = np.ones(K.n)
+        d[ok] = 2.0 ** np.round(0.5 * np.log2(b[ok] / c[ok]))
+        K = StateSpace(K.A * d[None, :] / d[:, None], K.B / d[:, None], K.C * d[None, :], K.D, K.dt)
+        try:
+            Kb, hsv = balanced_truncation(K, tol, min_keep=1)
+            if np.all(np.isfinite(Kb.A)) and Kb.is_stable():
+                return Kb, {"realization": "minimal balanced (square-root balanced truncation)",
+                            "states": Kb.n, "states_removed": K.n - Kb.n,
+                            "hankel_sv_ratio": float(hsv[0] / hsv[Kb.n - 1]) if hsv[Kb.n - 1] > 0 else float("inf"),
+                            "truncation_bound_rel": float(2 * np.sum(hsv[Kb.n:]) / hsv[0]) if hsv[0] > 0 else 0.0}
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+    T, Z = sla.schur(K.A, output="real")
+    return (StateSpace(T, Z.T @ K.B, K.C @ Z, K.D, K.dt),
+            {"realization": "real Schur form (controller not stable: no balanced truncation)", "states": K.n})

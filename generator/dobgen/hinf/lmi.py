@@ -1,0 +1,413 @@
+"""H-infinity synthesis of the DO by LMIs (Theorem 1, corrected) and controller reconstruction.
+
+Change of variables (Scherer, Gahinet & Chilali 1997).  With the closed-loop
+Lyapunov matrix P = [[Y, N], [N', *]], P^-1 = [[X, M], [M', *]], M N' = I - X Y:
+
+    Ah = N A_K M' + N B_K C2 X + Y B2 C_K M' + Y (A + B2 D_K C2) X
+    Bh = N B_K + Y B2 D_K,   Ch = C_K M' + D_K C2 X,   Dh = D_K
+
+and ||T_zw||_inf < g holds iff (continuous time)
+
+    [ A X + X A' + B2 Ch + Ch' B2'   Ah' + A + B2 Dh C2          B1 + B2 Dh D21   (C1 X + D12 Ch)'      ]
+    [ *                              A' Y + Y A + Bh C2 + C2' Bh'  Y B1 + Bh D21   (C1 + D12 Dh C2)'     ] < 0
+    [ *                              *                            -g I             (D11 + D12 Dh D21)'   ]
+    [ *                              *                            *                -g I                  ]
+
+with [[X, I], [I, Y]] > 0.  The paper's printed (1,1) and (1,4) blocks carry
+typos (B2 L + L' B2', X C1' + L' D12'), and with -I / -g I on the diagonal
+its bound is sqrt(g); here g multiplies both identities, so g is the norm bound.
+
+Discrete time (bounded-real lemma, same variables):
+
+    [ X               I               A X + B2 Ch        A + B2 Dh C2      B1 + B2 Dh D21    0               ]
+    [ *               Y               Ah                 Y A + Bh C2       Y B1 + Bh D21     0               ]
+    [ *               *               X                  I                 0                 (C1 X + D12 Ch)' ]
+    [ *               *               *                  Y                 0                 (C1 + D12 Dh C2)'] > 0
+    [ *               *               *                  *                 g I               (D11+D12 Dh D21)']
+    [ *               *               *                  *                 *                 g I             ]
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from dobgen.balance import well_conditioned
+from dobgen.errors import DesignError
+from dobgen.hinf.genplant import GeneralizedPlant, close_loop
+from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
+from dobgen.hinf.conditioning import Scaling, scale_plant
+
+EPS = 1e-7  # strictness margin of the LMIs, in the scaled problem
+FALLBACK = {"CLARABEL": "SCS"}  # tried when the first solver fails numerically
+SOLVER_OPTS = {"SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000},
+               # the gamma optimum needs ~7 digits (stage 2 relaxes it by 2 %): a duality gap of
+               # 1e-7 ends Clarabel's slow crawl at the degenerate optimum (I - X Y singular)
+               "CLARABEL": {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7}}
+STATUS_WORDS = {"optimal": "optimal", "optimal_inaccurate": "inaccurate (solver: solution may be inaccurate)"}
+
+
+@dataclass(frozen=True, eq=False)
+class LmiSolution:
+    X: np.ndarray
+    Y: np.ndarray
+    Ah: np.ndarray
+    Bh: np.ndarray
+    Ch: np.ndarray
+    Dh: np.ndarray
+    gamma: float
+    status: str
+    solve_time_s: float
+    residual: float = 0.0         # largest constraint violation at the returned point
+    iterations: int = 0
+    stage: str = ""
+
+    def record(self) -> dict:
+        """What the certificate keeps of this LMI stage."""
+        return {"stage": self.stage, "status": self.status, "gamma": self.gamma,
+                "max_constraint_violation": self.residual, "iterations": self.iterations}
+
+
+@dataclass(frozen=True, eq=False)
+class Synthesis:
+    """Result of the two-stage synthesis."""
+
+    K: StateSpace               # the DO: y -> u_DO (the one used downstream)
+    gamma: float                # LMI bound of the returned controller
+    gamma_opt: float            # stage-1 optimum
+    K_opt: StateSpace | None    # stage-1 controller (may be ill-conditioned)
+    regularized: bool
+    solver: str
+    status: str
+    solve_time_s: float
+    min_eig_X: float
+    min_eig_Y: float
+    min_eig_XIY: float
+    scaling_w0: float
+    tolerance: float
+    gamma_relax: float
+    xy_margin: float
+    stages: tuple[dict, ...] = ()       # every LMI stage: status, gamma, residual, iterations
+    conditioning: dict | None = None    # condition numbers of the reconstruction
+    route: str = "direct"               # "direct" or "bilinear" (discrete problem via z = (1+s)/(1-s))
+
+    def stage_times(self) -> tuple[float, ...]:
+        return tuple(s.get("time_s", 0.0) for s in self.stages)
+
+
+def _sym(M):
+    return (M + M.T) / 2
+
+
+def _lmi(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, g):
+    A, B1, B2, C1, C2 = Gs.A, Gs.B1, Gs.B2, Gs.C1, Gs.C2
+    D11, D12, D21 = Gs.D11, Gs.D12, Gs.D21
+    n = Gs.n
+    nw, nz = B1.shape[1], C1.shape[0]
+    I = np.eye(n)
+    if not Gs.dt:
+        M = cp.bmat([
+            [A @ X + X @ A.T + B2 @ Ch + Ch.T @ B2.T, Ah.T + A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, (C1 @ X + D12 @ Ch).T],
+            [(Ah.T + A + B2 @ Dh @ C2).T, A.T @ Y + Y @ A + Bh @ C2 + C2.T @ Bh.T, Y @ B1 + Bh @ D21, (C1 + D12 @ Dh @ C2).T],
+            [(B1 + B2 @ Dh @ D21).T, (Y @ B1 + Bh @ D21).T, -g * np.eye(nw), (D11 + D12 @ Dh @ D21).T],
+            [C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, D11 + D12 @ Dh @ D21, -g * np.eye(nz)],
+        ])
+        return _sym(M) << -EPS * np.eye(M.shape[0])
+    Zwz = np.zeros((n, nz))
+    r1 = [X, I, A @ X + B2 @ Ch, A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, Zwz]
+    r2 = [I, Y, Ah, Y @ A + Bh @ C2, Y @ B1 + Bh @ D21, Zwz]
+    M = cp.bmat([
+        r1, r2,
+        [r1[2].T, r2[2].T, X, I, np.zeros((n, nw)), (C1 @ X + D12 @ Ch).T],
+        [r1[3].T, r2[3].T, I, Y, np.zeros((n, nw)), (C1 + D12 @ Dh @ C2).T],
+        [r1[4].T, r2[4].T, np.zeros((nw, n)), np.zeros((nw, n)), g * np.eye(nw), (D11 + D12 @ Dh @ D21).T],
+        [Zwz.T, Zwz.T, C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, (D11 + D12 @ Dh @ D21), g * np.eye(nz)],
+    ])
+    return _sym(M) >> EPS * np.eye(M.shape[0])
+
+
+def _disk(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, r: float):
+    """Closed-loop poles in the disk |z| < r (discrete) / |s| < r (continuous, scaled units):
+    [[-r P, A_cl P], [*, -r P]] < 0 in the transformed variables."""
+    n = Gs.n
+    I = np.eye(n)
+    Pm = cp.bmat([[X, I], [I, Y]])
+    AP = cp.bmat([[Gs.A @ X + Gs.B2 @ Ch, Gs.A + Gs.B2 @ Dh @ Gs.C2], [Ah, Y @ Gs.A + Bh @ Gs.C2]])
+    M = cp.bmat([[-r * Pm, AP], [AP.T, -r * Pm]])
+    return _sym(M) << -EPS * np.eye(4 * n)
+
+
+def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float | None = None,
+              xy_margin: float = 0.0, pole_radius: float | None = None, extra=None,
+              allow_fallback: str = "bilinear") -> LmiSolution:
+    """Solve the LMIs on a (scaled) generalized plant.
+
+    ``gamma_max`` None: minimize g (stage 1).  Otherwise (stage 2) g <= gamma_max,
+    [[X, I], [I, Y]] >= xy_margin I, and minimize t with X <= t I, Y <= t I.
+    The margin keeps I - X Y away from singular, which is what sends the
+    near-optimal controller's poles to infinity; the bound keeps X, Y finite.
+    """
+    n, ny, nu = Gs.n, Gs.C2.shape[0], Gs.B2.shape[1]
+    X = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((n, n), symmetric=True)
+    Ah = cp.Variable((n, n))
+    Bh = cp.Variable((n, ny))
+    Ch = cp.Variable((nu, n))
+    Dh = cp.Variable((nu, ny))
+    g = cp.Variable()
+    I = np.eye(n)
+    cons = [_lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g),
+            cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n)]
+    for k, ch in enumerate(Gs.extra):  # multi-objective: shared X, Y and controller variables
+        cons.append(_lmi(Gs.channel(k), X, Y, Ah, Bh, Ch, Dh, ch.bound))
+    if pole_radius is not None:
+        cons.append(_disk(Gs, X, Y, Ah, Bh, Ch, Dh, pole_radius))
+    if extra is not None:
+        cons += extra(X, Y, Ah, Bh, Ch, Dh, g)
+    if gamma_max is None:
+        obj = cp.Minimize(g)
+    else:
+        t = cp.Variable()
+        cons += [g <= gamma_max, X << t * I, Y << t * I]
+        obj = cp.Minimize(t)
+    prob = cp.Problem(obj, cons)
+    t0 = time.perf_counter()
+    used = solver
+    try:
+        prob.solve(solver=solver, **SOLVER_OPTS.get(solver, {}))
+        bad = prob.status not in ("optimal", "optimal_inaccurate") or X.value is None
+    except cp.error.SolverError:
+        bad = True
+    if bad and prob.status not in ("infeasible", "unbounded", "infeasible_inaccurate"):
+        if allow_fallback == "none" or (Gs.dt and allow_fallback == "bilinear"):
+            raise SolverFailure(f"LMI solver {solver} failed numerically (status '{prob.status}')")
+        if solver in FALLBACK:
+            used = FALLBACK[solver]
+            try:
+                prob.solve(solver=used, **SOLVER_OPTS.get(used, {}))
+            except cp.error.SolverError as e:
+                raise SolverFailure(f"LMI solvers {solver} and {used} failed: {e}") from None
+        else:
+            raise SolverFailure(f"LMI solver {solver} failed numerically; try synthesis.solver = \"CLARABEL\"")
+    dt = time.perf_counter() - t0
+    if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
+        raise DesignError(f"LMI synthesis infeasible or unsolved: solver {used} returned status "
+                          f"'{prob.status}'")
+    status = STATUS_WORDS.get(prob.status, prob.status)
+    if used != solver:
+        status += f" ({solver} failed numerically; solved by {used})"
+    resid = max([0.0] + [float(np.max(c.violation())) for c in cons])
+    iters = int(getattr(prob.solver_stats, "num_iters", 0) or 0)
+    return LmiSolution(X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value, float(g.value),
+                       status, dt, resid, iters, "stage 1 (minimize gamma)" if gamma_max is None else
+                       "stage 2 (regularize: gamma <= (1 + delta) gamma_opt, bounded X, Y)")
+
+
+def reconstruct(Gs: GeneralizedPlant, s: LmiSolution) -> StateSpace:
+    """Controller (A_K, B_K, C_K, D_K) from the LMI variables (scaled coordinates)."""
+    return reconstruct_conditioned(Gs, s)[0]
+
+
+def reconstruct_conditioned(Gs: GeneralizedPlant, s: LmiSolution) -> tuple[StateSpace, dict]:
+    """The controller and the condition numbers of its reconstruction.
+
+    M N' = I - X Y is split by the SVD into two factors of equal conditioning
+    (sqrt of cond(I - X Y) each), the best split there is; the condition numbers
+    of X, Y and I - X Y are returned so that the certificate can show them.
+    """
+    X, Y = s.X, s.Y
+    U, sig, Vt = np.linalg.svd(np.eye(Gs.n) - X @ Y)
+    if sig[-1] <= 1e-14 * sig[0]:
+        raise DesignError("I - X Y is singular: the LMI solution cannot be turned into a full-order controller")
+    M = U * np.sqrt(sig)          # M N' = I - X Y
+    Nt = np.sqrt(sig)[:, None] * Vt
+    N = Nt.T
+    DK = s.Dh
+    CK = np.linalg.solve(M, (s.Ch - DK @ Gs.C2 @ X).T).T          # (Ch - DK C2 X) M'^-1
+    BK = np.linalg.solve(N, s.Bh - Y @ Gs.B2 @ DK)
+    # the same expression holds in continuous and discrete time
+    core = s.Ah - N @ BK @ Gs.C2 @ X - Y @ Gs.B2 @ CK @ M.T - Y @ (Gs.A + Gs.B2 @ DK @ Gs.C2) @ X
+    AK = np.linalg.solve(N, np.linalg.solve(M, core.T).T)
+    cond = {"cond_I_minus_XY": float(sig[0] / sig[-1]), "cond_X": float(np.linalg.cond(X)),
+            "cond_Y": float(np.linalg.cond(Y))}
+    return StateSpace(AK, BK, CK, DK, Gs.dt), cond
+
+
+def unscale_controller(K: StateSpace, sc: Scaling) -> StateSpace:
+    """Map a controller of the scaled problem (y~ -> u~, scaled time) back to physical units."""
+    return StateSpace(sc.w0 * K.A, sc.w0 * K.B / sc.sy, sc.su * K.C, sc.su * K.D / sc.sy, K.dt)
+
+
+def _verify(G: GeneralizedPlant, K: StateSpace) -> tuple[bool, float]:
+    T = close_loop(G, K)
+    if not T.is_stable():
+        return False, np.inf
+    return True, hinf_norm(T)[0]
+
+
+class SolverFailure(DesignError):
+    """The LMI solver failed numerically (as opposed to reporting infeasibility)."""
+
+
+def _bilinear_plant(G: GeneralizedPlant) -> tuple[GeneralizedPlant, np.ndarray]:
+    """Continuous plant with the same H-inf problem (z = (1 + s)/(1 - s)); returns it with D22 set
+    to 0 and the D22 that the controller must absorb."""
+    from dobgen.hinf.genplant import Channel
+    nw = [G.B1.shape[1]] + [c.B1.shape[1] for c in G.extra]
+    nz = [G.C1.shape[0]] + [c.C1.shape[0] for c in G.extra]
+    B = np.hstack([G.B1] + [c.B1 for c in G.extra] + [G.B2])
+    C = np.vstack([G.C1] + [c.C1 for c in G.extra] + [G.C2])
+    nu, ny = G.B2.shape[1], G.C2.shape[0]
+    D = np.zeros((sum(nz) + ny, sum(nw) + nu))
+    blocks = [(G.D11, G.D12, G.D21)] + [(c.D11, c.D12, c.D21) for c in G.extra]
+    r0 = c0 = 0
+    for (d11, d12, d21), a, b in zip(blocks, nz, nw):
+        D[r0:r0 + a, c0:c0 + b] = d11
+        D[r0:r0 + a, -nu:] = d12
+        D[-ny:, c0:c0 + b] = d21
+        r0, c0 = r0 + a, c0 + b
+    D[-ny:, -nu:] = G.D22
+    g = d2c_bilinear(StateSpace(G.A, B, C, D, G.dt))
+    cw = np.cumsum([0] + nw)
+    cz = np.cumsum([0] + nz)
+    part = [(g.B[:, cw[k]:cw[k + 1]], g.C[cz[k]:cz[k + 1]], g.D[cz[k]:cz[k + 1], cw[k]:cw[k + 1]],
+             g.D[cz[k]:cz[k + 1], -nu:], g.D[-ny:, cw[k]:cw[k + 1]]) for k in range(len(nw))]
+    extra = tuple(Channel(*part[k + 1], c.bound, c.label) for k, c in enumerate(G.extra))
+    Gc = GeneralizedPlant(g.A, part[0][0], g.B[:, -nu:], part[0][1], g.C[-ny:], part[0][2], part[0][3],
+                          part[0][4], np.zeros((ny, nu)), 0.0, extra, ())
+    return Gc, g.D[-ny:, -nu:]
+
+
+def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> "Synthesis":
+    """Discrete synthesis through the bilinear map: the continuous LMIs on the mapped plant
+    (same H-inf norm, same stability), the controller mapped back exactly.
+
+    The continuous LMI has half the size of the discrete one (2n + 2 against 4n + 2 rows)
+    and its scaled problem is well conditioned even with slow stable poles (|z| -> 1 maps to
+    s -> 0, and the time scaling of :func:`scale_plant` brings them to unit size)."""
+    Gc, D22 = _bilinear_plant(G)
+
+    def back(K0: StateSpace) -> StateSpace:
+        # u = K0 (y - D22 u)  =>  u = (I + K0 D22)^-1 K0 y, realized with the feedback through D22
+        E = np.linalg.inv(np.eye(K0.D.shape[0]) + K0.D @ D22)
+        A = K0.A - K0.B @ D22 @ E @ K0.C
+        B = K0.B @ (np.eye(D22.shape[0]) - D22 @ E @ K0.D)
+        Kc = StateSpace(A, B, E @ K0.C, E @ K0.D)
+        return c2d_bilinear(Kc, G.dt)
+
+    return _two_stage(G, Gc, back, solver, regularize, gamma_relax, xy_margin, None, None, "bilinear")
+
+
+def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool = True,
+               gamma_relax: float = 0.02, xy_margin: float = 0.03, pole_radius: float | None = None,
+               extra=None) -> Synthesis:
+    """Two-stage synthesis: minimize gamma, then (default) regularize within (1+delta) gamma_opt.
+
+    A discrete problem without pole disk or extra constraints is solved through the bilinear
+    map (exact: same norm, same stability; faster and better conditioned); otherwise the
+    discrete LMIs are solved directly.  ``pole_radius`` (discrete only) confines the
+    closed-loop poles to |z| < r in both stages.
+    """
+    if pole_radius is not None:
+        if not G.dt:
+            raise DesignError("synthesis.pole_radius applies to discrete designs only")
+        fixed = max((abs(z) for z in G.fixed_modes), default=0.0)
+        if pole_radius <= fixed:
+            raise DesignError(
+                f"synthesis.pole_radius {pole_radius:g} is infeasible: the weight's pole |z| = {fixed:.6f} is a "
+                "fixed mode of the generalized plant (unobservable from y), so no DO can move it inside the disk")
+    if G.dt and pole_radius is None and extra is None:
+        return _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin)
+    return _two_stage(G, G, lambda K: K, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, "direct")
+
+
+def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
+    """The generalized plant without its states that neither [w; u] reaches nor [z; y] sees
+    (square-root balanced truncation of [w; u] -> [z; y] at ``tol`` times the largest Hankel
+    singular value): the LMIs shrink with n^2 variables.  Unchanged when the plant carries extra
+    channels or is not stable (then its gramians are not defined)."""
+    from dobgen.balance import balanced_truncation
+    if G.extra or not G.as_ss().is_stable():
+        return G
+    try:
+        g, _ = balanced_truncation(G.as_ss(), tol, min_keep=1)
+    except (np.linalg.LinAlgError, ValueError):
+        return G
+    if g.n >= G.n or not np.all(np.isfinite(g.A)) or not g.is_stable():
+        return G
+    nw, nz = G.B1.shape[1], G.C1.shape[0]
+    return GeneralizedPlant(g.A, g.B[:, :nw], g.B[:, nw:], g.C[:nz], g.C[nz:], g.D[:nz, :nw], g.D[:nz, nw:],
+                            g.D[nz:, :nw], g.D[nz:, nw:], G.dt, (), G.fixed_modes)
+
+
+def _two_stage(G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, route) -> Synthesis:
+    """Both LMI stages on ``Gw`` (G itself, or its bilinear image), controllers mapped to G by ``back``."""
+    n_full = Gw.n
+    Gw = minimal_plant(Gw)
+    Gs, sc = scale_plant(Gw)
+    fb = "scs"
+    s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra, allow_fallback=fb)
+    stages = [dict(s1.record(), time_s=s1.solve_time_s)]
+    try:   # the stage-1 optimum is shown for reference; near the optimum I - X Y may be singular
+        K1 = well_conditioned(back(unscale_controller(reconstruct(Gs, s1), sc)))[0]
+        if not _verify(G, K1)[0]:   # a near-optimal reconstruction that does not stabilize is not shown
+            K1 = None
+    except (DesignError, np.linalg.LinAlgError, ValueError):
+        K1 = None
+    final, total = s1, s1.solve_time_s
+    if regularize:
+        # stage 2 asks [[X, I], [I, Y]] >= margin I; a margin the problem cannot give (the solver
+        # fails or returns a point that violates its constraints) is relaxed, never silently kept
+        margin = xy_margin
+        for attempt in range(4):
+            t0 = time.perf_counter()
+            try:
+                s2 = solve_lmi(Gs, solver, gamma_max=(1 + gamma_relax) * s1.gamma, xy_margin=margin,
+                               pole_radius=pole_radius, extra=extra, allow_fallback="none")
+            except DesignError as e:
+                stages.append({"stage": f"stage 2 attempt with xy_margin {margin:g}", "status": f"failed: {e}",
+                               "gamma": float("nan"), "max_constraint_violation": float("nan"), "iterations": 0,
+                               "time_s": time.perf_counter() - t0})
+                total += time.perf_counter() - t0
+                s2 = None
+            else:
+                total += s2.solve_time_s
+                stages.append(dict(s2.record(), time_s=s2.solve_time_s, xy_margin=margin))
+                if s2.residual <= 1e-4:
+                    break
+                stages[-1]["status"] += " (rejected: constraint violation above 1e-4)"
+                s2 = None
+            margin = margin / 10 if attempt < 2 else 0.0
+        if s2 is not None:
+            final, xy_margin = s2, margin
+        else:
+            regularize = False   # the stage-1 solution is returned, and the certificate says so
+    Kraw, cond = reconstruct_conditioned(Gs, final)
+    Kf, real = well_conditioned(back(unscale_controller(Kraw, sc)))
+    cond.update(real)
+    cond.update({"plant_states": n_full, "plant_states_in_lmi": Gw.n})
+    ok, _ = _verify(G, Kf)
+    if not ok:
+        rho = np.max(np.abs(close_loop(G, Kf).poles())) if G.dt else np.max(close_loop(G, Kf).poles().real)
+        what = f"closed-loop spectral radius {rho:.6f}" if G.dt else f"closed-loop spectral abscissa {rho:.3g} rad/s"
+        raise DesignError("the reconstructed DO does not stabilize the generalized plant "
+                          f"({what}; reconstruction: cond(I - X Y) = {cond['cond_I_minus_XY']:.3g}, "
+                          f"cond X = {cond['cond_X']:.3g}, cond Y = {cond['cond_Y']:.3g}); "
+                          "the LMI solution is numerically unreliable")
+    n = Gs.n
+    XIY = np.block([[final.X, np.eye(n)], [np.eye(n), final.Y]])
+    kept = [st for st in stages if not st["stage"].startswith("stage 2 attempt")
+            and "rejected" not in st["status"]]
+    worst = "optimal" if all(st["status"] == "optimal" for st in kept) else \
+        "; ".join(f"{st['stage'].split(' (')[0]}: {st['status']}" for st in kept)
+    via = " (discrete problem solved through the bilinear map)" if route == "bilinear" else ""
+    return Synthesis(
+        K=Kf, gamma=final.gamma, gamma_opt=s1.gamma, K_opt=K1, regularized=regularize,
+        solver=solver, status=worst + via, solve_time_s=total,
+        min_eig_X=float(np.linalg.eigvalsh(final.X).min()),
+        min_eig_Y=float(np.linalg.eigvalsh(final.Y).min()),
+        min_eig_XIY=float(np.linalg.eigvalsh((XIY + XIY.T) / 2).min()),
+        scaling_w0=sc.w0, tolerance=EPS, gamma_relax=gamma_relax, xy_margin=xy_margin,
+        stages=tuple(stages), conditioning=cond, route=route)
