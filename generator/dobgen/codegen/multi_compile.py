@@ -264,7 +264,7 @@ def compile_spec(
     efs, m = spec.e_full_scale, spec.m
     fast = spec.do_fast
     vs, us, blocks = [], [], []
-    for j, ch in enumerate(spec.channels):
+    for j in range(spec.n):
         lc = _fs_l1(R[("outer", j)])
         ld = _fs_l1(R[("do", j)]) if spec.do is not None else 0.0
         sv = (lc + (0.0 if fast else ld)) * efs * (1 + UFS_MARGIN)

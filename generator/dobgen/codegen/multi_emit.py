@@ -1,15 +1,29 @@
 """C text of the blocks of a multirate controller: coefficient tables and straight-line rows.
 
 Every block becomes one ``static const`` coefficient table (one commented line per row) and a
-braced straight-line body that reads its states from the instance (``c->x_<block>``), computes
-its rows with compile-time constant shifts and writes its states back.
+braced straight-line body that reads its states from the instance (``c->x_<block>``) once,
+computes its rows for every step of the PES sample (a multirate filter: m steps, unrolled, the
+states kept in locals between them) with compile-time constant shifts, and writes its states
+back once.
+
+Q31 rounding: a row whose analytic magnitude bound (numformat.node_bounds: quantized
+coefficients and every rounding included, |input| <= full scale) stays below full scale cannot
+saturate, so it is rounded by the cheaper non-saturating helper (the same value as the model's
+saturating rounding); marginal blocks (no bound) and shifts above 32 keep the saturating one.
 """
 
 from __future__ import annotations
 
-from dobgen.codegen.multi_compile import BlockRun
+import numpy as np
 
-__all__ = ["c_block", "c_list"]
+from dobgen.codegen.multi_compile import BlockRun
+from dobgen.codegen.numformat import node_bounds
+
+__all__ = ["c_block", "c_list", "fast_rows", "FAST_MARGIN"]
+
+#: a row rounds without saturation when its bound is at most 1 - FAST_MARGIN of full scale
+#: (one LSB: the largest Q31 value, the same test numformat applies to every node)
+FAST_MARGIN = 2.0**-31
 
 
 def c_list(vals, per_line: int = 8) -> str:
@@ -20,19 +34,25 @@ def c_list(vals, per_line: int = 8) -> str:
     return "\n".join(lines) if lines else "    0"
 
 
-def c_block(b: BlockRun, fmt, prefix: str, src: str, dst: str) -> dict:
-    """Table and body of block ``b``: input expression ``src``, output assigned to ``dst``."""
+def fast_rows(b: BlockRun, fmt) -> list[bool]:
+    """Per row: True when the non-saturating rounding is exact (see the module docstring)."""
     prog = b.part.run
+    if not fmt.fixed or fmt.name != "q31" or not b.bounded:
+        return [False] * len(prog.rows)
     q = b.part.q
-    n = prog.n
-    table = f"{prefix}_{b.name}_k"
-    names = [f"x{i}" for i in range(n)] + ["y"] + [f"t{k}" for k in range(len(prog.rows))]
-    tab, body, base = [], [f"const {fmt.ctype} y = {src};"], 0
-    for i in range(n):
-        label = prog.state_labels[i] if i < len(prog.state_labels) else ""
-        body.append(f"const {fmt.ctype} x{i} = c->x_{b.name}[{i}];   /* {label} */")
+    nb = node_bounds(q)
+    out = []
     for k in range(len(prog.rows)):
-        body.append(f"{fmt.ctype} t{k};")
+        slot = prog.n + 1 + k
+        out.append(
+            bool(q.rshift(k) <= 32 and np.isfinite(nb[slot]) and nb[slot] <= 1.0 - FAST_MARGIN)
+        )
+    return out
+
+
+def _table(b: BlockRun, fmt, names: list[str]) -> tuple[list[str], int]:
+    prog, q = b.part.run, b.part.q
+    tab, base = [], 0
     for k, row in enumerate(prog.rows):
         if fmt.fixed:
             vals = [fmt.literal(v) for v in q.coef[k]]
@@ -43,17 +63,47 @@ def c_block(b: BlockRun, fmt, prefix: str, src: str, dst: str) -> dict:
         srcs = ", ".join(names[s] for s, _ in row.terms)
         tab.append(f"    /* row {k}: t{k} = {row.label} <- [{srcs}] ({note}) */")
         tab.append("    " + ", ".join(vals) + ",")
-        for j, (s, _) in enumerate(row.terms):
-            body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", names[s]))
-        body.append(f"t{k} = {fmt.round_fn}(acc, {q.rshift(k)}u);" if fmt.fixed else f"t{k} = acc;")
         base += len(row.terms)
-    for i, s in enumerate(prog.next_state):
-        body.append(f"c->x_{b.name}[{i}] = {names[s]};")
-    body.append(f"{dst} = {names[prog.out]};")
+    return tab, base
+
+
+def c_block(
+    b: BlockRun, fmt, prefix: str, srcs: list[str], dsts: list[str], rnd_fast: str = ""
+) -> dict:
+    """Table and body of block ``b``: step r reads ``srcs[r]``; ``dsts[r]`` is the statement
+    that uses its output (a format string, ``{}`` the output)."""
+    prog, q = b.part.run, b.part.q
+    n = prog.n
+    table = f"{prefix}_{b.name}_k"
+    base_names = [f"x{i}" for i in range(n)] + ["y"] + [f"t{k}" for k in range(len(prog.rows))]
+    tab, total = _table(b, fmt, base_names)
+    fast = fast_rows(b, fmt)
+    body = []
+    for i in range(n):
+        label = prog.state_labels[i] if i < len(prog.state_labels) else ""
+        body.append(f"const {fmt.ctype} x{i}_0 = c->x_{b.name}[{i}];   /* {label} */")
+    states = [f"x{i}_0" for i in range(n)]
+    for r, (src, dst) in enumerate(zip(srcs, dsts)):
+        names = states + [f"y_{r}"] + [f"t{k}_{r}" for k in range(len(prog.rows))]
+        body.append(f"const {fmt.ctype} y_{r} = {src};")
+        base = 0
+        for k, row in enumerate(prog.rows):
+            for j, (s, _) in enumerate(row.terms):
+                body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", names[s]))
+            if fmt.fixed:
+                fn = rnd_fast if fast[k] and rnd_fast else fmt.round_fn
+                body.append(f"const {fmt.ctype} t{k}_{r} = {fn}(acc, {q.rshift(k)}u);")
+            else:
+                body.append(f"const {fmt.ctype} t{k}_{r} = acc;")
+            base += len(row.terms)
+        states = [names[s] for s in prog.next_state]
+        body.append(dst.format(names[prog.out]))
+    for i in range(n):
+        body.append(f"c->x_{b.name}[{i}] = {states[i]};")
     return {
         "name": b.name,
         "table": table,
-        "len": max(base, 1),
+        "len": max(total, 1),
         "rows": "\n".join(tab) or "    0",
         "body": body,
         "n": n,
@@ -63,4 +113,6 @@ def c_block(b: BlockRun, fmt, prefix: str, src: str, dst: str) -> dict:
         "structure": b.structure,
         "role": b.role,
         "steps": b.steps,
+        "channel": b.channel,
+        "fast_rows": sum(fast),
     }

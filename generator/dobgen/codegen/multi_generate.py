@@ -161,16 +161,26 @@ def _lit(fmt, v) -> str:
 def _context(comp: Compiled, prefix: str, ramp_log2: int, scen: list) -> dict:
     fmt, spec = comp.fmt, comp.spec
     blocks = {}
+    add = prefix + "_add({}, {})"
+    ramped = prefix + "_ramped(c, {})"
+    fast = "" if not fmt.fixed else f"{prefix}_rnd"
     for b in comp.blocks:
-        ch = b.channel
+        j, steps = b.channel, range(b.steps)
         if b.role == "outer":
-            blocks[b.name] = c_block(b, fmt, prefix, "e", f"v[{ch}]")
+            io = (["e"], [f"v[{j}] = {{}};"])
+        elif b.role == "do" and b.steps == 1:
+            io = (["e"], [f"v[{j}] = " + add.format(f"v[{j}]", ramped.format("{}")) + ";"])
         elif b.role == "do":
-            blocks[b.name] = c_block(b, fmt, prefix, "e", "d")
+            io = (
+                ["e"] * b.steps,
+                [
+                    f"c->u[{r}][{j}] = " + add.format(f"c->u[{r}][{j}]", ramped.format("{}")) + ";"
+                    for r in steps
+                ],
+            )
         else:
-            blocks[b.name] = c_block(b, fmt, prefix, f"v[{ch}]", f"c->u[i][{ch}]")
-    for b in comp.blocks:
-        blocks[b.name]["channel"] = b.channel
+            io = ([f"v[{j}]"] * b.steps, [f"c->u[{r}][{j}] = {{}};" for r in steps])
+        blocks[b.name] = c_block(b, fmt, prefix, *io, rnd_fast=fast)
     outer = [blocks[b.name] for b in comp.blocks if b.role == "outer"]
     do = [blocks[b.name] for b in comp.blocks if b.role == "do"]
     filt = {b.channel: blocks[b.name] for b in comp.blocks if b.role == "filter"}

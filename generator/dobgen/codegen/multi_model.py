@@ -57,7 +57,7 @@ class MultiModel:
         full = 1 << self.ramp_log2
         self.ramp = min(full, self.ramp + 1) if self.enabled else max(0, self.ramp - 1)
         spec, st = self.c.spec, self.state
-        n, m, ch = spec.n, spec.m, spec.channels
+        m, ch = spec.m, spec.channels
         v = [st[f"cd_{c}"].step(e) for c in ch]
         has_do = spec.do is not None
         if has_do and not spec.do_fast:
