@@ -5,10 +5,10 @@
 #include <linux/can.h>
 #include <linux/can/raw.h>
 #include <net/if.h>
-#include <poll.h>
 #include <string.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -50,33 +50,24 @@ int dob_can_open(const char *ifname, const uint32_t *ids, int nids)
     return fd;
 }
 
-int dob_can_recv(int fd, uint32_t *id, uint8_t data[8], int *dlc, int timeout_ms)
+int dob_can_set_timeout(int fd, int timeout_ms)
 {
-    struct pollfd p;
+    struct timeval tv;
+    tv.tv_sec = timeout_ms / 1000;
+    tv.tv_usec = (timeout_ms % 1000) * 1000;
+    return setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv)) == 0 ? 0 : -1;
+}
+
+int dob_can_recv(int fd, uint32_t *id, uint8_t data[8], int *dlc)
+{
     struct can_frame f;
     ssize_t n;
-    int r;
-    /* a frame already queued (the plant keeps two in flight) costs one system call */
+    /* one blocking system call; the wait is the socket's receive timeout */
     do {
-        n = recv(fd, &f, sizeof(f), MSG_DONTWAIT);
-    } while (n < 0 && errno == EINTR);
-    if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK) {
-        return -1;
-    }
-    if (n < 0) {
-        p.fd = fd;
-        p.events = POLLIN;
-        p.revents = 0;
-        do {
-            r = poll(&p, 1, timeout_ms);
-        } while (r < 0 && errno == EINTR);
-        if (r == 0) {
-            return 0;
-        }
-        if (r < 0) {
-            return -1;
-        }
         n = read(fd, &f, sizeof(f));
+    } while (n < 0 && errno == EINTR);
+    if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+        return 0;
     }
     if (n != (ssize_t)sizeof(f)) {
         return -1;

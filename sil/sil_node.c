@@ -36,6 +36,7 @@ typedef struct {
     uint32_t last_u;
     int started;       /* a sensor frame of this run was seen (sequence checks on) */
     int armed;         /* the watchdog applies (sensor frames flow) */
+    int wait_ms;       /* the receive timeout in force */
 } node_t;
 
 static int parse_ms(const char *s, int *out)
@@ -131,7 +132,15 @@ static int serve(node_t *n, int watchdog_ms, int start_ms)
         uint32_t value;
         uint8_t aux;
         int wait_ms = n->armed ? watchdog_ms : start_ms;
-        int r = dob_can_recv(n->fd, &id, buf, &dlc, wait_ms);
+        int r;
+        if (wait_ms != n->wait_ms) {
+            if (dob_can_set_timeout(n->fd, wait_ms) != 0) {
+                perror("sil_node: cannot set the receive timeout");
+                return 4;
+            }
+            n->wait_ms = wait_ms;
+        }
+        r = dob_can_recv(n->fd, &id, buf, &dlc);
         if (r == 0) {
             if (n->armed) {
                 fprintf(stderr, "sil_node: watchdog: no frame for %d ms during a run\n", wait_ms);

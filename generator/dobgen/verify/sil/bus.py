@@ -9,15 +9,21 @@ runs on the target (a Linux board: ``./build/sil_node can0``) and only the harne
 here.  The default, ``socketcan``/``vcan0``/local, is a virtual bus: created natively
 where the kernel has CAN, else inside the SIL VM.
 """
+
 from __future__ import annotations
 
 import re
 from dataclasses import asdict, dataclass
 
 from dobgen.errors import MissingExtra, UsageError
+from dobgen.verify.sil.wire import PythonCanWire, RawSocketCan
+
+__all__ = ["BusConfig"]
 
 
-_IFNAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,14}")   # Linux IFNAMSIZ - 1, no '/', ':' or blanks
+_IFNAME = re.compile(
+    r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,14}"
+)  # Linux IFNAMSIZ - 1, no '/', ':' or blanks
 
 
 def _can():
@@ -31,10 +37,11 @@ def _can():
 @dataclass(frozen=True)
 class BusConfig:
     """The CAN bus of a SIL run: python-can interface, channel, bitrate and where the node runs."""
+
     interface: str = "socketcan"
     channel: str = "vcan0"
     bitrate: int | None = None
-    node: str = "local"   # local | remote
+    node: str = "local"  # local | remote
 
     @property
     def virtual(self) -> bool:
@@ -46,24 +53,35 @@ class BusConfig:
         rate = f" at {self.bitrate} bit/s" if self.bitrate else ""
         return f"{self.interface} {self.channel}{rate}, node {self.node}"
 
-    def validate(self) -> "BusConfig":
+    def validate(self) -> BusConfig:
         """Check the options before any build or bus bring-up; returns self."""
         can = _can()
         if self.interface not in can.interfaces.VALID_INTERFACES:
-            raise UsageError("--interface", f"unknown python-can interface {self.interface!r}; valid: "
-                             f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+            raise UsageError(
+                "--interface",
+                f"unknown python-can interface {self.interface!r}; valid: "
+                f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}",
+            )
         if not isinstance(self.channel, str) or not self.channel:
-            raise UsageError("--channel", "expected a channel name (e.g. vcan0, can0, PCAN_USBBUS1)")
+            raise UsageError(
+                "--channel", "expected a channel name (e.g. vcan0, can0, PCAN_USBBUS1)"
+            )
         if self.interface == "socketcan" and not _IFNAME.fullmatch(self.channel):
-            raise UsageError("--channel", f"{self.channel!r} is not a Linux network interface name (1-15 letters, "
-                             "digits, '_', '-', '.', e.g. vcan0 or can0)")
+            raise UsageError(
+                "--channel",
+                f"{self.channel!r} is not a Linux network interface name (1-15 letters, "
+                "digits, '_', '-', '.', e.g. vcan0 or can0)",
+            )
         if self.bitrate is not None and not 10_000 <= self.bitrate <= 8_000_000:
             raise UsageError("--bitrate", f"expected 10000..8000000 bit/s, got {self.bitrate}")
         if self.node not in ("local", "remote"):
             raise UsageError("--node", f"expected local or remote, got {self.node!r}")
         if self.node == "local" and self.interface != "socketcan":
-            raise UsageError("--node", f"the generated node speaks SocketCAN: with --interface {self.interface} "
-                             "run it on the target and pass --node remote")
+            raise UsageError(
+                "--node",
+                f"the generated node speaks SocketCAN: with --interface {self.interface} "
+                "run it on the target and pass --node remote",
+            )
         return self
 
     def open(self, can_filters=None):
@@ -76,9 +94,19 @@ class BusConfig:
             kw["can_filters"] = can_filters
         return can.Bus(**kw)
 
+    def wire(self, rx_ids, python_can: bool = False):
+        """The plant side's frame transport, receiving only the ids ``rx_ids``: the raw socket on
+        SocketCAN (:class:`dobgen.verify.sil.wire.RawSocketCan`), else (or with ``python_can``) the
+        python-can bus."""
+        if self.interface == "socketcan" and not python_can:
+            return RawSocketCan(self.channel, rx_ids)
+        return PythonCanWire(
+            self.open(can_filters=[{"can_id": int(i), "can_mask": 0x7FF} for i in rx_ids])
+        )
+
     def as_dict(self) -> dict:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict | None) -> "BusConfig":
+    def from_dict(d: dict | None) -> BusConfig:
         return BusConfig(**d) if d else BusConfig()

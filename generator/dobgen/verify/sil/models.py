@@ -4,11 +4,15 @@ Fixed point: the bit-exact integer model (same rounding and saturation as the C)
 float32: the C kernel's sequential single-precision accumulation, emulated with
 numpy float32 scalars in the same order (gcc -std=c99 does not contract to FMA).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
+from dobgen.codegen.cmodel import controller_model as program_model
 from dobgen.verify.sil.fixedpoint import FRAC, QMatrix, row_step
+
+__all__ = ["FixedController", "Float32Controller", "controller_model", "Plant"]
 
 
 class FixedController:
@@ -16,10 +20,16 @@ class FixedController:
         self.frac = FRAC[model["format"]]
         self.parts = {}
         for k, p in model["parts"].items():
-            self.parts[k] = (QMatrix(np.array(p["ab"], np.int64).reshape(p["n"], p["n"] + 1),
-                                     np.array(p["ab_shift"], int)),
-                             QMatrix(np.array(p["cd"], np.int64).reshape(1, p["n"] + 1), np.array(p["cd_shift"], int)),
-                             p["n"])
+            self.parts[k] = (
+                QMatrix(
+                    np.array(p["ab"], np.int64).reshape(p["n"], p["n"] + 1),
+                    np.array(p["ab_shift"], int),
+                ),
+                QMatrix(
+                    np.array(p["cd"], np.int64).reshape(1, p["n"] + 1), np.array(p["cd_shift"], int)
+                ),
+                p["n"],
+            )
         self.reset()
         self.enabled = True
 
@@ -27,7 +37,7 @@ class FixedController:
         self.x = {k: np.zeros(n, np.int64) for k, (_, _, n) in self.parts.items()}
 
     def step(self, y: int) -> tuple[int, bool]:
-        lim = 2 ** self.frac
+        lim = 2**self.frac
         y = max(-lim, min(lim - 1, int(y)))
         out = {}
         for k, (ab, cd, n) in self.parts.items():
@@ -40,9 +50,14 @@ class FixedController:
 
 class Float32Controller:
     def __init__(self, model: dict):
-        self.parts = {k: (np.array(p["ab"], np.float32).reshape(p["n"], p["n"] + 1),
-                          np.array(p["cd"], np.float32).reshape(1, p["n"] + 1), p["n"])
-                      for k, p in model["parts"].items()}
+        self.parts = {
+            k: (
+                np.array(p["ab"], np.float32).reshape(p["n"], p["n"] + 1),
+                np.array(p["cd"], np.float32).reshape(1, p["n"] + 1),
+                p["n"],
+            )
+            for k, p in model["parts"].items()
+        }
         self.reset()
         self.enabled = True
 
@@ -71,44 +86,65 @@ class Float32Controller:
 
 
 def controller_model(model: dict):
-    if "program" in model:   # straight-line row programs (dobgen.codegen.cmodel: the model the C tests use)
-        from dobgen.codegen.cmodel import controller_model as program_model
+    if "program" in model:  # straight-line row programs (dobgen.cmodel: the model the C tests use)
         return program_model(model)
     return Float32Controller(model) if model["format"] == "float32" else FixedController(model)
 
 
 class Plant:
-    """The ZOH plant with the computation delay, in float64; y is quantized to the wire format."""
+    """The ZOH plant in float64; y is quantized to the wire format.
+
+    One sample is one matrix-vector product: ``[x'; y'] = G [x; v]`` with
+    ``G = [[A, B], [C A, C B]]``, where ``v`` is the disturbance plus the applied input (the
+    computation delay, if any, is the caller's).  The bus loop and the Python reference both
+    step this object, so their outputs agree to the bit.
+    """
 
     def __init__(self, model: dict):
         P = model["P_d"]
         n = len(P["A"])
-        self.A = np.array(P["A"]).reshape(n, n)
-        self.B = np.array(P["B"]).reshape(n, 1)[:, 0]
-        self.C = np.array(P["C"]).reshape(1, n)[0]
+        A = np.array(P["A"], float).reshape(n, n)
+        B = np.array(P["B"], float).reshape(n, 1)
+        C = np.array(P["C"], float).reshape(1, n)
+        self.n = n
+        self.G = np.block([[A, B], [C @ A, C @ B]])
         self.fmt = model["format"]
         self.frac = FRAC.get(self.fmt)
         self.yfs, self.ufs = model["y_full_scale"], model["u_full_scale"]
         self.delay = model["delay"]
+        if self.frac is not None:
+            self.lim = 2**self.frac
+            self.qscale = self.lim / self.yfs
+            self.uscale = self.ufs / self.lim
         self.reset()
 
     def reset(self):
-        self.x = np.zeros(self.A.shape[0])
-        self.u_prev = 0.0
+        """State zero, output zero."""
+        self.z = np.zeros(self.n + 1)
 
     def output(self) -> float:
-        return float(self.C @ self.x)
+        """The present output y = C x."""
+        return float(self.z[-1])
+
+    def step(self, v: float) -> float:
+        """x <- A x + B v; returns the new output."""
+        z = self.z
+        z[-1] = v
+        self.z = z = self.G @ z
+        return float(z[-1])
 
     def quantize_y(self, y: float):
-        if self.fmt == "float32":
+        """y on the wire: float32, or the fixed-point integer (rounded, saturated)."""
+        if self.frac is None:
             return float(np.float32(y))
-        lim = 2 ** self.frac
-        return int(max(-lim, min(lim - 1, np.round(y / self.yfs * lim))))
+        q = y * self.qscale
+        lim = self.lim
+        if q >= lim - 0.5 or q != q:
+            return lim - 1
+        if q < -lim:
+            return -lim
+        return round(q)
 
     def u_physical(self, u) -> float:
-        return float(u) if self.fmt == "float32" else float(u) * self.ufs / 2 ** self.frac
-
-    def advance(self, w: float, u_phys: float):
-        applied = self.u_prev if self.delay else u_phys
-        self.u_prev = u_phys
-        self.x = self.A @ self.x + self.B * (w + applied)
+        """The command on the wire in the plant's input unit."""
+        return float(u) if self.frac is None else float(u) * self.uscale
