@@ -1,0 +1,215 @@
+"""Multirate n-actuator C: the generated code against the Python model (host Unity, PIL on
+QEMU), the model against float64 within its bound, the DO conversion, and bad input."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from dobgen.codegen.multi_blocks import do_from_e
+from dobgen.codegen.multi_generate import generate_multi
+from dobgen.errors import CodegenError
+from dobgen.lti import StateSpace
+
+TS = 1.0 / 50400.0
+
+
+def _ss(A, B, C, D, dt):
+    return StateSpace(np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C), np.atleast_2d(D), dt)
+
+
+def _outer(k: float, integrator: bool) -> StateSpace:
+    """A PI-lead-like outer controller at TS (integrator optional: a marginal block)."""
+    a = 1.0 if integrator else 0.95
+    A = [[a, 0.0], [0.1, 0.6]]
+    return _ss(A, [[0.02], [0.5]], [[k * 0.3, k * -0.8]], [[k]], TS)
+
+
+def _filter(f: float) -> StateSpace:
+    """A 4th-order lightly damped filter at TS/2."""
+    r1, r2 = 0.97, 0.8
+    w1, w2 = 2 * np.pi * f * TS / 2, 2 * np.pi * 2 * f * TS / 2
+    A = np.zeros((4, 4))
+    A[:2, :2] = r1 * np.array([[np.cos(w1), np.sin(w1)], [-np.sin(w1), np.cos(w1)]])
+    A[2:, 2:] = r2 * np.array([[np.cos(w2), np.sin(w2)], [-np.sin(w2), np.cos(w2)]])
+    return _ss(A, [[0.1], [0.05], [0.2], [0.1]], [[0.3, -0.2, 0.1, 0.4]], [[0.5]], TS / 2)
+
+
+def _do(n: int, dt: float) -> StateSpace:
+    A = np.diag([0.9, 0.5, 0.8])
+    A[0, 1] = 0.2
+    C = np.array([[0.3, 0.1, -0.2], [0.05, 0.02, 0.01], [-0.1, 0.2, 0.05]])[:n]
+    return _ss(A, [[1.0], [0.5], [0.2]], C, np.array([[0.1], [0.02], [0.03]])[:n], dt)
+
+
+def _problem(n: int) -> dict:
+    names = ["vcm", "pzt", "tsa"][:n]
+    return {
+        "ts": TS,
+        "m": 2,
+        "channels": names,
+        "e_full_scale": 1.0,
+        "outer": [_outer(1.0 + j, integrator=(j == 0)) for j in range(n)],
+        "filters": [_filter(3000.0 * (j + 1)) for j in range(n)],
+    }
+
+
+def _unity_dir():
+    from dobgen.app.resources import ResourceError, unity_src
+
+    try:
+        return unity_src()
+    except ResourceError:
+        return None
+
+
+def _make(d, target):
+    unity = _unity_dir()
+    if shutil.which("gcc") is None or unity is None:
+        pytest.skip("gcc and Unity are needed")
+    r = subprocess.run(
+        ["make", "-s", "-C", str(d), target, f"UNITY_DIR={unity}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return r
+
+
+@pytest.mark.parametrize(
+    "fmt,n,real",
+    [("q31", 2, "sos"), ("float32", 2, "modal"), ("q31", 3, "dense"), ("float32", 3, "sos")],
+)
+def test_unity_bit_exact(tmp_path, fmt, n, real):
+    g = generate_multi(
+        _problem(n), fmt, tmp_path / "out", do=_do(n, TS), realization=real, name="syn"
+    )
+    chk = g.figures["model_vs_float64"]
+    assert len(chk["max_err"]) == n
+    # the model is within the analytic bound against float64, and the error is not trivially 0
+    assert all(0 < e <= b for e, b in zip(chk["max_err"], chk["bound"]))
+    r = _make(g.out, "test")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "0 Failures" in r.stdout
+    r = _make(g.out, "arm") if shutil.which("arm-none-eabi-gcc") else None
+    assert r is None or r.returncode == 0, r.stderr
+
+
+def test_fast_do_and_sanitizers(tmp_path):
+    """A DO at ts/m (added to the filter outputs), under ASan/UBSan, and in a C++ build."""
+    g = generate_multi(
+        _problem(2),
+        "q31",
+        tmp_path / "out",
+        do=_do(2, TS / 2),
+        realization={"filter": "modal", "default": "sos"},
+        name="fast",
+    )
+    assert g.figures["do"] == "ts/m"
+    assert [b["structure"] for b in g.figures["blocks"] if b["role"] == "filter"] == ["modal"] * 2
+    r = _make(g.out, "test-san")
+    assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
+    if shutil.which("g++"):
+        r = _make(g.out, "cxx")
+        assert r.returncode == 0, r.stderr
+
+
+def test_deterministic(tmp_path):
+    a = generate_multi(
+        _problem(2), "q31", tmp_path / "a", do=_do(2, TS), realization="sos", name="det"
+    )
+    b = generate_multi(
+        _problem(2), "q31", tmp_path / "b", do=_do(2, TS), realization="sos", name="det"
+    )
+    for f in a.files:
+        assert (a.out / f).read_bytes() == (b.out / f).read_bytes(), f
+
+
+def test_symbols_carry_the_model_name(tmp_path):
+    g = generate_multi(
+        _problem(2), "float32", tmp_path / "o", do=_do(2, TS), realization="sos", name="abc"
+    )
+    c = (g.out / "abc_float32.c").read_text()
+    h = (g.out / "abc_float32.h").read_text()
+    assert 'extern "C"' in h
+    for word in ("abc_float32_step", "abc_float32_init", "abc_float32_set_do", "abc_float32_t"):
+        assert word in h
+    # every file-scope table and function is named after the model (no globals: static const)
+    for line in c.splitlines():
+        if line.startswith("static const"):
+            assert "abc_float32_" in line
+    assert "malloc" not in c
+
+
+def test_do_with_command_inputs_is_converted_exactly():
+    """A DO reading [e, v] gives the same injections as its SIMO form from e (time domain)."""
+    rng = np.random.default_rng(3)
+    outer = [_outer(1.0, True), _outer(2.0, False)]
+    A = np.diag([0.7, 0.4, -0.3])
+    do = _ss(
+        A,
+        rng.normal(size=(3, 3)) * 0.3,
+        rng.normal(size=(2, 3)) * 0.2,
+        np.array([[0.1, 0.0, 0.0], [0.05, 0.0, 0.0]]),
+        TS,
+    )
+    simo = do_from_e(do, outer)
+    e = rng.normal(size=200)
+    xc = [np.zeros(2), np.zeros(2)]
+    xq, xs = np.zeros(3), np.zeros(simo.n)
+    for k in range(200):
+        c = np.array([(g.C @ x)[0] + g.D[0, 0] * e[k] for g, x in zip(outer, xc)])
+        inj = do.C @ xq + do.D[:, 0] * e[k]  # D on the v inputs is zero here
+        v = c + inj
+        xq = do.A @ xq + do.B @ np.r_[e[k], v]
+        xc = [g.A @ x + g.B[:, 0] * e[k] for g, x in zip(outer, xc)]
+        inj2 = simo.C @ xs + simo.D[:, 0] * e[k]
+        xs = simo.A @ xs + simo.B[:, 0] * e[k]
+        assert np.allclose(inj, inj2, rtol=1e-10, atol=1e-12)
+
+
+def test_pil_m4f_zero_mismatches(tmp_path):
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        pytest.skip("arm-none-eabi-gcc and qemu-system-arm are needed")
+    from dobgen.verify.pil import run_pil
+
+    g = generate_multi(
+        _problem(2), "q31", tmp_path / "out", do=_do(2, TS), realization="sos", name="pil"
+    )
+    (r,) = run_pil(g.out, targets=("m4f",))
+    assert r.samples == 4 * 1000 * 2 * 2
+    assert r.mismatches == 0 and r.passed
+    assert r.instructions_per_step > 0
+
+
+@pytest.mark.parametrize(
+    "change,msg",
+    [
+        (lambda d: d.update(outer=d["outer"][:1]), "1 outer controllers for 2 channels"),
+        (lambda d: d.update(filters=[_filter(3000.0), _outer(1.0, False)]), "sample time"),
+        (lambda d: d.update(channels=["vcm", "VCM"]), "not a C identifier"),
+        (lambda d: d.update(m=0), "m (command updates per PES sample)"),
+        (lambda d: d.update(e_full_scale=-1.0), "full scale"),
+    ],
+)
+def test_bad_input(tmp_path, change, msg):
+    d = _problem(2)
+    change(d)
+    with pytest.raises(CodegenError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+        generate_multi(d, "q31", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_do_and_format(tmp_path):
+    with pytest.raises(CodegenError, match="unknown format"):
+        generate_multi(_problem(2), "q15", tmp_path / "o")
+    with pytest.raises(CodegenError, match="3 inputs"):
+        generate_multi(_problem(2), "q31", tmp_path / "o", do=_do(3, TS))
+    with pytest.raises(CodegenError, match="sample time"):
+        generate_multi(_problem(2), "q31", tmp_path / "o", do=_do(2, TS / 3))
+    with pytest.raises(CodegenError, match="unknown realization"):
+        generate_multi(_problem(2), "q31", tmp_path / "o", realization="lattice")
+    assert not (tmp_path / "o").exists()
