@@ -22,7 +22,8 @@
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 
-cpu=$(nproc)
+cores=$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)   # nproc honours OMP_NUM_THREADS
+cpu=$cores
 keep=0
 dir=""
 venv_from=""
@@ -98,7 +99,7 @@ setsid stress-ng --cpu "$cpu" --timeout "${LOAD_MAX:-6h}" --quiet 2>/dev/null &
 hog=$!
 sleep 2
 kill -0 "$hog" 2>/dev/null || { echo "load_test: stress-ng did not start" >&2; exit 2; }
-echo "load_test: hog: stress-ng --cpu $cpu (process group $hog) on $(nproc) core(s)"
+echo "load_test: hog: stress-ng --cpu $cpu (process group $hog) on $cores core(s)"
 
 setsid bash -c 'while sleep "$1"; do
     echo "load_test: [$(date -u +%H:%M:%S)] load average $(cut -d" " -f1-3 /proc/loadavg)"
