@@ -1,4 +1,4 @@
-"""CLI contract (issue 12 item 2) and hostile inputs (issue 10 item 7): every bad input gives
+"""CLI contract and hostile inputs: every bad input gives
 its own exit code and a clear message before any work, never a traceback."""
 import json
 import os
@@ -27,7 +27,7 @@ def test_version():
 
 
 def test_first_order_design_with_progress_and_no_raw_warnings(tmp_path):
-    """A first-order DC motor (issue 10 item 4) designs end to end; stage lines on stderr."""
+    """A first-order DC motor designs end to end; stage lines on stderr."""
     out = tmp_path / "o"
     r = _cli("design", SPECS / "dcmotor_targets.toml", "--out", out, "--threads", "1",
              env={"DOBGEN_PROGRESS": "1"}, timeout=300)

@@ -66,7 +66,7 @@ def test_unreachable_targets_are_refused(tmp_path):
 
 
 
-# --- names (issue 10 item 7): long names, runtime-file names ---------------------------------
+# --- names: long names, runtime-file names ---------------------------------
 
 @pytest.mark.parametrize("name, words", [
     ("a" * 300, "300 characters long; at most 40"),
@@ -85,7 +85,7 @@ def test_bad_names_are_refused(name, words):
     assert len(str(e.value)) < 400  # a 300-character name is not echoed in full
 
 
-# --- sampling (issue 10 item 7): causes named before any solve ------------------------------
+# --- sampling: causes named before any solve ------------------------------
 
 def _nyquist(mutate):
     d = base()
@@ -123,7 +123,7 @@ def test_plant_modes_above_nyquist_are_a_note_not_an_error():
     assert len(notes) == 1 and "8500, 13000 Hz" in notes[0] and "aliased" in notes[0]
 
 
-# --- sizes (issue 10 item 4): a 124th-order plant is refused at once ------------------------
+# --- sizes: a 124th-order plant is refused at once ------------------------
 
 def test_high_order_plant_is_refused_up_front():
     import time
@@ -151,7 +151,7 @@ def test_high_order_state_space_nominal_is_refused():
     assert e.value.path == "plant.nominal_state_space" and "order 14; at most 12" in e.value.message
 
 
-# --- poles of any order (issue 10 item 4) ---------------------------------------------------
+# --- poles of any order ---------------------------------------------------
 
 def test_pole_lists_count_orders_and_accept_real_poles():
     from dobgen.spec.parse import PolePair, RealPole
@@ -194,7 +194,7 @@ def test_plant_that_cannot_be_realized_is_a_design_error():
 
 
 def test_one_state_state_space_nominal_parses_with_targets():
-    """A first-order state-space nominal (issue 10 item 4): no "needs a 2nd-order nominal" circle."""
+    """A first-order state-space nominal: no "needs a 2nd-order nominal" circle."""
     d = base()
     d["plant"] = {"state_space": {"A": [[-20.0, 1.0], [0.0, -12566.37]], "B": [[0.0], [12566.37]],
                                   "C": [[1000.0, 0.0]]},

@@ -9,7 +9,8 @@ checks:
 - imports of the package's own modules inside functions only where start-up time needs them
   (``cli.py``, ``api.py`` and the lazy attributes of ``dobgen/__init__.py``);
 - every module declares ``__all__``;
-- no module over 600 lines and no function over 80 lines.
+- no module over 600 lines and no function over 80 lines;
+- README.md's layout table is the one ``scripts/layout_table.py`` generates.
 
 Run as a script to write the current violations grouped by folder::
 
@@ -302,6 +303,20 @@ def test_every_module_declares_all():
 def test_module_and_function_sizes():
     found = size_violations()
     assert not found, "\n".join(found)
+
+
+def test_readme_layout_table_is_the_generated_one():
+    """README.md's layout table is what scripts/layout_table.py builds from the folders."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import layout_table
+    finally:
+        sys.path.pop(0)
+    got = layout_table.readme_table((ROOT / "README.md").read_text())
+    assert got is not None, "README.md has no generated layout table (scripts/layout_table.py)"
+    assert got == layout_table.table(), "run: python scripts/layout_table.py --write"
+    for folder in ("spec", "plant", "loop", "pipeline"):  # every stage folder has a row
+        assert f"`generator/dobgen/{folder}/`" in got
 
 
 def _report() -> str:

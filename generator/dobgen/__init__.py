@@ -12,19 +12,32 @@ Heavy modules load on first use: ``import dobgen`` stays fast.  ``dobgen.design`
 ``dobgen.codegen`` are the API functions; their modules are imported by name
 (``from dobgen.pipeline.design import Design``).
 """
+
 import sys as _sys
 import types as _types
 
 from dobgen._version import __version__
 
-__all__ = ["__version__", "load_spec", "spec_from", "design", "figures", "codegen", "run_unity", "run_pil",
-           "run_sil", "to_control", "verify_population"]
+__all__ = [
+    "__version__",
+    "load_spec",
+    "spec_from",
+    "design",
+    "figures",
+    "codegen",
+    "run_unity",
+    "run_pil",
+    "run_sil",
+    "to_control",
+    "verify_population",
+]
 _API = frozenset(__all__) - {"__version__"}
 
 
 def __getattr__(name):
     if name in _API:
         from dobgen import api
+
         return getattr(api, name)
     raise AttributeError(f"module 'dobgen' has no attribute {name!r}")
 

@@ -1,4 +1,5 @@
 """``python -m dobgen``: the command line."""
+
 from dobgen.cli import main
 
 if __name__ == "__main__":

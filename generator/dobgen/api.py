@@ -13,6 +13,7 @@ Every function validates its input with the same rules as the command line and r
 of the solvers (ill-conditioned Lyapunov solves and the like) are caught inside: every
 figure they feed is checked independently by the design's certificate.
 """
+
 from __future__ import annotations
 
 import copy
@@ -28,16 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from dobgen.errors import MissingExtra, SpecError
+from dobgen.errors import SpecError
+from dobgen.interop import python_control as _control
+from dobgen.interop import to_control
 
-
-def _control():
-    """python-control, an optional extra of dobgen (``dobgen[control]``): the LTI objects of the API."""
-    try:
-        import control
-    except ImportError:
-        raise MissingExtra("python-control models", "control", "control") from None
-    return control
+__all__ = [
+    "to_control", "state_space_arrays", "load_spec", "spec_from", "design", "figures",
+    "verify_population", "GeneratedCode", "codegen", "UnitySummary", "run_unity", "run_pil",
+    "run_sil",
+]  # fmt: skip
 
 
 @contextmanager
@@ -50,23 +50,6 @@ def _quiet():
 
 # ---------------------------------------------------------------------------
 # systems: python-control <-> dobgen
-
-
-def to_control(sys):
-    """A dobgen :class:`~dobgen.lti.StateSpace` as a :class:`control.StateSpace`.
-
-    Parameters
-    ----------
-    sys : dobgen.lti.StateSpace
-
-    Returns
-    -------
-    control.StateSpace
-        Continuous when ``sys.dt == 0``, else discrete with the same sample time.
-    """
-    control = _control()
-    dt = sys.dt if sys.dt else 0
-    return control.ss(np.array(sys.A), np.array(sys.B), np.array(sys.C), np.array(sys.D), dt)
 
 
 def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]:
@@ -85,12 +68,24 @@ def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]
     -------
     tuple of numpy.ndarray
     """
+    if isinstance(sys, dict) and {"A", "B", "C", "D"} <= set(sys):
+        sys = tuple(sys[k] for k in "ABCD")  # e.g. scipy.io.loadmat of a MATLAB model
+    parts = _plain_arrays(sys, what)
+    if isinstance(parts, tuple):  # a SISO state space: no python-control needed
+        return parts
+    return _control_arrays(sys, parts, what)
+
+
+def _plain_arrays(sys: Any, what: str) -> tuple | list | None:
+    """(A, B, C, D) of a dobgen state space or SISO arrays; the parsed arrays (a list) when
+    python-control is needed to convert them; None for any other object."""
     from dobgen.lti import StateSpace
-    if isinstance(sys, dict) and {"A", "B", "C", "D"} <= set(sys):   # e.g. scipy.io.loadmat of a MATLAB model
-        sys = tuple(sys[k] for k in "ABCD")
+
     if isinstance(sys, StateSpace):
         if sys.dt:
-            raise SpecError(what, "expected a continuous-time model (dt = 0); dobgen discretizes it itself")
+            raise SpecError(
+                what, "expected a continuous-time model (dt = 0); dobgen discretizes it itself"
+            )
         return tuple(np.array(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
     if isinstance(sys, (tuple, list)) and len(sys) in (2, 4):
         try:
@@ -101,11 +96,21 @@ def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]
             raise SpecError(what, "non-finite (NaN or inf) coefficients")
         if len(sys) == 4 and all(m.ndim <= 2 for m in parts):
             A, B, C, D = (np.atleast_2d(m) for m in parts)
-            if A.shape[0] == A.shape[1] and B.shape == (A.shape[0], 1) and C.shape == (1, A.shape[0]) \
-                    and D.shape == (1, 1):   # a SISO state space: no python-control needed
+            if (
+                A.shape[0] == A.shape[1]
+                and B.shape == (A.shape[0], 1)
+                and C.shape == (1, A.shape[0])
+                and D.shape == (1, 1)
+            ):
                 return A, B, C, D
+        return parts
+    return None
+
+
+def _control_arrays(sys: Any, parts: list | None, what: str) -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of a python-control object, or of arrays converted by python-control."""
     control = _control()
-    if isinstance(sys, (tuple, list)) and len(sys) in (2, 4):
+    if parts is not None:
         if len(sys) == 2:
             sys = control.tf(parts[0], parts[1])
         else:
@@ -113,21 +118,31 @@ def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]
             sys = control.ss(A, B, C, D)
     if isinstance(sys, control.TransferFunction):
         coefs = [np.asarray(c, complex) for row in (*sys.num, *sys.den) for c in row]
-        if not all(np.all(np.isfinite(c)) for c in coefs):   # slycot's conversion hangs on NaN
+        if not all(np.all(np.isfinite(c)) for c in coefs):  # slycot's conversion hangs on NaN
             raise SpecError(what, "non-finite (NaN or inf) coefficients in the transfer function")
         try:
             sys = control.ss(sys)
         except ValueError as e:  # non-proper
-            raise SpecError(what, f"cannot be realized as a state space ({e}): dobgen needs a strictly proper "
-                            "model") from None
+            raise SpecError(
+                what,
+                f"cannot be realized as a state space ({e}): dobgen needs a strictly proper model",
+            ) from None
     if not isinstance(sys, control.StateSpace):
-        raise SpecError(what, f"expected a control.StateSpace/TransferFunction, a dobgen StateSpace, (A, B, C, D) "
-                        f"or (num, den); got {type(sys).__name__}")
+        raise SpecError(
+            what,
+            f"expected a control.StateSpace/TransferFunction, a dobgen StateSpace, (A, B, C, D) "
+            f"or (num, den); got {type(sys).__name__}",
+        )
     if sys.dt not in (0, None) and sys.dt is not False:
-        raise SpecError(what, "expected a continuous-time model (dt = 0); dobgen discretizes it itself")
+        raise SpecError(
+            what, "expected a continuous-time model (dt = 0); dobgen discretizes it itself"
+        )
     if sys.ninputs != 1 or sys.noutputs != 1:
-        raise SpecError(what, f"expected a single-input single-output model, got {sys.ninputs} inputs and "
-                        f"{sys.noutputs} outputs")
+        raise SpecError(
+            what,
+            f"expected a single-input single-output model, got {sys.ninputs} inputs and "
+            f"{sys.noutputs} outputs",
+        )
     out = tuple(np.array(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
     if not all(np.all(np.isfinite(m)) for m in out):
         raise SpecError(what, "non-finite (NaN or inf) entries in the state-space matrices")
@@ -135,15 +150,25 @@ def state_space_arrays(sys: Any, what: str = "system") -> tuple[np.ndarray, ...]
 
 
 def _frd_file(frd) -> str:
-    """A control.FrequencyResponseData written (content-addressed) into the cache as .npz for plant.frd."""
+    """A control.FrequencyResponseData written (content-addressed) into the cache as .npz.
+
+    The path is what ``plant.frd`` names.
+    """
     from dobgen.app.resources import cache_dir
+
     if frd.ninputs != 1 or frd.noutputs != 1:
-        raise SpecError("plant", f"expected a SISO frequency response, got {frd.ninputs}x{frd.noutputs}")
+        raise SpecError(
+            "plant", f"expected a SISO frequency response, got {frd.ninputs}x{frd.noutputs}"
+        )
     w = np.asarray(frd.omega, float)
-    H = np.asarray(getattr(frd, "frdata", None) if hasattr(frd, "frdata") else frd.fresp,
-                   complex).reshape(-1, w.size)[0]
+    H = np.asarray(
+        getattr(frd, "frdata", None) if hasattr(frd, "frdata") else frd.fresp, complex
+    ).reshape(-1, w.size)[0]
     from dobgen.plant.frd import _from_columns
-    _from_columns({"freq_rad_s": w, "response": H}, "plant (control.FrequencyResponseData)")  # refused up front
+
+    _from_columns(
+        {"freq_rad_s": w, "response": H}, "plant (control.FrequencyResponseData)"
+    )  # refused up front
     h = hashlib.sha256(w.tobytes() + H.tobytes()).hexdigest()[:16]
     d = cache_dir() / "frd"
     f = d / f"{h}.npz"
@@ -155,8 +180,12 @@ def _frd_file(frd) -> str:
             Path(tmp.name).replace(f)
     except OSError as e:
         from dobgen.app.resources import CACHE_ENV
-        raise SpecError("plant", f"cannot store the measured response in the cache {d}: {e.strerror or e} "
-                        f"(set ${CACHE_ENV} to a writable directory)") from None
+
+        raise SpecError(
+            "plant",
+            f"cannot store the measured response in the cache {d}: {e.strerror or e} "
+            f"(set ${CACHE_ENV} to a writable directory)",
+        ) from None
     return str(f)
 
 
@@ -188,6 +217,7 @@ def load_spec(path: str | Path):
         Naming the key path and what was expected.
     """
     from dobgen.spec.parse import load_spec as _load
+
     return _load(path)
 
 
@@ -200,8 +230,14 @@ def _set(data: dict, keys: list[str], value) -> None:
     data[keys[-1]] = value
 
 
-def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None, weight_factor=None,
-              **overrides):
+def spec_from(
+    base: str | Path | dict | None = None,
+    *,
+    plant=None,
+    nominal=None,
+    weight_factor=None,
+    **overrides,
+):
     """A validated spec from a TOML file or dict, with python-control models and keyword overrides.
 
     Parameters
@@ -236,14 +272,34 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
     >>> P = control.tf([4.84e4], [1, 407, 4.6e5])
     >>> spec = spec_from("examples/hdd.toml", plant=P, nominal=P)   # doctest: +SKIP
     """
-    from dobgen.spec.parse import _resolve_frd, parse_spec
+    from dobgen.spec.parse import parse_spec, resolve_frd
+
+    data, where = _spec_data(base)
+    for key, value in overrides.items():
+        _set(data, key.split("__"), value)
+    p = data.setdefault("plant", {})
+    if not isinstance(p, dict):
+        raise SpecError("plant", "expected a table")
+    _place_models(p, plant, nominal)
+    if weight_factor is not None:
+        w = data.setdefault("weight", {})
+        w["factor"] = _ss_table(weight_factor, "weight_factor")
+    sha = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+    spec = parse_spec(data, sha)
+    return resolve_frd(spec, where.parent if where is not None else Path.cwd())
+
+
+def _spec_data(base: str | Path | dict | None) -> tuple[dict, Path | None]:
+    """The spec as a dict (a copy) and the file it came from (None: not from a file)."""
     where = None
     if base is None:
         data: dict = {}
     elif isinstance(base, dict):
         data = copy.deepcopy(base)
     elif not isinstance(base, (str, Path)):
-        raise TypeError(f"spec_from: base must be a spec path, a dict or None, got {type(base).__name__}")
+        raise TypeError(
+            f"spec_from: base must be a spec path, a dict or None, got {type(base).__name__}"
+        )
     else:
         where = Path(base)
         try:
@@ -252,17 +308,25 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
             raise SpecError("<file>", f"cannot read {where}: {e.strerror}") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
             raise SpecError("<file>", f"{where} is not valid TOML: {e}") from None
-    for key, value in overrides.items():
-        _set(data, key.split("__"), value)
-    p = data.setdefault("plant", {})
-    if not isinstance(p, dict):
-        raise SpecError("plant", "expected a table")
-    if plant is not None and isinstance(plant, _control().FrequencyResponseData):   # measured: fitted by dobgen.plant.frd
+    return data, where
+
+
+def _place_models(p: dict, plant, nominal) -> None:
+    """Put the plant and nominal models given as objects into the ``[plant]`` table ``p``."""
+    if plant is not None and isinstance(
+        plant, _control().FrequencyResponseData
+    ):  # measured: fitted by dobgen.plant.frd
         for k in ("sections", "nominal", "state_space"):
             p.pop(k, None)
         p["frd"] = _frd_file(plant)
-        if nominal is None and "nominal_state_space" not in p and "nominal_order" not in p.get("fit", {}):
-            raise SpecError("nominal", "give the nominal model (nominal=...) or plant__fit__nominal_order")
+        if (
+            nominal is None
+            and "nominal_state_space" not in p
+            and "nominal_order" not in p.get("fit", {})
+        ):
+            raise SpecError(
+                "nominal", "give the nominal model (nominal=...) or plant__fit__nominal_order"
+            )
     elif plant is not None:
         for k in ("sections", "nominal", "frd", "fit", "state_space"):
             p.pop(k, None)
@@ -271,15 +335,11 @@ def spec_from(base: str | Path | dict | None = None, *, plant=None, nominal=None
             raise SpecError("nominal", "give the nominal model (nominal=...) with the plant")
     if nominal is not None:
         if "state_space" not in p and "frd" not in p:
-            raise SpecError("nominal", "a nominal model as an LTI object needs the plant as one too (plant=...)")
+            raise SpecError(
+                "nominal", "a nominal model as an LTI object needs the plant as one too (plant=...)"
+            )
         p.pop("nominal", None)
         p["nominal_state_space"] = _ss_table(nominal, "nominal")
-    if weight_factor is not None:
-        w = data.setdefault("weight", {})
-        w["factor"] = _ss_table(weight_factor, "weight_factor")
-    sha = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
-    spec = parse_spec(data, sha)
-    return _resolve_frd(spec, where.parent if where is not None else Path.cwd())
 
 
 # ---------------------------------------------------------------------------
@@ -306,11 +366,14 @@ def design(spec):
     """
     from dobgen.pipeline.design import design as _design
     from dobgen.spec.parse import Spec
+
     if isinstance(spec, (str, Path)):
         spec = load_spec(spec)
     if not isinstance(spec, Spec):
-        raise TypeError(f"design: expected a Spec (dobgen.load_spec / spec_from) or a spec path, got "
-                        f"{type(spec).__name__}")
+        raise TypeError(
+            f"design: expected a Spec (dobgen.load_spec / spec_from) or a spec path, got "
+            f"{type(spec).__name__}"
+        )
     with _quiet():
         return _design(spec)
 
@@ -330,6 +393,7 @@ def figures(d) -> dict:
     """
     from dobgen.pipeline.design import Design
     from dobgen.report.plots import figures as _figures
+
     if not isinstance(d, Design):
         raise TypeError(f"figures: expected a Design (dobgen.design), got {type(d).__name__}")
     with _quiet():
@@ -337,7 +401,8 @@ def figures(d) -> dict:
 
 
 def verify_population(d, spec=None, limit: int | None = None, simulate: bool = True):
-    """Verify a design on a plant population: the loop that runs on every member, with and without the DO.
+    """Verify a design on a plant population: the loop that runs on every member, with and
+    without the DO.
 
     Parameters
     ----------
@@ -356,6 +421,7 @@ def verify_population(d, spec=None, limit: int | None = None, simulate: bool = T
         ``summary()``: worst case, distribution and fraction stable.
     """
     from dobgen.verify.population import verify_design
+
     with _quiet():
         return verify_design(d, spec, limit, simulate)
 
@@ -378,8 +444,13 @@ class GeneratedCode:
         return f"<GeneratedCode {self.prefix} ({self.fmt}) in {self.out}: {len(self.files)} files>"
 
 
-def codegen(design_or_json, fmt: str, out: str | Path, order: int | None = None,
-            discretization: str | None = None) -> GeneratedCode:
+def codegen(
+    design_or_json,
+    fmt: str,
+    out: str | Path,
+    order: int | None = None,
+    discretization: str | None = None,
+) -> GeneratedCode:
     """Generate the C of a design in a number format.
 
     Parameters
@@ -400,9 +471,10 @@ def codegen(design_or_json, fmt: str, out: str | Path, order: int | None = None,
         The C, Unity tests, Makefile, ``model.json`` and the DBC of the CAN node.
     """
     from dobgen.codegen.generate import generate
-    from dobgen.pipeline.design import Design
     from dobgen.errors import CodegenError
+    from dobgen.pipeline.design import Design
     from dobgen.pipeline.design_json import write_json
+
     if order is not None and (isinstance(order, bool) or not isinstance(order, (int, np.integer))):
         raise CodegenError(f"order must be a whole number of states, got {order!r}")
     with _quiet():
@@ -449,6 +521,7 @@ def run_unity(generated) -> UnitySummary:
     UnitySummary
     """
     from dobgen.verify.unity import run_tests
+
     runs = run_tests(_cdir(generated))
     return UnitySummary(sum(r.passed for r in runs), sum(r.failed for r in runs), tuple(runs))
 
@@ -466,12 +539,21 @@ def run_pil(generated, targets=("m4f", "m0")) -> list:
     list of dobgen.verify.pil.PilResult
     """
     from dobgen.verify.pil import run_pil
+
     return run_pil(_cdir(generated), (targets,) if isinstance(targets, str) else tuple(targets))
 
 
-def run_sil(generated, steps: int = 2000, inject: str | None = None, transport: str = "auto",
-        out: str | Path | None = None, interface: str = "socketcan", channel: str = "vcan0",
-        bitrate: int | None = None, node: str = "local") -> tuple[int, str]:
+def run_sil(
+    generated,
+    steps: int = 2000,
+    inject: str | None = None,
+    transport: str = "auto",
+    out: str | Path | None = None,
+    interface: str = "socketcan",
+    channel: str = "vcan0",
+    bitrate: int | None = None,
+    node: str = "local",
+) -> tuple[int, str]:
     """Software-in-the-loop: the generated node against the Python plant over CAN (``dobgen[sil]``).
 
     Parameters
@@ -496,6 +578,15 @@ def run_sil(generated, steps: int = 2000, inject: str | None = None, transport: 
     """
     from dobgen.verify.sil.bus import BusConfig
     from dobgen.verify.sil.run import sil as _sil
+
     items = generated if isinstance(generated, (list, tuple)) else [generated]
     bus = BusConfig(interface, channel, bitrate, node).validate()
-    return _sil([str(_cdir(g)) for g in items], steps, inject, transport, str(out) if out else None, False, bus)
+    return _sil(
+        [str(_cdir(g)) for g in items],
+        steps,
+        inject,
+        transport,
+        str(out) if out else None,
+        False,
+        bus,
+    )

@@ -13,8 +13,13 @@ import scipy.linalg as sla
 
 from dobgen.lti import StateSpace, similarity
 
-__all__ = ["balancing_transform", "balanced", "balanced_truncation", "minimal_balanced",
-           "well_conditioned"]
+__all__ = [
+    "balancing_transform",
+    "balanced",
+    "balanced_truncation",
+    "minimal_balanced",
+    "well_conditioned",
+]
 
 
 def _psd_sqrt(M: np.ndarray) -> np.ndarray:
@@ -61,8 +66,8 @@ def balanced_truncation(g, tol: float = 1e-9, order: int | None = None, min_keep
         keep = min(keep, order)
     keep = max(keep, min_keep)
     sr = np.sqrt(s[:keep])
-    T = Lc @ Vt.T[:, :keep] / sr          # x = T xb
-    Ti = (U[:, :keep] / sr).T @ Lo.T      # xb = Ti x
+    T = Lc @ Vt.T[:, :keep] / sr  # x = T xb
+    Ti = (U[:, :keep] / sr).T @ Lo.T  # xb = Ti x
     return StateSpace(Ti @ g.A @ T, Ti @ g.B, g.C @ T, g.D, g.dt), s
 
 
@@ -90,12 +95,24 @@ def well_conditioned(K: StateSpace, tol: float = 1e-10) -> tuple[StateSpace, dic
         try:
             Kb, hsv = balanced_truncation(K, tol, min_keep=1)
             if np.all(np.isfinite(Kb.A)) and Kb.is_stable():
-                return Kb, {"realization": "minimal balanced (square-root balanced truncation)",
-                            "states": Kb.n, "states_removed": K.n - Kb.n,
-                            "hankel_sv_ratio": float(hsv[0] / hsv[Kb.n - 1]) if hsv[Kb.n - 1] > 0 else float("inf"),
-                            "truncation_bound_rel": float(2 * np.sum(hsv[Kb.n:]) / hsv[0]) if hsv[0] > 0 else 0.0}
+                return Kb, {
+                    "realization": "minimal balanced (square-root balanced truncation)",
+                    "states": Kb.n,
+                    "states_removed": K.n - Kb.n,
+                    "hankel_sv_ratio": float(hsv[0] / hsv[Kb.n - 1])
+                    if hsv[Kb.n - 1] > 0
+                    else float("inf"),
+                    "truncation_bound_rel": float(2 * np.sum(hsv[Kb.n :]) / hsv[0])
+                    if hsv[0] > 0
+                    else 0.0,
+                }
         except (np.linalg.LinAlgError, ValueError):
             pass
     T, Z = sla.schur(K.A, output="real")
-    return (StateSpace(T, Z.T @ K.B, K.C @ Z, K.D, K.dt),
-            {"realization": "real Schur form (controller not stable: no balanced truncation)", "states": K.n})
+    return (
+        StateSpace(T, Z.T @ K.B, K.C @ Z, K.D, K.dt),
+        {
+            "realization": "real Schur form (controller not stable: no balanced truncation)",
+            "states": K.n,
+        },
+    )

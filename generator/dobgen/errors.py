@@ -16,6 +16,28 @@ Exit codes (each means one thing; the README's "Exit codes" table is this one):
 == =============================================================================
 """
 
+__all__ = [
+    "EXIT_OK",
+    "EXIT_INTERNAL",
+    "EXIT_USAGE",
+    "EXIT_DESIGN",
+    "EXIT_CODEGEN",
+    "EXIT_VERIFICATION",
+    "EXIT_FAULTS_DETECTED",
+    "EXIT_FAULTS_UNDETECTED",
+    "EXIT_SPEC",
+    "EXIT_OUTPUT",
+    "EXIT_CODES",
+    "DobgenError",
+    "SpecError",
+    "DesignError",
+    "CodegenError",
+    "VerificationError",
+    "UsageError",
+    "OutputError",
+    "MissingExtra",
+]
+
 EXIT_OK = 0
 EXIT_INTERNAL = 1
 EXIT_USAGE = 2
@@ -33,7 +55,9 @@ EXIT_CODES = {
     EXIT_USAGE: "usage error: bad command-line option or argument, or a missing optional extra",
     EXIT_DESIGN: "design error: the design cannot be completed",
     EXIT_CODEGEN: "codegen error: the design cannot be turned into C in the requested form",
-    EXIT_VERIFICATION: "verification failed or could not run (mismatch, build failure, missing host tool)",
+    EXIT_VERIFICATION: (
+        "verification failed or could not run (mismatch, build failure, missing host tool)"
+    ),
     EXIT_FAULTS_DETECTED: "SIL fault injection: the injected faults were detected",
     EXIT_FAULTS_UNDETECTED: "SIL fault injection: the injected faults went undetected",
     EXIT_SPEC: "spec error: the TOML spec is malformed or inconsistent",
@@ -88,7 +112,7 @@ class UsageError(DobgenError):
 
 
 class OutputError(DobgenError):
-    """The output directory is refused (it holds files dobgen did not write) or cannot be written."""
+    """The output directory is refused (it holds files dobgen did not write) or is not writable."""
 
     exit_code = EXIT_OUTPUT
 
@@ -100,4 +124,6 @@ class MissingExtra(DobgenError):
 
     def __init__(self, feature: str, module: str, extra: str):
         self.feature, self.module, self.extra = feature, module, extra
-        super().__init__(f"{feature} need {module}, which is not installed: pip install 'dobgen[{extra}]'")
+        super().__init__(
+            f"{feature} need {module}, which is not installed: pip install 'dobgen[{extra}]'"
+        )

@@ -3,6 +3,7 @@
 Continuous systems have ``dt == 0``; discrete ones carry their sample time.
 Arrays are stored read-only so a result object can be shared safely.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -10,6 +11,25 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ss
+
+__all__ = [
+    "StateSpace",
+    "tf2ss",
+    "series",
+    "parallel",
+    "scale_io",
+    "similarity",
+    "freqresp",
+    "siso",
+    "c2d",
+    "output_variance",
+    "hinf_norm",
+    "refine_peaks",
+    "hinf_norm_grid",
+    "peak_grid",
+    "d2c_bilinear",
+    "c2d_bilinear",
+]
 
 
 def _ro(a) -> np.ndarray:
@@ -33,12 +53,25 @@ class StateSpace:
     def __post_init__(self):
         A = _ro(self.A) if np.size(self.A) else np.zeros((0, 0))
         n = A.shape[0]
-        B = _ro(self.B) if np.size(self.B) else np.zeros((n, np.shape(self.D)[1] if np.ndim(self.D) == 2 else 1))
-        C = _ro(self.C) if np.size(self.C) else np.zeros((np.shape(self.D)[0] if np.ndim(self.D) == 2 else 1, n))
+        B = (
+            _ro(self.B)
+            if np.size(self.B)
+            else np.zeros((n, np.shape(self.D)[1] if np.ndim(self.D) == 2 else 1))
+        )
+        C = (
+            _ro(self.C)
+            if np.size(self.C)
+            else np.zeros((np.shape(self.D)[0] if np.ndim(self.D) == 2 else 1, n))
+        )
         D = _ro(self.D)
         for a in (A, B, C):
             a.setflags(write=False)
-        if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n or D.shape != (C.shape[0], B.shape[1]):
+        if (
+            A.shape != (n, n)
+            or B.shape[0] != n
+            or C.shape[1] != n
+            or D.shape != (C.shape[0], B.shape[1])
+        ):
             raise ValueError(f"inconsistent shapes A{A.shape} B{B.shape} C{C.shape} D{D.shape}")
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "B", B)
@@ -65,11 +98,16 @@ class StateSpace:
         return bool(np.max(p.real) < -margin)
 
     def to_dict(self) -> dict:
-        return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
-                "D": self.D.tolist(), "dt": self.dt}
+        return {
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "C": self.C.tolist(),
+            "D": self.D.tolist(),
+            "dt": self.dt,
+        }
 
     @staticmethod
-    def from_dict(d: dict) -> "StateSpace":
+    def from_dict(d: dict) -> StateSpace:
         n = len(d["A"])
         A = np.array(d["A"], float).reshape(n, n)
         D = np.array(d["D"], float)
@@ -83,7 +121,9 @@ def tf2ss(num, den) -> StateSpace:
     num = np.trim_zeros(np.asarray(num, float), "f")
     den = np.trim_zeros(np.asarray(den, float), "f")
     if len(den) == 1:  # a pure gain: no states (scipy returns a spurious one)
-        return StateSpace(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[-1] / den[0]]]))
+        return StateSpace(
+            np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[-1] / den[0]]])
+        )
     A, B, C, D = ss.tf2ss(num, den)
     return StateSpace(A, B, C, D)
 
@@ -159,9 +199,9 @@ def _modal_response(A, B, C, D, s, cond_max: float = 1e6, check_tol: float = 1e-
     lam, V = np.linalg.eig(A)
     if not np.all(np.isfinite(lam)) or np.linalg.cond(V) > cond_max:
         return None
-    Bm = np.linalg.solve(V, B.astype(complex))      # n x m
-    Cm = C @ V                                       # p x n
-    R = 1.0 / (s[:, None] - lam[None, :])            # N x n
+    Bm = np.linalg.solve(V, B.astype(complex))  # n x m
+    Cm = C @ V  # p x n
+    R = 1.0 / (s[:, None] - lam[None, :])  # N x n
     out = np.einsum("pn,kn,nm->kpm", Cm, R, Bm) + D[None]
     probe = np.unique(np.linspace(0, len(s) - 1, 12).astype(int))
     ref = _dense(A, B, C, D, s[probe])
@@ -199,19 +239,27 @@ def _zoh_stiff(g: StateSpace, dt: float, limit: float = 40.0) -> StateSpace:
     return StateSpace(Ad, np.vstack([B1, Bf]), Ct, g.D, dt)
 
 
-def c2d(g: StateSpace, fs: float, method: str = "zoh", prewarp_rad_s: float | None = None) -> StateSpace:
+def c2d(
+    g: StateSpace, fs: float, method: str = "zoh", prewarp_rad_s: float | None = None
+) -> StateSpace:
     """Discretize at sample rate ``fs`` (Hz): ``zoh`` or ``tustin`` (optional prewarp)."""
-    dt = 1.0 / fs
     if g.n and method in ("zoh", "tustin"):
         # discretize in diagonally balanced coordinates (exact powers of two) and map back: the
         # matrix exponential of a badly scaled realization (plant gain 1e8) loses digits
         _, (sca, _) = sla.matrix_balance(g.A, permute=False, separate=True)
         if np.any(sca != 1.0):
-            gb = StateSpace((g.A * sca[None, :]) / sca[:, None], g.B / sca[:, None], g.C * sca[None, :], g.D)
+            gb = StateSpace(
+                (g.A * sca[None, :]) / sca[:, None], g.B / sca[:, None], g.C * sca[None, :], g.D
+            )
             d = _c2d_raw(gb, fs, method, prewarp_rad_s)
             if d.n == g.n:
-                return StateSpace((d.A * sca[:, None]) / sca[None, :], d.B * sca[:, None], d.C / sca[None, :],
-                                  d.D, d.dt)
+                return StateSpace(
+                    (d.A * sca[:, None]) / sca[None, :],
+                    d.B * sca[:, None],
+                    d.C / sca[None, :],
+                    d.D,
+                    d.dt,
+                )
     return _c2d_raw(g, fs, method, prewarp_rad_s)
 
 
@@ -248,10 +296,13 @@ def _impulse_energy(g: StateSpace, max_doublings: int = 64) -> float | None:
         Ak = Ak @ Ak
         if not np.all(np.isfinite(P_next)) or not np.all(np.isfinite(Ak)):
             return None
-        done = np.max(np.abs(P_next - P)) <= 1e-16 * np.max(np.abs(P_next)) and np.max(np.abs(Ak)) < 1e-8
+        done = (
+            np.max(np.abs(P_next - P)) <= 1e-16 * np.max(np.abs(P_next))
+            and np.max(np.abs(Ak)) < 1e-8
+        )
         P = P_next
         if done:
-            return float(np.trace(C @ P @ C.T) + np.sum(g.D ** 2))
+            return float(np.trace(C @ P @ C.T) + np.sum(g.D**2))
     return None
 
 
@@ -269,7 +320,7 @@ def output_variance(g: StateSpace) -> float:
     return float(np.trace(g.C @ P @ g.C.T))
 
 
-def _sigma_max(g: "StateSpace", w: np.ndarray) -> np.ndarray:
+def _sigma_max(g: StateSpace, w: np.ndarray) -> np.ndarray:
     r = freqresp(g, w)
     if r.shape[1] == 1 and r.shape[2] == 1:
         return np.abs(r[:, 0, 0])
@@ -298,11 +349,15 @@ def _hamiltonian_peak(A, B, C, D, tol: float) -> tuple[float, float]:
     m, q = D.shape[1], D.shape[0]
     for _ in range(100):
         gam = (1.0 + 2.0 * tol) * lb
-        R = D.T @ D - gam ** 2 * np.eye(m)
-        S = D @ D.T - gam ** 2 * np.eye(q)
+        R = D.T @ D - gam**2 * np.eye(m)
+        S = D @ D.T - gam**2 * np.eye(q)
         Ri = np.linalg.inv(R)
-        H = np.block([[A - B @ Ri @ D.T @ C, -gam * B @ Ri @ B.T],
-                      [gam * C.T @ np.linalg.solve(S, C), -(A - B @ Ri @ D.T @ C).T]])
+        H = np.block(
+            [
+                [A - B @ Ri @ D.T @ C, -gam * B @ Ri @ B.T],
+                [gam * C.T @ np.linalg.solve(S, C), -(A - B @ Ri @ D.T @ C).T],
+            ]
+        )
         ev = np.linalg.eigvals(H)
         scale = max(1.0, float(np.max(np.abs(ev))))
         imag = np.sort(np.abs(ev[np.abs(ev.real) <= 1e-8 * scale].imag))
@@ -312,14 +367,19 @@ def _hamiltonian_peak(A, B, C, D, tol: float) -> tuple[float, float]:
         mids = np.concatenate([(imag[:-1] + imag[1:]) / 2, imag])
         vals = _sigma_max(g_sys, mids)
         j = int(np.argmax(vals))
-        if vals[j] <= gam:       # no level above gam after all: the detection was rounding
+        if vals[j] <= gam:  # no level above gam after all: the detection was rounding
             break
         lb, wp = float(vals[j]), float(mids[j])
     return lb, wp
 
 
-def hinf_norm(g: StateSpace, w_lo: float | None = None, w_hi: float | None = None, n: int | None = None,
-              tol: float = 1e-9) -> tuple[float, float]:
+def hinf_norm(
+    g: StateSpace,
+    w_lo: float | None = None,
+    w_hi: float | None = None,
+    n: int | None = None,
+    tol: float = 1e-9,
+) -> tuple[float, float]:
     """H-infinity norm (peak gain) and its frequency (rad/s) by Hamiltonian level sets.
 
     The method cannot miss a narrow peak (a zeta = 0.001 resonance): a level is exceeded
@@ -346,12 +406,15 @@ def hinf_norm(g: StateSpace, w_lo: float | None = None, w_hi: float | None = Non
     return float(val), float(wp)
 
 
-def refine_peaks(f, w: np.ndarray, values: np.ndarray, peaks: int, rounds: int,
-                 points: int) -> tuple[float, float]:
-    """The largest value of ``f`` (a vectorized function of frequency) near a grid: ``values = f(w)``
-    on the grid, then the ``peaks`` highest local maxima each zoomed in ``rounds`` times on
-    ``points`` equally spaced points between the neighbours of the best point so far.
-    Returns (value, frequency)."""
+def refine_peaks(
+    f, w: np.ndarray, values: np.ndarray, peaks: int, rounds: int, points: int
+) -> tuple[float, float]:
+    """The largest value of ``f`` (a vectorized function of frequency) near a grid.
+
+    ``values = f(w)`` on the grid, then the ``peaks`` highest local maxima each zoomed in
+    ``rounds`` times on ``points`` equally spaced points between the neighbours of the best
+    point so far.  Returns (value, frequency).
+    """
     k = int(np.argmax(values))
     val, wp = float(values[k]), float(w[k])
     loc = np.nonzero((values[1:-1] >= values[:-2]) & (values[1:-1] >= values[2:]))[0] + 1
@@ -372,7 +435,9 @@ def hinf_norm_grid(g: StateSpace, n: int = 4000) -> tuple[float, float]:
     """H-infinity norm by a log sweep refined around every lightly damped pole and every
     local maximum: an evaluation independent of :func:`hinf_norm` (used to cross-check it)."""
     w = peak_grid(g, n)
-    val, wp = refine_peaks(lambda x: _sigma_max(g, x), w, _sigma_max(g, w), peaks=40, rounds=3, points=41)
+    val, wp = refine_peaks(
+        lambda x: _sigma_max(g, x), w, _sigma_max(g, w), peaks=40, rounds=3, points=41
+    )
     if not g.dt:
         dn = float(np.linalg.svd(g.D, compute_uv=False)[0])
         if dn > val:
@@ -380,7 +445,9 @@ def hinf_norm_grid(g: StateSpace, n: int = 4000) -> tuple[float, float]:
     return val, wp
 
 
-def peak_grid(g: StateSpace, n: int = 4000, w_lo: float | None = None, w_hi: float | None = None) -> np.ndarray:
+def peak_grid(
+    g: StateSpace, n: int = 4000, w_lo: float | None = None, w_hi: float | None = None
+) -> np.ndarray:
     """Log grid (to Nyquist for discrete systems) plus a dense cluster of points around
     every pole narrower than a few grid steps: +-25 half-bandwidths at 1/2 half-bandwidth
     spacing, so that a resonance however light is sampled across its peak."""
@@ -396,10 +463,10 @@ def peak_grid(g: StateSpace, n: int = 4000, w_lo: float | None = None, w_hi: flo
         nz = np.abs(p[np.abs(p) > 0])
         w_lo = max(1e-3, 1e-4 * float(np.min(nz))) if nz.size else 1e-3
     parts = [np.geomspace(w_lo, w_hi, n)]
-    step = np.log(w_hi / w_lo) / n          # relative spacing of the log grid
+    step = np.log(w_hi / w_lo) / n  # relative spacing of the log grid
     for s in p:
         wd, hb = abs(s.imag), max(abs(s.real), 1e-12 * abs(s))
-        if wd > 0 and hb < 8 * step * wd:    # a resonance narrower than a few grid steps
+        if wd > 0 and hb < 8 * step * wd:  # a resonance narrower than a few grid steps
             parts.append(wd + hb * np.linspace(-25, 25, 101))
             parts.append(abs(s) + hb * np.linspace(-25, 25, 101))
     w = np.unique(np.concatenate(parts))
@@ -421,7 +488,10 @@ def d2c_bilinear(g: StateSpace) -> StateSpace:
 
 
 def c2d_bilinear(g: StateSpace, dt: float) -> StateSpace:
-    """Inverse of :func:`d2c_bilinear`: the discrete system (sample time ``dt``) with s = (z - 1) / (z + 1)."""
+    """Inverse of :func:`d2c_bilinear`.
+
+    The discrete system (sample time ``dt``) with s = (z - 1) / (z + 1).
+    """
     n = g.n
     M = np.linalg.inv(np.eye(n) - g.A)
     A = M @ (np.eye(n) + g.A)

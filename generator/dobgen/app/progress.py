@@ -17,6 +17,7 @@ click progress bars on stderr when it is a terminal; nothing with ``--quiet``; d
 lines with ``--verbose``).  Warnings raised inside the block can be collected with
 :func:`collect_warnings` instead of being printed raw.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -24,8 +25,21 @@ import contextvars
 import sys
 import time
 import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Callable, Iterator
+
+__all__ = [
+    "Reporter",
+    "current",
+    "reporting",
+    "stage",
+    "detail",
+    "bar",
+    "ConsoleReporter",
+    "RecordingReporter",
+    "CollectedWarnings",
+    "collect_warnings",
+]
 
 
 class Reporter:
@@ -47,7 +61,11 @@ class Reporter:
         """The current bar is finished (also on error)."""
 
 
-_current: contextvars.ContextVar[Reporter] = contextvars.ContextVar("dobgen_progress", default=Reporter())
+# the base Reporter holds no state: one shared default instance is safe
+_current: contextvars.ContextVar[Reporter] = contextvars.ContextVar(
+    "dobgen_progress",
+    default=Reporter(),  # noqa: B039
+)
 
 
 def current() -> Reporter:
@@ -112,6 +130,7 @@ class ConsoleReporter(Reporter):
 
     def _echo(self, text: str) -> None:
         import click
+
         click.echo(text, file=self._out())
 
     def stage(self, name: str) -> None:
@@ -126,8 +145,14 @@ class ConsoleReporter(Reporter):
         if not self.show or self._bar is not None:
             return
         import click
-        self._bar_cm = click.progressbar(length=max(total, 1), label=f"dobgen: {label}", file=self._out(),
-                                         show_eta=True, show_pos=True)
+
+        self._bar_cm = click.progressbar(
+            length=max(total, 1),
+            label=f"dobgen: {label}",
+            file=self._out(),
+            show_eta=True,
+            show_pos=True,
+        )
         self._bar = self._bar_cm.__enter__()
 
     def bar_advance(self, n: int = 1) -> None:
@@ -187,11 +212,19 @@ def collect_warnings() -> Iterator[CollectedWarnings]:
     got = CollectedWarnings()
     with warnings.catch_warnings():
         warnings.simplefilter("always")
-        for quiet in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
-            warnings.simplefilter("ignore", quiet)  # library housekeeping, not about this run's numbers
+        for quiet in (
+            DeprecationWarning,
+            PendingDeprecationWarning,
+            ImportWarning,
+            ResourceWarning,
+        ):
+            warnings.simplefilter(
+                "ignore", quiet
+            )  # library housekeeping, not about this run's numbers
 
         def show(message, category, filename, lineno, file=None, line=None):
-            text = f"{category.__name__}: {str(message).strip().splitlines()[0] if str(message).strip() else ''}"
+            first = str(message).strip().splitlines()[0] if str(message).strip() else ""
+            text = f"{category.__name__}: {first}"
             got.count += 1
             if text not in got.messages:
                 got.messages.append(text)

@@ -10,6 +10,7 @@ missing and how to provide it (``$DOBGEN_CACHE_DIR/unity/src`` holding ``unity.c
 older checkout's ``.cache/`` is copied into the cache instead of fetching again.
 Idempotent: a step whose result is present is skipped.
 """
+
 from __future__ import annotations
 
 import glob
@@ -22,6 +23,18 @@ from pathlib import Path
 
 from dobgen.app import resources
 from dobgen.errors import DobgenError
+
+__all__ = [
+    "DEB_SRC_LIST",
+    "DEBIAN_SOURCES",
+    "SetupError",
+    "Step",
+    "MARKER",
+    "check_replaceable",
+    "ITEMS",
+    "setup",
+    "check_writable",
+]
 
 DEB_SRC_LIST = "/etc/apt/sources.list.d/dobgen-deb-src.sources"
 DEBIAN_SOURCES = "/etc/apt/sources.list.d/debian.sources"
@@ -36,8 +49,9 @@ class SetupError(DobgenError):
 @dataclass(frozen=True)
 class Step:
     """What ``dobgen setup`` did for one cache item."""
+
     name: str
-    status: str   # "present" | "copied" | "fetched" | "missing"
+    status: str  # "present" | "copied" | "fetched" | "missing"
     path: Path
     note: str = ""
 
@@ -49,15 +63,20 @@ def _run(cmd: list[str], cwd: Path | None = None, sudo: bool = False) -> str:
         cmd = ["sudo", *cmd]
     r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     if r.returncode != 0:
-        raise SetupError(f"`{' '.join(cmd)}` failed (exit {r.returncode}): {(r.stderr or r.stdout).strip()[-1500:]}")
+        raise SetupError(
+            f"`{' '.join(cmd)}` failed (exit {r.returncode}): "
+            f"{(r.stderr or r.stdout).strip()[-1500:]}"
+        )
     return r.stdout
 
 
 def _need(*tools: str) -> None:
     missing = [t for t in tools if shutil.which(t) is None]
     if missing:
-        raise SetupError(f"{', '.join(missing)} not found: `dobgen setup` fetches from Debian's archive (apt); "
-                         "on other systems place the files in the cache by hand (see `dobgen setup --help`)")
+        raise SetupError(
+            f"{', '.join(missing)} not found: `dobgen setup` fetches from Debian's archive (apt); "
+            "on other systems place the files in the cache by hand (see `dobgen setup --help`)"
+        )
 
 
 def _legacy(item: str) -> Path | None:
@@ -66,14 +85,21 @@ def _legacy(item: str) -> Path | None:
     return p if p is not None and p.is_dir() else None
 
 
-MARKER = ".dobgen-cache"   # in every item dobgen installed: only those are ever replaced
+MARKER = ".dobgen-cache"  # in every item dobgen installed: only those are ever replaced
 
 
 def check_replaceable(dest: Path) -> None:
     """Refuse (before any fetch) to replace a ``dest`` dobgen did not install."""
-    if dest.exists() and not (dest / MARKER).exists() and (not dest.is_dir() or any(dest.iterdir())):
-        raise SetupError(f"{dest} exists and was not installed by dobgen setup: it is left alone; move it away or "
-                         f"set ${resources.CACHE_ENV} to another directory")
+    if (
+        dest.exists()
+        and not (dest / MARKER).exists()
+        and (not dest.is_dir() or any(dest.iterdir()))
+    ):
+        raise SetupError(
+            f"{dest} exists and was not installed by dobgen setup: it is left alone; move it away "
+            "or "
+            f"set ${resources.CACHE_ENV} to another directory"
+        )
 
 
 def _install(src: Path, dest: Path) -> None:
@@ -87,7 +113,9 @@ def _install(src: Path, dest: Path) -> None:
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
     try:
         shutil.copytree(src, tmp / "x", symlinks=True)
-        (tmp / "x" / MARKER).write_text("installed by `dobgen setup`; the whole folder may be replaced\n")
+        (tmp / "x" / MARKER).write_text(
+            "installed by `dobgen setup`; the whole folder may be replaced\n"
+        )
         if dest.exists():
             shutil.rmtree(dest) if dest.is_dir() else dest.unlink()
         (tmp / "x").rename(dest)
@@ -100,7 +128,10 @@ def _fetch_unity(dest: Path) -> None:
     if not os.path.exists(DEBIAN_SOURCES):
         raise SetupError(f"{DEBIAN_SOURCES} not found: cannot add a deb-src entry to fetch Unity")
     text = Path(DEBIAN_SOURCES).read_text()
-    src_list = "".join(("Types: deb-src\n" if ln.strip() == "Types: deb" else ln + "\n") for ln in text.splitlines())
+    src_list = "".join(
+        ("Types: deb-src\n" if ln.strip() == "Types: deb" else ln + "\n")
+        for ln in text.splitlines()
+    )
     with tempfile.TemporaryDirectory() as td:
         t = Path(td)
         (t / "list").write_text(src_list)
@@ -109,8 +140,11 @@ def _fetch_unity(dest: Path) -> None:
             _run(["apt-get", "update", "-qq"], sudo=True)
             _run(["apt-get", "source", "--download-only", "-qq", "cjson"], cwd=t)
         finally:
-            subprocess.run((["sudo"] if os.geteuid() != 0 and shutil.which("sudo") else []) +
-                           ["rm", "-f", DEB_SRC_LIST], capture_output=True)
+            subprocess.run(
+                (["sudo"] if os.geteuid() != 0 and shutil.which("sudo") else [])
+                + ["rm", "-f", DEB_SRC_LIST],
+                capture_output=True,
+            )
         tarballs = sorted(glob.glob(str(t / "cjson_*.orig.tar.*")))
         if not tarballs:
             raise SetupError("apt-get source cjson produced no orig tarball")
@@ -129,8 +163,14 @@ def _fetch_unity(dest: Path) -> None:
 def _fetch_guest(dest: Path) -> None:
     _need("apt-cache", "apt-get", "dpkg", "depmod")
     deps = _run(["apt-cache", "depends", "linux-image-amd64"])
-    pkg = next((ln.split()[1] for ln in deps.splitlines()
-                if ln.strip().startswith("Depends: linux-image-6")), None)
+    pkg = next(
+        (
+            ln.split()[1]
+            for ln in deps.splitlines()
+            if ln.strip().startswith("Depends: linux-image-6")
+        ),
+        None,
+    )
     if pkg is None:
         raise SetupError("apt-cache finds no linux-image-6.* behind linux-image-amd64")
     with tempfile.TemporaryDirectory() as td:
@@ -144,7 +184,9 @@ def _fetch_guest(dest: Path) -> None:
         g = t / "guest"
         (g / "modroot" / "lib" / "modules").mkdir(parents=True)
         shutil.copyfile(t / "x" / "boot" / f"vmlinuz-{kver}", g / "vmlinuz")
-        shutil.copytree(t / "x" / "lib" / "modules" / kver, g / "modroot" / "lib" / "modules" / kver)
+        shutil.copytree(
+            t / "x" / "lib" / "modules" / kver, g / "modroot" / "lib" / "modules" / kver
+        )
         _run(["depmod", "-b", str(g / "modroot"), kver])
         (g / "kver").write_text(kver + "\n")
         _install(g, dest)
@@ -158,7 +200,8 @@ ITEMS = {
 
 
 def setup(items: tuple[str, ...] = ("unity", "guest"), fetch: bool = True, log=print) -> list[Step]:
-    """Make every cache item present: already there, copied from a checkout's ``.cache/``, or fetched.
+    """Make every cache item present: already there, copied from a checkout's ``.cache/``, or
+    fetched.
 
     Parameters
     ----------
@@ -184,22 +227,31 @@ def setup(items: tuple[str, ...] = ("unity", "guest"), fetch: bool = True, log=p
     try:
         return _setup(items, fetch, log, cache, out)
     except OSError as e:  # a disk filling up or a path vanishing mid-copy
-        raise SetupError(f"cannot write the cache {cache}: {e.strerror or e} "
-                         f"(set ${resources.CACHE_ENV} to a writable directory)") from None
+        raise SetupError(
+            f"cannot write the cache {cache}: {e.strerror or e} "
+            f"(set ${resources.CACHE_ENV} to a writable directory)"
+        ) from None
 
 
 def check_writable(cache: Path) -> None:
-    """Create ``cache`` if needed and prove it writable, or raise :class:`SetupError` before any fetch."""
+    """Create ``cache`` if needed and prove it writable.
+
+    Raises :class:`SetupError` before any fetch when it is not.
+    """
     if cache.exists() and not cache.is_dir():
-        raise SetupError(f"the cache directory {cache} is a file, not a directory: set ${resources.CACHE_ENV} "
-                         "to a writable directory")
+        raise SetupError(
+            f"the cache directory {cache} is a file, not a directory: set ${resources.CACHE_ENV} "
+            "to a writable directory"
+        )
     try:
         cache.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=cache, prefix=".dobgen-probe-"):
             pass
     except OSError as e:
-        raise SetupError(f"the cache directory {cache} cannot be written ({e.strerror or e}): set "
-                         f"${resources.CACHE_ENV} to a writable directory") from None
+        raise SetupError(
+            f"the cache directory {cache} cannot be written ({e.strerror or e}): set "
+            f"${resources.CACHE_ENV} to a writable directory"
+        ) from None
 
 
 def _setup(items, fetch, log, cache: Path, out: list) -> list[Step]:
@@ -215,7 +267,10 @@ def _setup(items, fetch, log, cache: Path, out: list) -> list[Step]:
             continue
         if old is not None and (old / proof).exists():
             check_replaceable(dest)
-            log(f"setup: {name}: copying {old} (an older checkout's cache; it can be deleted afterwards)")
+            log(
+                f"setup: {name}: copying {old} (an older checkout's cache; it can be deleted "
+                "afterwards)"
+            )
             _install(old, dest)
             out.append(Step(name, "copied", dest, str(old)))
             continue

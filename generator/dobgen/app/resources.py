@@ -12,6 +12,7 @@ Caches
     setup`` fetches them into a per-user cache directory, ``$DOBGEN_CACHE_DIR`` if set,
     else :func:`platformdirs.user_cache_dir` (``~/.cache/dobgen`` on Linux).
 """
+
 from __future__ import annotations
 
 import json
@@ -23,12 +24,29 @@ from urllib.parse import unquote, urlparse
 
 from dobgen.errors import DobgenError
 
+__all__ = [
+    "DATA_FOLDERS",
+    "CACHE_ENV",
+    "ResourceError",
+    "data_dir",
+    "templates_dir",
+    "firmware_dir",
+    "sil_dir",
+    "checkout_root",
+    "cache_dir",
+    "unity_src",
+    "guest_dir",
+]
+
 DATA_FOLDERS = ("templates", "firmware", "sil")
 CACHE_ENV = "DOBGEN_CACHE_DIR"
 
 
 class ResourceError(DobgenError):
-    """A run-time file or cache dobgen needs is missing (exit code 5, like other host-tool failures)."""
+    """A run-time file or cache dobgen needs is missing.
+
+    Exit code 5, like other host-tool failures.
+    """
 
     exit_code = 5
 
@@ -67,13 +85,17 @@ def data_dir(folder: str) -> Path:
     shipped = resources.files("dobgen") / "_data" / folder
     if shipped.is_dir():
         if not isinstance(shipped, Path):
-            raise ResourceError("dobgen is installed in a zip archive; install it as files (pip install dobgen)")
+            raise ResourceError(
+                "dobgen is installed in a zip archive; install it as files (pip install dobgen)"
+            )
         return shipped
     root = _editable_checkout()
     if root is not None and (root / folder).is_dir():
         return root / folder
-    raise ResourceError(f"dobgen's {folder}/ files are missing from this installation "
-                        f"(looked in {shipped}{' and ' + str(root / folder) if root else ''}): reinstall dobgen")
+    raise ResourceError(
+        f"dobgen's {folder}/ files are missing from this installation "
+        f"(looked in {shipped}{' and ' + str(root / folder) if root else ''}): reinstall dobgen"
+    )
 
 
 def templates_dir() -> Path:
@@ -99,9 +121,10 @@ def checkout_root() -> Path | None:
 def cache_dir() -> Path:
     """The per-user cache (``$DOBGEN_CACHE_DIR``, else platformdirs' user cache dir for dobgen)."""
     env = os.environ.get(CACHE_ENV)
-    if env:   # absolute: make and the SIL VM run in other directories
+    if env:  # absolute: make and the SIL VM run in other directories
         return Path(env).expanduser().absolute()
     import platformdirs
+
     return Path(platformdirs.user_cache_dir("dobgen", appauthor=False))
 
 
@@ -114,5 +137,8 @@ def unity_src() -> Path:
 
 
 def guest_dir() -> Path:
-    """The SIL guest kernel and its modules (``vmlinuz``, ``kver``, ``modroot/``), fetched by ``dobgen setup``."""
+    """The SIL guest kernel and its modules (``vmlinuz``, ``kver``, ``modroot/``).
+
+    Fetched by ``dobgen setup``.
+    """
     return cache_dir() / "guest"

@@ -6,13 +6,16 @@ contend (on 2 cores ``design hdd_discrete`` took 30 s with the default thread co
 ``--threads N`` on the command line, or the environment variable ``DOBGEN_THREADS``
 (``0`` or ``auto``: leave the libraries' own default).
 """
+
 from __future__ import annotations
 
 import contextlib
 import os
-from typing import Iterator
+from collections.abc import Iterator
 
 from dobgen.errors import UsageError
+
+__all__ = ["ENV", "DEFAULT", "thread_count", "limited_threads"]
 
 ENV = "DOBGEN_THREADS"
 DEFAULT = 1
@@ -31,7 +34,9 @@ def thread_count(value: int | str | None = None) -> int | None:
     try:
         n = int(value)
     except (TypeError, ValueError):
-        raise UsageError(src, f"expected a whole number of threads (or 'auto'), got {value!r}") from None
+        raise UsageError(
+            src, f"expected a whole number of threads (or 'auto'), got {value!r}"
+        ) from None
     if n < 0 or n > 1024:
         raise UsageError(src, f"expected 0..1024 threads (0 = library default), got {n}")
     return None if n == 0 else n
@@ -47,5 +52,6 @@ def limited_threads(value: int | str | None = None) -> Iterator[int | None]:
     import numpy  # noqa: F401  (load the BLAS the limit applies to)
     import scipy.linalg  # noqa: F401
     from threadpoolctl import threadpool_limits
+
     with threadpool_limits(limits=n):
         yield n

@@ -1,4 +1,4 @@
-"""Plants from measured data: a frequency response in, a rational model fitted, the design checked on the data.
+"""Plants from measured data: a frequency response read, a rational model fitted to it.
 
 File formats (``plant.frd``; one SISO response, strictly increasing frequencies)
     ``.csv``   a header row naming the columns, ``#`` comment lines allowed; separated by
@@ -12,8 +12,8 @@ File formats (``plant.frd``; one SISO response, strictly increasing frequencies)
 Fit
     Relaxed vector fitting (Gustavsen and Semlyen, "Rational approximation of frequency
     domain responses by vector fitting", IEEE Trans. Power Delivery 14(3), 1999; Gustavsen,
-    "Improving the pole relocating properties of vector fitting", ibid. 21(3), 2006), strictly proper
-    (no constant term: eq. 16 needs D = 0), relative weighting (each point weighted by
+    "Improving the pole relocating properties of vector fitting", ibid. 21(3), 2006), strictly
+    proper (no constant term: eq. 16 needs D = 0), relative weighting (each point weighted by
     1/|H|, so every decade counts), frequencies normalized, unstable poles reflected into
     the left half plane, 20 pole relocations.  The order is the one given, or the
     smallest order 1..max_order whose largest relative error over the data is within
@@ -22,11 +22,9 @@ Fit
     :class:`FrdFit` (reported in design.json).  The nominal model may be fitted too, at a
     lower order below ``fit.nominal_max_hz``, or given as ``plant.nominal_state_space``.
 
-Check on the data
-    :func:`evaluate_on_data` computes the loop figures (crossover, gain and phase margins,
-    Ms) of the continuous loop with the designed controllers on the measured points
-    themselves, not on the fitted model, without and with the DO.
+The loop figures on the measured points themselves are :mod:`dobgen.loop.data`.
 """
+
 from __future__ import annotations
 
 import csv
@@ -40,6 +38,8 @@ import numpy as np
 from dobgen.errors import SpecError
 from dobgen.lti import StateSpace, siso
 
+__all__ = ["ITERATIONS", "Frd", "FrdFit", "load_frd", "vector_fit", "fit_order", "fitted_plant"]
+
 ITERATIONS = 20
 
 
@@ -47,8 +47,8 @@ ITERATIONS = 20
 class Frd:
     """A measured SISO frequency response."""
 
-    w: np.ndarray        # rad/s, increasing
-    H: np.ndarray        # complex response
+    w: np.ndarray  # rad/s, increasing
+    H: np.ndarray  # complex response
     source: str = ""
 
     @property
@@ -62,7 +62,7 @@ class FrdFit:
 
     model: StateSpace
     order: int
-    rel_error: np.ndarray   # |H_fit - H| / |H| at every data frequency
+    rel_error: np.ndarray  # |H_fit - H| / |H| at every data frequency
     w: np.ndarray
 
     @property
@@ -71,13 +71,19 @@ class FrdFit:
 
     @property
     def rms_error(self) -> float:
-        return float(np.sqrt(np.mean(self.rel_error ** 2)))
+        return float(np.sqrt(np.mean(self.rel_error**2)))
 
     def as_dict(self) -> dict:
         k = int(np.argmax(self.rel_error))
-        return {"order": self.order, "max_rel_error": self.max_error, "rms_rel_error": self.rms_error,
-                "worst_hz": float(self.w[k] / 2 / np.pi), "points": int(self.w.size),
-                "rel_error": self.rel_error.tolist(), "freq_hz": (self.w / 2 / np.pi).tolist()}
+        return {
+            "order": self.order,
+            "max_rel_error": self.max_error,
+            "rms_rel_error": self.rms_error,
+            "worst_hz": float(self.w[k] / 2 / np.pi),
+            "points": int(self.w.size),
+            "rel_error": self.rel_error.tolist(),
+            "freq_hz": (self.w / 2 / np.pi).tolist(),
+        }
 
 
 # ---------------------------------------------------------------------------
@@ -90,10 +96,13 @@ def _from_columns(cols: dict, where: str) -> Frd:
             if n in cols:
                 return np.asarray(cols[n], dtype=float).ravel()
         return None
+
     f = get("freq_hz")
     w = 2 * np.pi * f if f is not None else get("freq_rad_s", "w")
     if w is None:
-        raise SpecError("plant.frd", f"{where}: no frequency column (freq_hz or freq_rad_s); has {sorted(cols)}")
+        raise SpecError(
+            "plant.frd", f"{where}: no frequency column (freq_hz or freq_rad_s); has {sorted(cols)}"
+        )
     if "response" in cols or "H" in cols:
         H = np.asarray(cols.get("response", cols.get("H")), dtype=complex).ravel()
     elif get("real") is not None and get("imag") is not None:
@@ -102,14 +111,21 @@ def _from_columns(cols: dict, where: str) -> Frd:
         mag = 10 ** (get("mag_db") / 20) if get("mag_db") is not None else get("mag")
         H = mag * np.exp(1j * np.radians(get("phase_deg")))
     else:
-        raise SpecError("plant.frd", f"{where}: expected mag_db|mag with phase_deg, real with imag, or a complex "
-                        f"'response'; has {sorted(cols)}")
+        raise SpecError(
+            "plant.frd",
+            f"{where}: expected mag_db|mag with phase_deg, real with imag, or a complex "
+            f"'response'; has {sorted(cols)}",
+        )
     if w.size != H.size or w.size < 8:
-        raise SpecError("plant.frd", f"{where}: {w.size} frequencies and {H.size} responses (need >= 8 of each)")
+        raise SpecError(
+            "plant.frd", f"{where}: {w.size} frequencies and {H.size} responses (need >= 8 of each)"
+        )
     if not (np.all(np.isfinite(w)) and np.all(np.isfinite(H))):
         raise SpecError("plant.frd", f"{where}: non-finite values")
     if np.any(w <= 0) or np.any(np.diff(w) <= 0):
-        raise SpecError("plant.frd", f"{where}: frequencies must be positive and strictly increasing")
+        raise SpecError(
+            "plant.frd", f"{where}: frequencies must be positive and strictly increasing"
+        )
     if np.any(np.abs(H) == 0):
         raise SpecError("plant.frd", f"{where}: a zero response (relative fit errors need |H| > 0)")
     return Frd(w, H, where)
@@ -130,10 +146,15 @@ def load_frd(path: str | Path) -> Frd:
     suffix = p.suffix.lower()
     try:
         if suffix == ".csv":
-            # utf-8-sig: spreadsheet exports start with a byte-order mark; ';' or tab separated files
-            # (a spreadsheet in a locale with a decimal comma uses ';') are read when the header shows it
-            lines = [ln for ln in p.read_text(encoding="utf-8-sig").splitlines()
-                     if ln.strip() and not ln.lstrip().startswith("#")]
+            # utf-8-sig: spreadsheet exports start with a byte-order mark; ';' or tab separated
+            # files
+            # (a spreadsheet in a locale with a decimal comma uses ';') are read when the header
+            # shows it
+            lines = [
+                ln
+                for ln in p.read_text(encoding="utf-8-sig").splitlines()
+                if ln.strip() and not ln.lstrip().startswith("#")
+            ]
             sep = next((d for d in (",", ";", "\t") if lines and d in lines[0]), ",")
             rows = list(csv.reader(io.StringIO("\n".join(lines)), delimiter=sep))
             if len(rows) < 2:
@@ -142,30 +163,49 @@ def load_frd(path: str | Path) -> Frd:
             try:
                 data = np.array([[float(x) for x in r] for r in rows[1:]])
             except ValueError as e:
-                hint = "; numbers need a decimal point, not a decimal comma" if sep != "," and "," in str(e) else ""
+                hint = (
+                    "; numbers need a decimal point, not a decimal comma"
+                    if sep != "," and "," in str(e)
+                    else ""
+                )
                 raise SpecError("plant.frd", f"{p}: non-numeric data ({e}){hint}") from None
             if data.ndim != 2 or data.shape[1] != len(head):
                 raise SpecError("plant.frd", f"{p}: every row needs {len(head)} values")
             return _from_columns({h: data[:, i] for i, h in enumerate(head)}, str(p))
         if suffix == ".npz":
             import zipfile
-            if p.is_file() and not zipfile.is_zipfile(p):   # np.load would try it as a pickle
-                raise SpecError("plant.frd", f"{p}: cannot be read: not an .npz archive (numpy.savez writes one)")
+
+            if p.is_file() and not zipfile.is_zipfile(p):  # np.load would try it as a pickle
+                raise SpecError(
+                    "plant.frd",
+                    f"{p}: cannot be read: not an .npz archive (numpy.savez writes one)",
+                )
             with np.load(p) as z:
                 return _from_columns({k: z[k] for k in z.files}, str(p))
         if suffix == ".mat":
             from scipy.io import loadmat
+
             m = loadmat(p)
             return _from_columns({k: v for k, v in m.items() if not k.startswith("__")}, str(p))
     except OSError as e:
         raise SpecError("plant.frd", f"cannot read {p}: {e}") from None
     except SpecError:
         raise
-    except (ValueError, TypeError, NotImplementedError, EOFError) as e:  # corrupt npz / mat, MATLAB v7.3
+    except (
+        ValueError,
+        TypeError,
+        NotImplementedError,
+        EOFError,
+    ) as e:  # corrupt npz / mat, MATLAB v7.3
         raise SpecError("plant.frd", f"{p}: cannot be read ({e})") from None
     except Exception as e:  # noqa: BLE001  scipy's MatReadError and friends: a bad file, not a bug
-        if type(e).__module__.startswith(("scipy.io", "numpy", "zipfile")) or "Mat" in type(e).__name__:
-            raise SpecError("plant.frd", f"{p}: cannot be read as {suffix} ({type(e).__name__}: {e})") from None
+        if (
+            type(e).__module__.startswith(("scipy.io", "numpy", "zipfile"))
+            or "Mat" in type(e).__name__
+        ):
+            raise SpecError(
+                "plant.frd", f"{p}: cannot be read as {suffix} ({type(e).__name__}: {e})"
+            ) from None
         raise
     raise SpecError("plant.frd", f"{p}: expected a .csv, .npz or .mat file")
 
@@ -213,7 +253,7 @@ def _real_form(poles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             A[k, k], b[k] = a.real, 1.0
             k += 1
         else:
-            A[k:k + 2, k:k + 2] = [[a.real, a.imag], [-a.imag, a.real]]
+            A[k : k + 2, k : k + 2] = [[a.real, a.imag], [-a.imag, a.real]]
             b[k] = 2.0
             k += 2
     return A, b
@@ -257,9 +297,9 @@ def vector_fit(w: np.ndarray, H: np.ndarray, order: int, iterations: int = ITERA
     -------
     FrdFit
     """
-    ws = float(w[-1])                 # normalized frequency: s' = s / ws
+    ws = float(w[-1])  # normalized frequency: s' = s / ws
     s = 1j * w / ws
-    wt = 1.0 / np.abs(H)              # relative error
+    wt = 1.0 / np.abs(H)  # relative error
     poles = _initial_poles(w / ws, order)
     for _ in range(iterations):
         # relaxed VF (Gustavsen 2006): sigma = sum ct_i phi_i + dt with a free dt and the
@@ -270,8 +310,10 @@ def vector_fit(w: np.ndarray, H: np.ndarray, order: int, iterations: int = ITERA
         rows = np.vstack([M.real, M.imag])
         norm = np.concatenate([np.zeros(n), np.sum(Phi, axis=0).real, [w.size]])
         lam = np.linalg.norm(rows) / w.size
-        x = _lstsq(np.vstack([rows, lam * norm]), np.concatenate([np.zeros(2 * w.size), [lam * w.size]]))
-        ct, dt = x[n:2 * n], x[2 * n]
+        x = _lstsq(
+            np.vstack([rows, lam * norm]), np.concatenate([np.zeros(2 * w.size), [lam * w.size]])
+        )
+        ct, dt = x[n : 2 * n], x[2 * n]
         if abs(dt) < 1e-8:
             dt = 1e-8
         A, b = _real_form(poles)
@@ -285,13 +327,19 @@ def vector_fit(w: np.ndarray, H: np.ndarray, order: int, iterations: int = ITERA
     return FrdFit(model, order, err, w)
 
 
-def fit_order(frd: Frd, order: int, max_order: int, max_error: float, what: str = "plant",
-              w_max: float = 0.0) -> FrdFit:
-    """The given order, or the smallest order 1..max_order within ``max_error``; refused above it."""
+def fit_order(
+    frd: Frd, order: int, max_order: int, max_error: float, what: str = "plant", w_max: float = 0.0
+) -> FrdFit:
+    """The given order, or the smallest order 1..max_order within ``max_error``.
+
+    A fit above ``max_error`` is refused (:class:`~dobgen.errors.SpecError`).
+    """
     keep = frd.w <= w_max if w_max else np.ones(frd.w.size, bool)
     w, H = frd.w[keep], frd.H[keep]
     if w.size < 8:
-        raise SpecError("plant.fit", f"only {w.size} data points below the nominal fit limit (need >= 8)")
+        raise SpecError(
+            "plant.fit", f"only {w.size} data points below the nominal fit limit (need >= 8)"
+        )
     orders = [order] if order else list(range(1, max_order + 1))
     best = None
     for n in orders:
@@ -302,179 +350,38 @@ def fit_order(frd: Frd, order: int, max_order: int, max_error: float, what: str 
             return fit
     k = int(np.argmax(best.rel_error))
     tried = f"order {order}" if order else f"orders 1..{max_order}"
-    raise SpecError("plant.fit", f"the {what} fit is refused: {tried}, best order {best.order} errs by "
-                    f"{100 * best.max_error:.2f} % at {best.w[k] / 2 / np.pi:.1f} Hz (limit "
-                    f"{100 * max_error:.2f} %; raise plant.fit.max_error or plant.fit.max_order, or check the data)")
+    raise SpecError(
+        "plant.fit",
+        f"the {what} fit is refused: {tried}, best order {best.order} errs by "
+        f"{100 * best.max_error:.2f} % at {best.w[k] / 2 / np.pi:.1f} Hz (limit "
+        f"{100 * max_error:.2f} %; raise plant.fit.max_error or plant.fit.max_order, or check the "
+        "data)",
+    )
 
 
 @lru_cache(maxsize=16)
 def fitted_plant(frd_spec) -> tuple[FrdFit, FrdFit | None]:
-    """(plant fit, nominal fit or None) for a :class:`dobgen.spec.parse.FrdSpec` (cached per spec)."""
+    """(plant fit, nominal fit or None) for a :class:`~dobgen.spec.schema.FrdSpec`, cached."""
     frd = load_frd(frd_spec.path)
     P = fit_order(frd, frd_spec.order, frd_spec.max_order, frd_spec.max_error)
     Pn = None
     if frd_spec.nominal_order:
-        Pn = fit_order(frd, frd_spec.nominal_order, frd_spec.nominal_order, max(frd_spec.max_error, 0.2),
-                       "nominal model", frd_spec.nominal_max_rad_s)
+        Pn = fit_order(
+            frd,
+            frd_spec.nominal_order,
+            frd_spec.nominal_order,
+            max(frd_spec.max_error, 0.2),
+            "nominal model",
+            frd_spec.nominal_max_rad_s,
+        )
     return P, Pn
 
 
-# ---------------------------------------------------------------------------
-# the design on the measured points
+def __getattr__(name: str):
+    # Forwarding for the modules that still import these names from here (removed once they
+    # import dobgen.loop.data).
+    if name in ("evaluate_on_data", "report_lines"):
+        from dobgen.loop import data
 
-
-DATA_END_GAIN = 0.1   # |L| at the last measured point: above it (-20 dB), the loop may still cross beyond the data
-
-
-def _data_figures(w: np.ndarray, L: np.ndarray) -> dict:
-    """fc, GM, PM and Ms of the negative-feedback loop L given at the points w (interpolated crossings)."""
-    mag = np.abs(L)
-    S = 1 / np.abs(1 + L)
-    out = {"ms_db": float(20 * np.log10(S.max())), "ms_hz": float(w[np.argmax(S)] / 2 / np.pi),
-           "covered": bool(mag[-1] <= DATA_END_GAIN)}
-    i = np.nonzero((mag[:-1] > 1) & (mag[1:] <= 1))[0]
-    if i.size:
-        k = i[0]
-        t = (1 - mag[k]) / (mag[k + 1] - mag[k])
-        out["fc_hz"] = float((w[k] + t * (w[k + 1] - w[k])) / 2 / np.pi)
-        ph = np.unwrap(np.angle(L))
-        out["pm_deg"] = float(((np.degrees(ph[k] + t * (ph[k + 1] - ph[k])) + 180) + 180) % 360 - 180)
-    else:
-        out["fc_hz"] = out["pm_deg"] = float("nan")
-    gm = float("inf")
-    for k in np.nonzero(np.sign(L.imag[:-1]) * np.sign(L.imag[1:]) < 0)[0]:
-        t = L.imag[k] / (L.imag[k] - L.imag[k + 1])
-        re = L.real[k] + t * (L.real[k + 1] - L.real[k])
-        if re < 0 and abs(re) < 1:
-            gm = min(gm, float(-20 * np.log10(abs(re))))
-    out["gm_db"] = gm
-    if not out["covered"]:
-        # the data end while the loop gain is still above DATA_END_GAIN: a crossover, a phase crossing or
-        # the sensitivity peak may lie beyond the last point; no figure is claimed that the data cannot show
-        out["ms_db"] = out["ms_hz"] = float("nan")
-        if gm == float("inf"):
-            out["gm_db"] = float("nan")
-        if i.size == 0:
-            out["fc_hz"] = out["pm_deg"] = float("nan")
-    return out
-
-
-def _interp(frd: Frd, w: np.ndarray, fallback: StateSpace) -> tuple[np.ndarray, np.ndarray]:
-    """H at w: log-magnitude and unwrapped phase interpolated in log frequency inside the measured band,
-    the fitted model outside it; also the mask of points inside."""
-    inside = (w >= frd.w[0]) & (w <= frd.w[-1])
-    out = siso(fallback, w).astype(complex)
-    if np.any(inside):
-        lw = np.log(frd.w)
-        mag = np.interp(np.log(w[inside]), lw, np.log(np.abs(frd.H)))
-        ph = np.interp(np.log(w[inside]), lw, np.unwrap(np.angle(frd.H)))
-        out[inside] = np.exp(mag + 1j * ph)
-    return out, inside
-
-
-def zoh_response(frd: Frd, fs: float, w: np.ndarray, fallback: StateSpace, terms: int = 8) -> tuple[np.ndarray, float]:
-    """The sampled plant P_d(e^jwT) (ZOH) from the measured P(jw), aliasing included.
-
-    P_d(e^jwT) = sum_k P(j w_k) (1 - e^-jwT) / (j w_k T), w_k = w + k ws, k = -terms..terms, with
-    P(-jw) = conj P(jw); P between the measured points is interpolated, outside the band the fitted
-    model stands in.  Returns the response and the share of the sum's magnitude taken from the model.
-    """
-    T, ws = 1.0 / fs, 2 * np.pi * fs
-    tot = np.zeros(w.size, complex)
-    from_model = np.zeros(w.size)
-    total = np.zeros(w.size)
-    for k in range(-terms, terms + 1):
-        wk = w + k * ws
-        H, inside = _interp(frd, np.abs(wk), fallback)
-        H = np.where(wk < 0, np.conj(H), H)
-        term = H * (1 - np.exp(-1j * w * T)) / (1j * wk * T)
-        tot += term
-        total += np.abs(term)
-        from_model += np.where(inside, 0.0, np.abs(term))
-    return tot, float(np.max(from_model / total))
-
-
-def evaluate_on_data(d, frd: Frd | None = None) -> dict:
-    """Loop figures of the designed continuous loop on the measured response itself.
-
-    Parameters
-    ----------
-    d : dobgen.design.Design
-        A design whose plant came from ``plant.frd``.
-    frd : Frd, optional
-        The data (default: read from the spec).
-
-    Returns
-    -------
-    dict
-        ``without`` / ``with`` (fc_hz, gm_db, pm_deg, ms_db, ms_hz on the data), the same
-        figures on the fitted model at the same points, and the plant fit's error summary.
-    """
-    from dobgen.loop.analysis import controller_with_do
-    frd = frd or load_frd(d.spec.plant_frd.path)
-    w = frd.w
-    C = d.outer.C
-    K = d.synthesis.K if not d.synthesis.K.dt else None
-    out = {"points": int(w.size), "band_hz": [float(w[0] / 2 / np.pi), float(w[-1] / 2 / np.pi)],
-           "loop": "continuous (the design's outer loop C and " + ("DO)" if K is not None else "no DO: discrete DO)")}
-    Pm = siso(d.plant.P, w)
-    for label, Kx in (("without", None), ("with", K)):
-        if label == "with" and Kx is None:
-            continue
-        Cu = siso(controller_with_do(C, Kx), w)
-        out[label] = _data_figures(w, -frd.H * Cu)
-        out[label + "_model"] = _data_figures(w, -Pm * Cu)
-    # the loop that runs: the measured plant sampled (aliasing summed), the discrete controllers, the delay
-    from dobgen.loop.sampled import running_controller
-    sd = d.sampled
-    fs = d.spec.sample_rate_hz
-    wd = w[w < np.pi * fs * (1 - 1e-9)]
-    Pd_data, share = zoh_response(frd, fs, wd, d.plant.P)
-    Pd_model = siso(sd.P_d, wd)
-    out["sampled"] = {"points": int(wd.size), "model_share_of_alias_sum": share}
-    for label, Kx in (("without", None), ("with", sd.K_d)):
-        Cu = siso(running_controller(sd.C_d, Kx, sd.delay), wd)
-        out["sampled"][label] = _data_figures(wd, -Pd_data * Cu)
-        out["sampled"][label + "_model"] = _data_figures(wd, -Pd_model * Cu)
-    fit, nfit = fitted_plant(d.spec.plant_frd)
-    out["fit"] = fit.as_dict()          # with the relative error at every measured frequency
-    if nfit is not None:
-        out["nominal_fit"] = {k: v for k, v in nfit.as_dict().items() if k not in ("rel_error", "freq_hz")}
-    return out
-
-
-def _ne(x: float, fmt: str) -> str:
-    return "not established" if isinstance(x, float) and np.isnan(x) else format(x, fmt)
-
-
-def report_lines(chk: dict) -> list[str]:
-    """The report section "On the measured data" (markdown lines)."""
-    f = chk["fit"]
-    out = ["## On the measured data", "",
-           f"Plant fitted to {f['points']} measured points ({chk['band_hz'][0]:g}-{chk['band_hz'][1]:g} Hz) by "
-           f"relaxed vector fitting: order {f['order']}, relative error max {100 * f['max_rel_error']:.2f} % "
-           f"(at {f['worst_hz']:.1f} Hz), RMS {100 * f['rms_rel_error']:.2f} % (every frequency in design.json).",
-           "", f"Loop: {chk['loop']}, evaluated on the measured response itself and on the fitted model at the "
-           "same points (crossings interpolated between points).", "",
-           "| | fc (Hz) | GM (dB) | PM (deg) | Ms (dB) |", "|---|---:|---:|---:|---:|"]
-    rows = [(chk, "continuous loop")]
-    if "sampled" in chk:
-        rows.append((chk["sampled"], "loop that runs"))
-    for src, where in rows:
-        for key, label in (("without", "without DO, data"), ("without_model", "without DO, fitted model"),
-                           ("with", "with DO, data"), ("with_model", "with DO, fitted model")):
-            if key in src:
-                r = src[key]
-                out.append(f"| {where}: {label} | {_ne(r['fc_hz'], '.1f')} | {_ne(r['gm_db'], '.2f')} | "
-                           f"{_ne(r['pm_deg'], '.1f')} | {_ne(r['ms_db'], '.2f')} |")
-    if any(not src[k].get("covered", True) for src, _ in rows for k in ("without", "with") if k in src):
-        out += ["", f"The measured band ends at {chk['band_hz'][1]:g} Hz while the loop gain is still above "
-                f"{20 * np.log10(DATA_END_GAIN):.0f} dB: the crossover, a phase crossing or the sensitivity peak may "
-                "lie beyond the data, so the figures the data cannot show are not established. Measure up to "
-                "where the loop gain has fallen well below 0 dB (ideally to Nyquist)."]
-    if "sampled" in chk:
-        out += ["", "Loop that runs on the data: the measured response sampled with a zero-order hold, aliasing "
-                "summed (P_d = sum_k P(j w_k) (1 - e^-jwT)/(j w_k T)); between measured points the response is "
-                "interpolated, outside the measured band the fitted model stands in "
-                f"(at most {100 * chk['sampled']['model_share_of_alias_sum']:.1f} % of the sum)."]
-    return out + [""]
+        return getattr(data, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

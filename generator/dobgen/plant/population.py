@@ -1,4 +1,4 @@
-"""Plant populations (issue 13): the nominal plant, the corners and seeded samples of the
+"""Plant populations: the nominal plant, the corners and seeded samples of the
 spec's uncertainty ranges, and explicit plant variants.
 
 Every member is a full plant P (continuous, input current -> output position, built like
@@ -22,6 +22,7 @@ for a ``sign_flip`` section, of flipped / not flipped), then ``samples`` members
 uniformly in the ranges (flips with probability 1/2) from ``seed``, then the explicit
 variants.  The order is deterministic.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -29,11 +30,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dobgen.balance import balanced
 from dobgen.errors import DesignError, SpecError
 from dobgen.lti import StateSpace, c2d, series, tf2ss
 from dobgen.plant.build import build_plant
-from dobgen.balance import balanced
-from dobgen.spec.parse import PopulationSpec, Section, Spec
+from dobgen.plant.frd import fit_order, load_frd
+from dobgen.spec.checks import check_variations
+from dobgen.spec.schema import PopulationSpec, Section, Spec
+
+__all__ = [
+    "Member",
+    "scale_frequency",
+    "scale_damping",
+    "flip_mode",
+    "perturb_section",
+    "build_member",
+    "corner_count",
+    "member_values",
+    "members",
+    "member_count",
+    "member_at",
+    "check_variations",  # its home is dobgen.spec.checks; kept here for existing imports
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,9 +59,9 @@ class Member:
     """One plant of the population."""
 
     name: str
-    P: StateSpace                        # continuous full plant
-    P_d: StateSpace                      # ZOH at spec.sample_rate_hz
-    params: tuple[tuple[str, float], ...] = ()   # the factors applied (key, value); flips as 0/1
+    P: StateSpace  # continuous full plant
+    P_d: StateSpace  # ZOH at spec.sample_rate_hz
+    params: tuple[tuple[str, float], ...] = ()  # the factors applied (key, value); flips as 0/1
 
     def describe(self) -> str:
         return ", ".join(f"{k} {v:g}" for k, v in self.params) or "as specified"
@@ -55,10 +73,12 @@ class Member:
 
 def scale_frequency(num, den, a: float):
     """H(s / a): the coefficient of s^p times a^-p in both polynomials."""
+
     def sc(p):
         p = np.asarray(p, float)
         powers = np.arange(len(p) - 1, -1, -1)
         return p * a ** (-powers.astype(float))
+
     return sc(num), sc(den)
 
 
@@ -76,7 +96,9 @@ def _scale_damping_poly(p, d: float) -> np.ndarray:
         if abs(x.imag) <= 1e-12 * max(abs(x), 1e-300):
             out = np.polymul(out, [1.0, -x.real])
             continue
-        j = next(k for k in range(len(r)) if not used[k] and abs(r[k] - np.conj(x)) <= 1e-6 * abs(x))
+        j = next(
+            k for k in range(len(r)) if not used[k] and abs(r[k] - np.conj(x)) <= 1e-6 * abs(x)
+        )
         used[j] = True
         w = abs(x)
         z = -x.real / w
@@ -93,7 +115,9 @@ def flip_mode(num, den):
     """H -> 2 H(0) - H (the mode's contribution about the DC gain changes sign)."""
     num, den = np.asarray(num, float), np.asarray(den, float)
     if den[-1] == 0 or num[-1] == 0:
-        raise DesignError("sign_flip needs a section with a finite, non-zero DC gain (no pole or zero at s = 0)")
+        raise DesignError(
+            "sign_flip needs a section with a finite, non-zero DC gain (no pole or zero at s = 0)"
+        )
     h0 = num[-1] / den[-1]
     return np.polysub(2 * h0 * den, num), den
 
@@ -108,38 +132,6 @@ def perturb_section(sec: Section, factors: dict) -> tuple[np.ndarray, np.ndarray
     if factors.get("sign_flip"):
         num, den = flip_mode(num, den)
     return num, den
-
-
-def check_variations(spec: Spec) -> None:
-    """Refuse section variations that would do nothing or break the plant, before any work.
-
-    A frequency range or ``sign_flip`` on a pure gain (no effect), a damping range on a
-    section without a complex pole or zero pair (no effect), and a ``sign_flip`` of a section
-    without a finite, non-zero DC gain are :class:`~dobgen.errors.SpecError` naming the key.
-    """
-    pop = spec.population
-    if pop is None:
-        return
-    secs = {x.name: x for x in spec.sections}
-    for i, v in enumerate(pop.sections):
-        sec = secs.get(v.name)
-        if sec is None:
-            continue
-        key = f"population.sections[{i}]"
-        num, den = np.array(sec.num, float), np.array(sec.den, float)
-        if v.frequency != (0.0, 0.0) and len(num) == 1 and len(den) == 1:
-            raise SpecError(f"{key}.frequency", f"section {v.name!r} is a pure gain: it has no frequency to vary")
-        pairs = any(abs(r.imag) > 1e-12 * max(abs(r), 1e-300) for p in (num, den) if len(p) >= 3 for r in np.roots(p))
-        if v.damping != (0.0, 0.0) and not pairs:
-            raise SpecError(f"{key}.damping", f"section {v.name!r} has no complex pole or zero pair: no damping "
-                            "ratio to vary")
-        if v.sign_flip:
-            if len(num) == 1 and len(den) == 1:
-                raise SpecError(f"{key}.sign_flip", f"section {v.name!r} is a pure gain: it has no mode to flip "
-                                "(2 H(0) - H = H); vary its gain instead")
-            if den[-1] == 0 or num[-1] == 0:
-                raise SpecError(f"{key}.sign_flip", f"section {v.name!r} has a pole or zero at s = 0: no finite, "
-                                "non-zero DC gain to flip its mode about")
 
 
 def _realize(g: StateSpace, label: str) -> StateSpace:
@@ -160,7 +152,7 @@ def _scaled(g: StateSpace, k: float) -> StateSpace:
 
 @dataclass(frozen=True)
 class _Dim:
-    key: str          # "loop_gain" | "<section>.frequency" | ... | "<section>.sign_flip"
+    key: str  # "loop_gain" | "<section>.frequency" | ... | "<section>.sign_flip"
     lo: float
     hi: float
     binary: bool = False
@@ -191,7 +183,10 @@ def build_member(spec: Spec, name: str, values: dict) -> Member:
         by_section.setdefault(sec, {})[what] = v
     if by_section:
         if not spec.sections:
-            raise SpecError("population.sections", "the plant is given as a state space: it has no sections to vary")
+            raise SpecError(
+                "population.sections",
+                "the plant is given as a state space: it has no sections to vary",
+            )
         parts = []
         for s in spec.sections:
             f = by_section.get(s.name)
@@ -203,17 +198,22 @@ def build_member(spec: Spec, name: str, values: dict) -> Member:
     k = values.get("loop_gain", 1.0)
     if k != 1.0:
         P = _scaled(P, k)
-    return Member(name, P, c2d(P, fs, "zoh"), tuple(sorted((k, float(v)) for k, v in values.items())))
+    return Member(
+        name, P, c2d(P, fs, "zoh"), tuple(sorted((k, float(v)) for k, v in values.items()))
+    )
 
 
 def _variant(spec: Spec, v) -> Member:
-    if v.frd:   # a measured drive: the rational model fitted to its frequency response (dobgen.plant.frd)
-        from dobgen.plant.frd import fit_order, load_frd
+    if (
+        v.frd
+    ):  # a measured drive: the rational model fitted to its frequency response (dobgen.plant.frd)
         try:
             data = load_frd(v.frd)
-        except SpecError as e:   # name the variant, not plant.frd
+        except SpecError as e:  # name the variant, not plant.frd
             raise SpecError(f"population.variants[{v.name}].frd", e.message) from None
-        P = fit_order(data, v.frd_order, 16, v.frd_max_error, f"population variant {v.name!r}").model
+        P = fit_order(
+            data, v.frd_order, 16, v.frd_max_error, f"population variant {v.name!r}"
+        ).model
         P = _realize(P, f"variant:{v.name}")
         return Member(f"variant:{v.name}", P, c2d(P, spec.sample_rate_hz, "zoh"))
     if v.state_space is not None:
@@ -236,9 +236,12 @@ def member_values(pop: PopulationSpec) -> list[tuple[str, dict]]:
     if pop.corners and dims:
         n = 2 ** len(dims)
         if n > pop.max_corners:
-            raise SpecError("population.corners", f"{len(dims)} varied parameters give {n} corners, more than "
-                            f"population.max_corners = {pop.max_corners}: set corners = false and use samples, "
-                            f"or raise max_corners")
+            raise SpecError(
+                "population.corners",
+                f"{len(dims)} varied parameters give {n} corners, more than "
+                f"population.max_corners = {pop.max_corners}: set corners = false and use samples, "
+                f"or raise max_corners",
+            )
         width = len(str(n))
         for i, combo in enumerate(itertools.product(*[(d.lo, d.hi) for d in dims])):
             out.append((f"corner_{i + 1:0{width}d}", {d.key: v for d, v in zip(dims, combo)}))
