@@ -1,0 +1,194 @@
+"""Instructions per PES sample of the generated multirate controller on emulated Cortex-M4F
+(QEMU trace, exact), and the 3-sigma of the loop with the controller as it runs.
+
+For the IEEJ 2022 dual-stage benchmark (outer controllers Cd_vcm, Cd_pzt at Ts = 19.841 us,
+multirate filters Fm_vcm, Fm_pzt stepped twice per PES sample) with a DO, in every format and
+realization: ``dobgen pil``'s count per PES sample, its mismatches, and its ratio to the
+budget at 100 MHz (100e6 * Ts = 1984 instructions) and to the 1000-instruction target; the same
+controller without the DO in the same process (the DO's own cost); a triple-stage variant (a
+third channel: a copy of the PZT channel's controller and filter at 1/2 the gain, an assumption
+that only shows that n is not hard-coded).
+
+The DO: ``--do synthetic`` (a 3-state SIMO DO from e, the default), ``--do design`` (the convex
+DO of ``dobgen.multi.design``: minutes) or ``--do FILE.npz`` (A, B, C, D, dt; inputs [e, v (n)]
+or e). ``--sigma`` (with a designed DO): worst-case 3 sigma over the nine cases of the loop with
+the float64 unreduced DO against the loop with what runs (DO reduced per channel to
+``--order``, every block's q31 coefficients), exact (Lyapunov + periodic RRO).
+
+    python bench/bench_multi_cstep.py [--do synthetic|design|FILE.npz] [--order 8] [--sigma]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+
+from dobgen.codegen.multi_blocks import spec_from_problem
+from dobgen.codegen.multi_compile import block_ss
+from dobgen.codegen.multi_generate import generate_multi
+from dobgen.lti import StateSpace
+from dobgen.multi import hdd_dual_stage
+from dobgen.verify.pil import run_pil
+
+TARGET = 1000.0
+
+
+def synthetic_do(ts: float, n: int) -> StateSpace:
+    A = np.diag([0.9, 0.5, 0.8])
+    A[0, 1] = 0.2
+    C = np.array([[0.3, 0.1, -0.2], [0.05, 0.02, 0.01], [0.02, 0.01, 0.005]])[:n]
+    return StateSpace(A, [[1.0], [0.5], [0.2]], C, np.array([[0.1], [0.02], [0.01]])[:n], ts)
+
+
+def designed_do(p):
+    from dobgen.multi.convex import Options
+    from dobgen.multi.design import design
+
+    t = time.time()
+    d = design(p, Options(verbose=False))
+    print(f"DO designed in {time.time() - t:.0f} s: order {d.do.n}, inputs {d.do.shape[1]}")
+    return d.do, d
+
+
+def load_do(path: str) -> StateSpace:
+    z = np.load(path)
+    return StateSpace(z["A"], z["B"], z["C"], z["D"], float(z["dt"]))
+
+
+def triple(p):
+    """The dual-stage problem with a third channel (PZT controller and filter, half gain)."""
+    cd, fm = p.controllers[1], p.filters[1]
+    cd3 = StateSpace(cd.A, cd.B, cd.C * 0.5, cd.D * 0.5, cd.dt)
+    return {
+        "ts": p.ts,
+        "m": p.m,
+        "channels": ["vcm", "pzt", "ma3"],
+        "e_full_scale": p.track_pitch,
+        "outer": [*p.controllers, cd3],
+        "filters": [*p.filters, fm],
+    }
+
+
+def measure(src, fmt, real, do, order, name):
+    with tempfile.TemporaryDirectory() as td:
+        t = time.time()
+        g = generate_multi(
+            src, fmt, Path(td) / "c", do=do, realization=real, name=name, do_order=order
+        )
+        gen_s = time.time() - t
+        (r,) = run_pil(g.out, targets=("m4f",))
+    return g, r, gen_s
+
+
+def line(label, fmt, real, g, r, gen_s, base=None):
+    budget = 1984.0
+    extra = "" if base is None else f", DO adds {r.instructions_per_step - base:.0f}"
+    structs = ", ".join(f"{b['name']} {b['structure']}" for b in g.figures["blocks"])
+    print(
+        f"{label:<28} {fmt:<8} {real:<6} {r.instructions_per_step:8.1f} instr/PES sample  "
+        f"{r.instructions_per_step / budget:5.3f} of the 1984 budget  "
+        f"{r.instructions_per_step / TARGET:5.3f} of the 1000 target  mismatches {r.mismatches}"
+        f"/{r.samples}{extra}  (generate {gen_s:.0f} s; {structs})"
+    )
+
+
+def running_problem(p, comp):
+    """The problem with the outer controllers and filters as they run (quantized coefficients)."""
+    outer, filt = comp.by_role("outer"), comp.by_role("filter")
+    return dataclasses.replace(
+        p,
+        controllers=tuple(block_ss(outer[j], p.ts) for j in range(p.n)),
+        filters=tuple(block_ss(filt[j], p.ts / p.m) for j in range(p.n)),
+    )
+
+
+def running_do(comp, n: int) -> StateSpace:
+    """The DO channels as they run, stacked (SIMO from e), padded to inputs [e, v (n)]."""
+    do = comp.by_role("do")
+    parts = [block_ss(do[j], comp.spec.ts) for j in range(n)]
+    A = sla.block_diag(*[g.A for g in parts])
+    B = np.vstack([g.B for g in parts])
+    C = sla.block_diag(*[g.C for g in parts])
+    D = np.vstack([g.D for g in parts])
+    return StateSpace(
+        A,
+        np.hstack([B, np.zeros((B.shape[0], n))]),
+        C,
+        np.hstack([D, np.zeros((n, n))]),
+        comp.spec.ts,
+    )
+
+
+def sigma(p, des, orders, fmt="q31"):
+    from dobgen.multi.design import baseline, figures_with_do
+
+    full = max(f.three_sigma_pct for f in des.figures)
+    print(
+        f"unreduced float64 DO (order {des.do.n}): worst-case 3 sigma {full:.4f} % Tp "
+        f"(without the DO {max(f.three_sigma_pct for f in des.base):.4f} % Tp)"
+    )
+    for order in orders:
+        with tempfile.TemporaryDirectory() as td:
+            g = generate_multi(
+                p, fmt, Path(td) / "c", do=des.do, realization="sos", name="sig", do_order=order
+            )
+        comp = g.compiled
+        pq = running_problem(p, comp)
+        loops, _ = baseline(pq)
+        figs = figures_with_do(pq, loops, running_do(comp, p.n))
+        worst = max(f.three_sigma_pct for f in figs)
+        st = all(f.stable for f in figs)
+        ords = [b.order for b in comp.blocks if b.role == "do"]
+        print(
+            f"DO order {order} per channel ({ords}), every block in {fmt}: worst-case 3 sigma "
+            f"{worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the unreduced "
+            f"design, stable on {sum(f.stable for f in figs)}/{len(figs)} cases (all: {st})"
+        )
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--do", default="synthetic")
+    ap.add_argument("--order", type=int, default=None)
+    ap.add_argument("--sigma", action="store_true")
+    ap.add_argument("--formats", default="q31,float32")
+    ap.add_argument("--realizations", default="sos,modal,auto")
+    a = ap.parse_args(argv)
+    p = hdd_dual_stage()
+    des = None
+    if a.do == "synthetic":
+        do = synthetic_do(p.ts, p.n)
+    elif a.do == "design":
+        do, des = designed_do(p)
+    else:
+        do = load_do(a.do)
+    spec = spec_from_problem(p, None, "hdd2")
+    for fmt in a.formats.split(","):
+        _, r0, s0 = None, *measure(spec, fmt, "sos", None, None, "hdd2")[1:]
+        print(
+            f"{'dual-stage, no DO':<28} {fmt:<8} sos    {r0.instructions_per_step:8.1f} "
+            f"instr/PES sample, mismatches {r0.mismatches}/{r0.samples}"
+        )
+        for real in a.realizations.split(","):
+            g, r, gs = measure(p, fmt, real, do, a.order, "hdd2")
+            line(f"dual-stage + DO ({a.do})", fmt, real, g, r, gs, r0.instructions_per_step)
+        tri = triple(p)
+        g, r, gs = measure(tri, fmt, "sos", synthetic_do(p.ts, 3), None, "hdd3")
+        line("triple-stage + synthetic DO", fmt, "sos", g, r, gs)
+        sys.stdout.flush()
+    if a.sigma:
+        if des is None:
+            print("--sigma needs --do design (the unreduced design's figures)")
+        else:
+            sigma(p, des, [a.order] if a.order else [4, 6, 8, 12])
+
+
+if __name__ == "__main__":
+    main()
