@@ -1,0 +1,158 @@
+"""The same spec gives the same DO, figures and C whatever the BLAS kernel and thread count.
+
+Repeated runs on one machine are byte-identical; across machines only the roundoff differs
+(another OpenBLAS kernel: ``OPENBLAS_CORETYPE``; another thread count: ``DOBGEN_THREADS``).
+The design must not amplify it: every example is designed in subprocesses under two kernels
+(Haswell and Prescott) and under 1 and 2 threads, and compared by scripts/repro_check.py:
+the DO's frequency response and its D within 1e-9 relative, report.md and the terminal summary
+line by line (every figure at its printed precision; wall times and solver-path diagnostics
+excluded), every generated .c/.h byte by byte.  The helpers that make it so are tested here
+against independent constructions.
+"""
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from dobgen.canonical import canonical_signs, near_boundary, pow2, round_up, sorted_poles
+from dobgen.hinf.determinism import analytic_center
+from dobgen.lti import StateSpace, siso
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("repro_check", ROOT / "scripts" / "repro_check.py")
+repro = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(repro)
+
+EXAMPLES = sorted(p.stem for p in (ROOT / "examples").glob("*.toml"))
+THREAD_EXAMPLES = ("hdd_discrete", "hdd_convex")   # 1 vs 2 threads (the kernel pair covers all)
+
+
+def _stable(n, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A -= (np.max(np.linalg.eigvals(A).real) + 1.0) * np.eye(n)
+    return StateSpace(A, rng.standard_normal((n, 1)), rng.standard_normal((1, n)), np.zeros((1, 1)))
+
+
+def test_canonical_signs_undo_every_sign_flip_and_keep_the_transfer_function():
+    g = _stable(6, 1)
+    w = np.logspace(-2, 2, 50)
+    ref = canonical_signs(g)
+    for seed in range(5):
+        s = np.random.default_rng(seed).choice([-1.0, 1.0], g.n)
+        flipped = StateSpace(g.A * s[:, None] * s[None, :], g.B * s[:, None], g.C * s[None, :], g.D)
+        got = canonical_signs(flipped)
+        for m in "ABCD":
+            assert np.array_equal(getattr(got, m), getattr(ref, m)), (seed, m)
+    np.testing.assert_allclose(siso(ref, w), siso(g, w), rtol=1e-13)
+    assert np.all(np.max(np.abs(ref.B), axis=1) == np.max(ref.B, axis=1))   # largest entry positive
+
+
+def test_sorted_poles_do_not_depend_on_the_input_order():
+    p = np.array([-1 + 2j, -1 - 2j, -3.0, -0.5j, 0.5j, -1 + 1e-18j])
+    ref = sorted_poles(p)
+    for seed in range(6):
+        q = p[np.random.default_rng(seed).permutation(p.size)]
+        assert np.array_equal(sorted_poles(q), ref)
+    assert list(ref.real) == sorted(ref.real)
+
+
+def test_quantizers_are_exact_on_their_grid():
+    assert round_up(1.11959) == 1.12 and round_up(1.12) == 1.12 and round_up(1.12 * (1 + 1e-16)) == 1.12
+    assert round_up(139.18) == 139.2 and round_up(9.9999) == 10.0 and round_up(1.0001e-4) == 1.001e-4
+    for v in (3.0, 0.3, 1e9, 7e-7):
+        p = pow2(v)
+        assert np.log2(p) == np.round(np.log2(p)) and abs(np.log2(v / p)) <= 0.5
+    assert near_boundary(1.11999, 2e-5) and not near_boundary(1.1195, 2e-5)
+
+
+def test_analytic_center_of_a_matrix_interval_is_its_midpoint_from_any_start():
+    # {0 < X < I} (3 x 3 symmetric) and {0 < x < 2}: the centers are I / 2 and 1 by symmetry
+    X = cp.Variable((3, 3), symmetric=True)
+    x = cp.Variable()
+    cons = [X >> 0, np.eye(3) - X >> 0, x >= 0, x <= 2]
+    results = []
+    for start in ((0.1 * np.eye(3), 0.3), (np.diag([0.9, 0.2, 0.5]) + 0.05, 1.9)):
+        r = analytic_center([X, x], cons, list(start))
+        np.testing.assert_allclose(r.values[0], np.eye(3) / 2, atol=1e-12)
+        assert abs(r.values[1] - 1.0) < 1e-12
+        results.append(r.values[0])
+    assert np.max(np.abs(results[0] - results[1])) < 1e-13
+
+
+def test_analytic_center_refuses_a_start_outside_the_set():
+    x = cp.Variable()
+    with pytest.raises(ValueError, match="not strictly feasible"):
+        analytic_center([x], [x >= 0, x <= 1], [2.0])
+
+
+def _kernel_of(kernel: str) -> str:
+    code = ("import numpy, scipy.linalg, threadpoolctl; "
+            "print(threadpoolctl.threadpool_info()[0].get('architecture'))")
+    r = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, OPENBLAS_CORETYPE=kernel),
+                       capture_output=True, text=True)
+    return r.stdout.strip()
+
+
+@pytest.fixture(scope="module")
+def kernels_switch():
+    """The two kernels are really different here (OpenBLAS built with DYNAMIC_ARCH)."""
+    a, b = _kernel_of("Haswell"), _kernel_of("Prescott")
+    if not a or a == b:
+        pytest.skip(f"this BLAS cannot switch kernels (Haswell -> {a!r}, Prescott -> {b!r})")
+    return a, b
+
+
+def _pair(name, configs, tmp_path, formats=("q31",)):
+    import concurrent.futures as cf
+    with cf.ThreadPoolExecutor(max_workers=2) as pool:
+        runs = list(pool.map(lambda c: repro.run_config(name, c[0], c[1], formats, tmp_path), configs))
+    return [repro.compare(runs[0], r) for r in runs[1:]]
+
+
+def _assert_same(row, name):
+    assert row["rc"][0] == row["rc"][1], (name, row["rc"])
+    if row["rc"][0]:
+        return
+    assert row["do_rel"] <= repro.DO_REL_TOL, (name, row["do_rel"], row["do_where"])
+    assert not row["report"], (name, row["report"][:5])
+    assert not row["terminal"], (name, row["terminal"][:5])
+    assert not row["c_diff"], (name, row["c_diff"])
+
+
+def test_hdd_discrete_same_do_figures_and_c_under_two_kernels(kernels_switch, tmp_path):
+    (row,) = _pair("hdd_discrete", [("Haswell", 1), ("Prescott", 1)], tmp_path, ("q31", "float32"))
+    _assert_same(row, "hdd_discrete")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [e for e in EXAMPLES if e != "hdd_discrete"])
+def test_every_example_same_under_two_kernels(kernels_switch, name, tmp_path):
+    (row,) = _pair(name, [("Haswell", 1), ("Prescott", 1)], tmp_path)
+    _assert_same(row, name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", THREAD_EXAMPLES)
+def test_one_and_two_threads_give_the_same_design(name, tmp_path):
+    (row,) = _pair(name, [("Haswell", 1), ("Haswell", 2)], tmp_path)
+    _assert_same(row, name)
+
+
+def test_repro_check_sees_a_difference_it_is_shown(tmp_path):
+    # the comparison itself: a DO whose D moved by 1e-7 (largest |H| = |H(z = 1)| = 0.1 + 1 / 0.5)
+    # and a changed figure line are reported, a wall time is not
+    d = {"systems": {"C_DO_d": {"A": [[0.5]], "B": [[1.0]], "C": [[1.0]], "D": [[0.1]], "dt": 1e-4}},
+         "metrics": {"gamma": 1.12}}
+    e = json.loads(json.dumps(d))
+    e["systems"]["C_DO_d"]["D"] = [[0.1 * (1 + 1e-6)]]
+    row = repro.compare_json(d, e)
+    assert row["do_rel"] == pytest.approx(1e-7 / 2.1, rel=1e-3) and row["do_where"] == "systems/C_DO_d"
+    assert repro.compare_text("PES -24.0 %\nwall 1.2 s solve", "PES -23.9 %\nwall 3.4 s solve") == \
+        [("PES -24.0 %", "PES -23.9 %")]
