@@ -10,7 +10,7 @@
 #   --keep     keep the clone (default: removed at the end)
 #   --dir DIR  clone into DIR (must not exist; default: a new folder under ${TMPDIR:-/tmp})
 #   --venv-from VENV  give the clone a .venv of its own without a download: the clone is
-#              installed in it (editable, no dependencies) and the dependencies are read from
+#              installed in it (editable, no dependencies) and the dependencies are links to
 #              VENV's site-packages (for machines without network; scripts/setup.sh then
 #              finds the venv in place)
 #
@@ -85,7 +85,12 @@ if [ -n "$venv_from" ]; then
   py="$venv_from/bin/python"
   "$py" -m venv --without-pip "$dir/.venv" || { echo "load_test: venv failed" >&2; exit 2; }
   own=$("$dir/.venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
-  "$py" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])' > "$own/_dependencies.pth"
+  src=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+  for e in "$src"/*; do   # links, not a .pth line: a venv made from this one sees them too
+    n=$(basename "$e")
+    case "$n" in __editable__*dobgen*|dobgen-*.dist-info|__pycache__) continue ;; esac
+    ln -s "$e" "$own/$n"
+  done
   pip_log=$(mktemp)
   "$py" -m pip --python "$dir/.venv/bin/python" install -q --no-deps --no-build-isolation \
     -e "$dir" >"$pip_log" 2>&1 \
