@@ -94,7 +94,8 @@ def main() -> int:
     names = [n for n in a.examples.split(",") if n] or sorted(p.stem for p in EXAMPLES.glob("*.toml"))
     if a.mode == "check":
         want = json.loads(a.file.read_text())
-        names = sorted({k.split("/")[0] for k in want})
+        names = [n for n in a.examples.split(",") if n] or sorted({k.split("/")[0] for k in want})
+        want = {k: v for k, v in want.items() if k.split("/")[0] in names}
     got = collect(names, a.jobs)
     if a.mode == "record":
         a.file.write_text(json.dumps(got, indent=1) + "\n")
