@@ -1,5 +1,6 @@
 """The Python reference simulation (sample-by-sample loop of plant, outer loop, DO, delay)
 against scipy.signal.dlsim on the same closed-loop system.  Prints, does not assert."""
+
 import time
 from pathlib import Path
 
@@ -8,12 +9,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main(n: int = 2 ** 15):
+def main(n: int = 2**15):
     from scipy.signal import dlsim
 
     from dobgen.loop.analysis import disturbance_loop
-    from dobgen.pipeline.design import design
     from dobgen.loop.sampled import running_controller, simulate_loop
+    from dobgen.pipeline.design import design
     from dobgen.spec.parse import load_spec
 
     d = design(load_spec(ROOT / "examples" / "hdd_discrete.toml"))
@@ -27,8 +28,14 @@ def main(n: int = 2 ** 15):
     _, y2, _ = dlsim((T.A, T.B, T.C, T.D, T.dt), w)
     t_dl = time.perf_counter() - t
     err = float(np.max(np.abs(y1 - y2[:, 0])) / np.max(np.abs(y2)))
-    return [("simulation: dobgen reference loop", t_ref, n / t_ref),
-            ("simulation: scipy.signal.dlsim, same loop", t_dl, n / t_dl)], t_ref / t_dl, err
+    return (
+        [
+            ("simulation: dobgen reference loop", t_ref, n / t_ref),
+            ("simulation: scipy.signal.dlsim, same loop", t_dl, n / t_dl),
+        ],
+        t_ref / t_dl,
+        err,
+    )
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ inside the tasks) / (wall time x workers), i.e. scheduling, transfer and idle ti
 Scaling efficiency: T_1 / (n T_n); goal >= 0.8 up to the core count.  The machine may be shared:
 the numbers are what this run measured.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,7 +28,9 @@ SPEC = ROOT / "examples" / "hdd_population_hinf.toml"
 
 
 def throughput(workers_list, grid, population, chunk, simulate):
-    from dobgen.verify.sweep import rows_csv, run_sweep
+    from dobgen.report.sweep import rows_csv
+    from dobgen.verify.sweep import run_sweep
+
     out = []
     ref = None
     for n in workers_list:
@@ -38,39 +41,55 @@ def throughput(workers_list, grid, population, chunk, simulate):
         same = ref is None or rows_csv(r) == ref
         ref = ref or rows_csv(r)
         out.append((n, r, total, same))
-        print(f"workers {n}: {r.tasks} tasks, sweep wall {r.wall_s:.2f} s (with cluster start/stop {total:.2f} s), "
-              f"{r.tasks / r.wall_s:.2f} tasks/s, compute in tasks {r.task_s:.2f} s, scheduler+idle share "
-              f"{100 * r.overhead_share:.2f} %, failed {len(r.failed)}, results identical to 1 worker: {same}; "
-              f"load average before the run {load:.2f}", flush=True)
+        print(
+            f"workers {n}: {r.tasks} tasks, sweep wall {r.wall_s:.2f} s (with cluster start/stop {total:.2f} s), "
+            f"{r.tasks / r.wall_s:.2f} tasks/s, compute in tasks {r.task_s:.2f} s, scheduler+idle share "
+            f"{100 * r.overhead_share:.2f} %, failed {len(r.failed)}, results identical to 1 worker: {same}; "
+            f"load average before the run {load:.2f}",
+            flush=True,
+        )
     t1, c1 = out[0][1].wall_s, out[0][1].task_s
     for n, r, _, _ in out[1:]:
-        print(f"scaling efficiency at {n} workers: T1 / (n Tn) = {t1 / (n * r.wall_s):.3f}; the same work took "
-              f"{r.task_s / c1:.2f} x the compute time inside the tasks (1.00 on free cores: above that, the "
-              f"workers shared the cores with other processes)")
+        print(
+            f"scaling efficiency at {n} workers: T1 / (n Tn) = {t1 / (n * r.wall_s):.3f}; the same work took "
+            f"{r.task_s / c1:.2f} x the compute time inside the tasks (1.00 on free cores: above that, the "
+            f"workers shared the cores with other processes)"
+        )
     return out
 
 
 def targets():
     from dobgen.pipeline.design import design
     from dobgen.spec.parse import load_spec
+
     sp = load_spec(ROOT / "examples" / "hdd_population.toml")
     t0 = time.perf_counter()
     d = design(sp)
     s = d.population.summary()
     n = s["members"]
-    print(f"hdd_population ({sp.synthesis.method}): design + verification on {n} members in "
-          f"{time.perf_counter() - t0:.1f} s")
+    print(
+        f"hdd_population ({sp.synthesis.method}): design + verification on {n} members in "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
     ok1 = s["with"]["stable"] == n
     ok2 = s["worst_ms_increase_db"] <= 0.5
     ok3 = s["worst_pes_change_pct"] <= -20.0
-    print(f"  stable with the DO on {s['with']['stable']}/{n} members (target 100 %): {'met' if ok1 else 'NOT met'}")
-    print(f"  worst-case Ms {s['with']['ms_db']['max']:.3f} dB vs outer loop alone {s['without']['ms_db']['max']:.3f} dB:"
-          f" {s['worst_ms_increase_db']:+.3f} dB (target <= +0.5 dB): {'met' if ok2 else 'NOT met'}")
-    print(f"  worst-case PES variance {s['with']['pes_var']['max']:.4e} vs {s['without']['pes_var']['max']:.4e}: "
-          f"{s['worst_pes_change_pct']:+.1f} % (target <= -20 %): {'met' if ok3 else 'NOT met'}")
-    print(f"  disturbance set: worst PES 3-sigma {s['with']['pes_3sigma_exact']['max']:.4e} vs "
-          f"{s['without']['pes_3sigma_exact']['max']:.4e} (exact); NRPE 3-sigma (sim) "
-          f"{s['with']['nrpe_3sigma_sim']['max']:.4e} vs {s['without']['nrpe_3sigma_sim']['max']:.4e}")
+    print(
+        f"  stable with the DO on {s['with']['stable']}/{n} members (target 100 %): {'met' if ok1 else 'NOT met'}"
+    )
+    print(
+        f"  worst-case Ms {s['with']['ms_db']['max']:.3f} dB vs outer loop alone {s['without']['ms_db']['max']:.3f} dB:"
+        f" {s['worst_ms_increase_db']:+.3f} dB (target <= +0.5 dB): {'met' if ok2 else 'NOT met'}"
+    )
+    print(
+        f"  worst-case PES variance {s['with']['pes_var']['max']:.4e} vs {s['without']['pes_var']['max']:.4e}: "
+        f"{s['worst_pes_change_pct']:+.1f} % (target <= -20 %): {'met' if ok3 else 'NOT met'}"
+    )
+    print(
+        f"  disturbance set: worst PES 3-sigma {s['with']['pes_3sigma_exact']['max']:.4e} vs "
+        f"{s['without']['pes_3sigma_exact']['max']:.4e} (exact); NRPE 3-sigma (sim) "
+        f"{s['with']['nrpe_3sigma_sim']['max']:.4e} vs {s['without']['nrpe_3sigma_sim']['max']:.4e}"
+    )
     return ok1 and ok2 and ok3
 
 
@@ -86,7 +105,9 @@ def main():
         sys.exit(0 if targets() else 1)
     cores = os.cpu_count() or 1
     grid = [f"weight.base.bandwidth_hz={a.bandwidths}", "population.design=nominal"]
-    print(f"sweep of {SPEC.name}: {grid}, population {a.population}, chunk {a.chunk}; {cores} cores")
+    print(
+        f"sweep of {SPEC.name}: {grid}, population {a.population}, chunk {a.chunk}; {cores} cores"
+    )
     throughput(list(range(1, cores + 1)), grid, a.population, a.chunk, a.sim)
 
 

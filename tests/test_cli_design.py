@@ -11,15 +11,38 @@ def test_design_outputs_are_complete_and_deterministic(tmp_path):
     out = tmp_path / "o"
     first = {}
     for k in (1, 2):
-        r = subprocess.run([sys.executable, "-m", "dobgen.cli", "design", str(EXAMPLES / "hdd.toml"),
-                            "--out", str(out)], capture_output=True, text=True)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dobgen.cli",
+                "design",
+                str(EXAMPLES / "hdd.toml"),
+                "--out",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert r.returncode == 0, r.stderr
         if k == 1:
             first = {p.name: p.read_bytes() for p in out.iterdir()}
             (out / "my_notes.txt").write_text("mine")
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted([".dobgen-output", "my_notes.txt", "design.json", "report.md", "weights.png",
-                            "open_loops.png", "nyquist.png", "sensitivity.png", "torque.png", "pes.png"])
+    assert names == sorted(
+        [
+            ".dobgen-output",
+            "my_notes.txt",
+            "design.json",
+            "report.md",
+            "weights.png",
+            "open_loops.png",
+            "nyquist.png",
+            "sensitivity.png",
+            "torque.png",
+            "pes.png",
+        ]
+    )
     for n in first:
         assert (out / n).read_bytes() == first[n], n
     assert (out / "my_notes.txt").read_text() == "mine"
@@ -28,17 +51,25 @@ def test_design_outputs_are_complete_and_deterministic(tmp_path):
     assert d["metrics"]["stable"] is True
     assert "Table 2" in (out / "report.md").read_text()
     # the 8.5 and 13 kHz modes above the 5.34 kHz Nyquist frequency are stated (issue 10 item 7)
-    assert "Note: plant modes at 8500, 13000 Hz lie above the Nyquist frequency 5340 Hz" in \
-        (out / "report.md").read_text()
+    assert (
+        "Note: plant modes at 8500, 13000 Hz lie above the Nyquist frequency 5340 Hz"
+        in (out / "report.md").read_text()
+    )
 
 
 def test_design_json_metrics_object():
-    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "design", str(EXAMPLES / "hdd.toml"), "--json"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "dobgen.cli", "design", str(EXAMPLES / "hdd.toml"), "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)
     for k in ("gamma", "stable", "without", "with", "pes_improvement_pct"):
         assert k in m
     for side in ("without", "with"):
         assert set(m[side]) == {"fc_hz", "gm_db", "pm_deg", "fs_hz", "ms_db", "mt_db", "pes_var"}
-    assert abs(m["pes_improvement_pct"] - 100 * (1 - m["with"]["pes_var"] / m["without"]["pes_var"])) < 1e-9
+    assert (
+        abs(m["pes_improvement_pct"] - 100 * (1 - m["with"]["pes_var"] / m["without"]["pes_var"]))
+        < 1e-9
+    )

@@ -1,5 +1,6 @@
 """Convex (Youla) DO synthesis: the parametrization is exact, the optimum matches the issue's
 independent computation, the realized DO is certified, and bad problems fail clearly."""
+
 from dataclasses import replace
 
 import numpy as np
@@ -10,22 +11,23 @@ from conftest import EXAMPLES
 
 @pytest.fixture(scope="module")
 def hdd_loop():
-    from dobgen.pipeline.design import design_pieces
+    from dobgen.convex.youla import youla_loop
+    from dobgen.loop.running import build_loop
     from dobgen.spec.parse import load_spec
-    from dobgen.convex.youla import running_loop
+
     sp = load_spec(EXAMPLES / "hdd_convex.toml")
-    _, _, _, P_d, C_d, _, delay = design_pieces(sp)
-    return sp, running_loop(P_d, C_d, delay)
+    return sp, youla_loop(build_loop(sp))
 
 
 def test_youla_parameter_of_a_given_do_is_exact(hdd_discrete):
     """S with the H-inf DO equals S_0 (1 + G Q) with its Q, and Q -> C_DO returns the DO."""
-    from dobgen.lti import siso
+    from dobgen.convex.youla import YM, N, do_from_q, q_from_do, youla_loop
     from dobgen.loop.outer import loop_gain
     from dobgen.loop.sampled import running_controller
-    from dobgen.convex.youla import N, YM, do_from_q, q_from_do, running_loop
+    from dobgen.lti import siso
+
     s = hdd_discrete.sampled
-    loop = running_loop(s.P_d, s.C_d, s.delay)
+    loop = youla_loop(hdd_discrete.loop)
     Q = q_from_do(s.K_d, loop.G)
     assert loop.spectral_radius() < 1 and Q.is_stable()
     w = 2 * np.pi * np.geomspace(1, 5300, 300)
@@ -38,20 +40,25 @@ def test_youla_parameter_of_a_given_do_is_exact(hdd_discrete):
 
 @pytest.mark.parametrize("kind", ["fir", "laguerre", "kautz"])
 def test_basis_is_orthonormal(hdd_loop, kind):
-    from dobgen.convex.convex import _impulse
+    from dobgen.convex.maps import impulse
     from dobgen.convex.youla import fir_basis, kautz_basis, laguerre_basis
+
     _, loop = hdd_loop
     dt = loop.sys.dt
-    b = {"fir": lambda: fir_basis(12, dt), "laguerre": lambda: laguerre_basis(12, 0.9, dt),
-         "kautz": lambda: kautz_basis(loop, 16, 4, 2)}[kind]()
-    h = _impulse(b.functions(), rel=1e-14)
+    b = {
+        "fir": lambda: fir_basis(12, dt),
+        "laguerre": lambda: laguerre_basis(12, 0.9, dt),
+        "kautz": lambda: kautz_basis(loop, 16, 4, 2),
+    }[kind]()
+    h = impulse(b.functions(), rel=1e-14)
     assert np.allclose(h.T @ h, np.eye(b.size), atol=1e-9)
     if kind == "kautz":
-        assert any(abs(p.imag) > 0 for p in b.poles)   # the loop's own complex poles
+        assert any(abs(p.imag) > 0 for p in b.poles)  # the loop's own complex poles
 
 
 def _solve(sp, loop, **kw):
     from dobgen.convex.convex import bounds_from_spec, build_problem, solve
+
     cs = replace(sp.convex, margin_db=0.0, sensor_noise=0.0, variant_ms_delta_db=None, **kw)
     prob = build_problem(loop, cs)
     return prob, solve(prob, cs, bounds_from_spec(prob, cs))
@@ -62,11 +69,14 @@ def test_convex_optimum_matches_the_independent_computation(hdd_loop):
     output noise capped at +10 % (Ms then 0.38 dB below the loop without DO), and the least
     output noise for PES <= -20.9 %."""
     from dobgen.convex.convex import db
-    from dobgen.loop.sampled import sampled_metrics
     from dobgen.convex.youla import do_from_q
+    from dobgen.loop.sampled import sampled_metrics
+
     sp, loop = hdd_loop
     prob, a = _solve(sp, loop, ms_delta_db=0.5, noise_cap_pct=None)
-    assert a.status == "optimal" and 100 * (a.pes / prob.base.pes - 1) == pytest.approx(-70.8, abs=0.2)
+    assert a.status == "optimal" and 100 * (a.pes / prob.base.pes - 1) == pytest.approx(
+        -70.8, abs=0.2
+    )
     prob, b = _solve(sp, loop, ms_delta_db=0.5, noise_cap_pct=10.0)
     assert 100 * (b.pes / prob.base.pes - 1) == pytest.approx(-36.7, abs=0.2)
     assert 100 * (b.noise / prob.base.noise - 1) == pytest.approx(10.0, abs=0.01)
@@ -78,8 +88,15 @@ def test_convex_optimum_matches_the_independent_computation(hdd_loop):
     assert m1.ms_db - m0.ms_db == pytest.approx(-0.38, abs=0.03)
     assert m1.ms_db <= float(db(prob.base.ms)) + 0.5 + 0.01
     # third row: minimum output noise subject to PES <= -20.9 %: +1.2 %, Ms -0.93 dB
-    prob, c = _solve(sp, loop, ms_delta_db=0.5, noise_cap_pct=None, pes_cap_pct=-20.9, weight_pes=0.0,
-                     weight_noise=1.0)
+    prob, c = _solve(
+        sp,
+        loop,
+        ms_delta_db=0.5,
+        noise_cap_pct=None,
+        pes_cap_pct=-20.9,
+        weight_pes=0.0,
+        weight_noise=1.0,
+    )
     assert 100 * (c.pes / prob.base.pes - 1) == pytest.approx(-20.9, abs=0.01)
     assert 100 * (c.noise / prob.base.noise - 1) == pytest.approx(1.2, abs=0.05)
     m2 = sampled_metrics(loop.P_d, loop.C_d, do_from_q(prob.basis.q(c.theta), loop.G), loop.delay)
@@ -89,6 +106,7 @@ def test_convex_optimum_matches_the_independent_computation(hdd_loop):
 def test_enforced_do_stability_keeps_re_r_positive(hdd_loop):
     from dobgen.convex.convex import frequency_grid
     from dobgen.lti import siso
+
     sp, loop = hdd_loop
     prob, s = _solve(sp, loop, ms_delta_db=0.5, noise_cap_pct=None, do_stability="enforce")
     w = frequency_grid(loop.P_d, 3000)
@@ -100,6 +118,7 @@ def test_enforced_do_stability_keeps_re_r_positive(hdd_loop):
 def test_infeasible_problem_names_the_bound_and_the_smallest_allowance(hdd_loop):
     from dobgen.convex.convex import Bounds, build_problem, solve, synthesize_convex
     from dobgen.errors import DesignError
+
     sp, loop = hdd_loop
     cs = replace(sp.convex, margin_db=0.0, variant_ms_delta_db=None, noise_cap_pct=None)
     # |S| <= 0.1 dB everywhere: no DO in the basis reaches it
@@ -115,21 +134,24 @@ def test_infeasible_problem_names_the_bound_and_the_smallest_allowance(hdd_loop)
 def test_an_optimum_that_needs_an_unstable_do_is_refused():
     """OIS with the output noise unconstrained: the optimal Q gives a DO with a pole outside the
     unit circle, which could not run switched off; the error says so and names the remedy."""
-    from dobgen.convex.convex import synthesize_convex
-    from dobgen.pipeline.design import design_pieces, disturbance_shaping
+    from dobgen.convex.synthesis import synthesize_convex
     from dobgen.errors import DesignError
+    from dobgen.loop.running import build_loop
     from dobgen.spec.parse import load_spec
-    from dobgen.convex.youla import running_loop
+
     sp = load_spec(EXAMPLES / "ois.toml")
-    _, _, _, P_d, C_d, _, delay = design_pieces(sp)
-    with pytest.raises(DesignError, match=r"needs an unstable DO \(pole at \|z\| = 1\.\d+.*do_stability"):
-        synthesize_convex(running_loop(P_d, C_d, delay), replace(sp.convex, grid_points=400), (),
-                          disturbance_shaping(sp), time_domain=False)
+    loop = build_loop(sp)
+    with pytest.raises(
+        DesignError, match=r"needs an unstable DO \(pole at \|z\| = 1\.\d+.*do_stability"
+    ):
+        synthesize_convex(
+            loop, replace(sp.convex, grid_points=400), (), loop.shaping, time_domain=False
+        )
 
 
 @pytest.fixture(scope="module")
 def hdd_convex_design(hdd_convex):
-    return hdd_convex               # conftest's session design (shared with the SIL test)
+    return hdd_convex  # conftest's session design (shared with the SIL test)
 
 
 def test_hdd_convex_design_meets_the_issue_targets(hdd_convex_design):
@@ -138,9 +160,9 @@ def test_hdd_convex_design_meets_the_issue_targets(hdd_convex_design):
     assert c["all_met"] and c["do_stable"] and c["closed_loop_stable"]
     assert c["check_grid_points"] >= 10 * d.spec.convex.grid_points
     assert all(v <= 0.01 for v in c["violations_db"].values())
-    assert d.sampled.pes_improvement_pct >= 35.0                         # cap +10 %: PES <= -35 %
+    assert d.sampled.pes_improvement_pct >= 35.0  # cap +10 %: PES <= -35 %
     assert c["noise_change_pct"] <= 10.0 + 1e-6
-    assert d.sampled.with_do.ms_db <= d.sampled.without.ms_db + 0.01     # Ms <= baseline
+    assert d.sampled.with_do.ms_db <= d.sampled.without.ms_db + 0.01  # Ms <= baseline
     assert r.order <= 10 and r.order < r.K_full.n
     assert len(c["variants"]) == 4
     for v, m0 in zip(c["variants"], r.baseline["variant_ms_db"]):
@@ -155,8 +177,9 @@ def test_hdd_convex_design_meets_the_issue_targets(hdd_convex_design):
 def test_convex_design_goes_through_design_json_and_codegen(hdd_convex_design, tmp_path):
     from dobgen.codegen.generate import generate
     from dobgen.lti import StateSpace, siso
-    from dobgen.report.design import render_report
     from dobgen.pipeline.design_json import load_design_json, write_json
+    from dobgen.report.design import render_report
+
     d = hdd_convex_design
     p = tmp_path / "design.json"
     write_json(d, p)
@@ -167,15 +190,17 @@ def test_convex_design_goes_through_design_json_and_codegen(hdd_convex_design, t
     assert data["convex"]["order"] == d.convex.order == K.n
     g = generate(p, "float32", tmp_path / "c")
     assert g.figures["order_DO"] == d.convex.order
-    assert g.figures["sampled_float64"]["pes_improvement_pct"] == pytest.approx(d.sampled.pes_improvement_pct,
-                                                                                abs=0.05)
+    assert g.figures["sampled_float64"]["pes_improvement_pct"] == pytest.approx(
+        d.sampled.pes_improvement_pct, abs=0.05
+    )
     text = render_report(d)
     assert "From Q to C_DO" in text and "Limit of performance" in text
 
 
 def test_limit_of_performance_of_the_hinf_design(hdd_discrete):
     from dobgen.convex.convex import limit_of_performance
-    lp = limit_of_performance(hdd_discrete)
+
+    lp = limit_of_performance(hdd_discrete.sampled, hdd_discrete.spec)
     assert lp["status"] == "optimal"
     # the shipped DO is a candidate: the optimum is at least as good
     assert lp["optimum_pes_change_pct"] <= lp["shipped_pes_change_pct"] + 1e-6
@@ -188,17 +213,26 @@ def test_tradeoff_command(tmp_path):
     from click.testing import CliRunner
 
     from dobgen.cli import main
+
     src = (EXAMPLES / "hdd_convex.toml").read_text()
     spec = tmp_path / "t.toml"
     # the nominal loop only, on a coarser grid: quicker
-    spec.write_text(src.split("[population]")[0].replace("n_params = 20\n", "n_params = 20\ngrid_points = 400\n"))
+    spec.write_text(
+        src.split("[population]")[0].replace(
+            "n_params = 20\n", "n_params = 20\ngrid_points = 400\n"
+        )
+    )
     out = tmp_path / "out"
     r = CliRunner().invoke(main, ["tradeoff", str(spec), "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert "PES vs Ms allowance" in r.output and "PES vs output-noise cap" in r.output
-    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == \
-        ["tradeoff.json", "tradeoff.md", "tradeoff.png"]
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
+        "tradeoff.json",
+        "tradeoff.md",
+        "tradeoff.png",
+    ]
     import json
+
     t = json.loads((out / "tradeoff.json").read_text())
     free = [p["pes_change_pct"] for p in t["vs_ms"] if p["noise_cap_pct"] is None]
     assert free == sorted(free, reverse=True) and free[0] > free[-1]
@@ -208,20 +242,24 @@ def test_tradeoff_command(tmp_path):
     assert all(p["noise_change_pct"] <= p["noise_cap_pct"] + 1e-3 for p in capped)
 
 
-@pytest.mark.parametrize("extra, match", [
-    ("[convex]\nbogus = 1\n", "convex.bogus"),
-    ("[convex]\nms_max_db = 6.0\nms_delta_db = 0.0\n", "convex.ms_max_db"),
-    ("[convex]\nbasis = \"wavelet\"\n", "convex.basis"),
-    ("[convex]\nweight_pes = 0.0\n", "objective is empty"),
-    ("[convex]\nuncertainty_corner_hz = 100.0\n", "uncertainty_corner"),
-])
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        ("[convex]\nbogus = 1\n", "convex.bogus"),
+        ("[convex]\nms_max_db = 6.0\nms_delta_db = 0.0\n", "convex.ms_max_db"),
+        ('[convex]\nbasis = "wavelet"\n', "convex.basis"),
+        ("[convex]\nweight_pes = 0.0\n", "objective is empty"),
+        ("[convex]\nuncertainty_corner_hz = 100.0\n", "uncertainty_corner"),
+    ],
+)
 def test_convex_spec_errors(extra, match):
     import tomllib
 
     from dobgen.errors import SpecError
     from dobgen.spec.parse import parse_spec
+
     src = (EXAMPLES / "hdd_convex.toml").read_text()
-    head = src.split("[convex]")[0] + src[src.index("[population]"):]
+    head = src.split("[convex]")[0] + src[src.index("[population]") :]
     data = tomllib.loads(head + extra)
     with pytest.raises(SpecError, match=match):
         parse_spec(data)
@@ -232,6 +270,7 @@ def test_convex_needs_the_discrete_domain():
 
     from dobgen.errors import SpecError
     from dobgen.spec.parse import parse_spec
+
     data = tomllib.loads((EXAMPLES / "hdd_convex.toml").read_text())
     data["synthesis"]["domain"] = "continuous"
     with pytest.raises(SpecError, match="synthesis.method"):
@@ -242,40 +281,61 @@ def test_every_bound_holds_on_the_exact_loop_and_binds(hdd_loop):
     """|T|, |K S|, low-frequency rejection, the robust-Ms condition and the variance of u: each one,
     imposed alone with the +10 % noise cap, holds for the exact C_DO(Q) in the loop that runs (on a
     12000-point grid; variances by impulse-response energy) and costs PES."""
-    from dobgen.convex.convex import bounds_from_spec, build_problem, do_figures, frequency_grid, solve
-    from dobgen.spec.parse import RejectionSpec
+    from dobgen.convex.convex import (
+        bounds_from_spec,
+        build_problem,
+        do_figures,
+        frequency_grid,
+        solve,
+    )
     from dobgen.convex.youla import do_from_q
+    from dobgen.spec.parse import RejectionSpec
+
     sp, loop = hdd_loop
     cs = replace(sp.convex, margin_db=0.0, variant_ms_delta_db=None, sensor_noise=0.0)
     prob = build_problem(loop, cs)
     free = solve(prob, cs, bounds_from_spec(prob, cs)).pes
     w = frequency_grid(loop.P_d, 12000)
-    for kw in (dict(mt_max_db=1.0), dict(effort_delta_db=0.0),
-               dict(rejection=(RejectionSpec(2 * np.pi * 10, -8.0),)), dict(uncertainty=0.2),
-               dict(effort_var_cap_pct=0.0),
-               dict(uncertainty=0.05, uncertainty_hf=1.0, uncertainty_corner_rad_s=2 * np.pi * 1000)):
+    for kw in (
+        dict(mt_max_db=1.0),
+        dict(effort_delta_db=0.0),
+        dict(rejection=(RejectionSpec(2 * np.pi * 10, -8.0),)),
+        dict(uncertainty=0.2),
+        dict(effort_var_cap_pct=0.0),
+        dict(uncertainty=0.05, uncertainty_hf=1.0, uncertainty_corner_rad_s=2 * np.pi * 1000),
+    ):
         c = replace(cs, **kw)
         b = bounds_from_spec(prob, c)
         s = solve(prob, c, b)
         assert s.status == "optimal", kw
-        assert s.pes > free * (1 + 1e-3), kw          # the bound binds
+        assert s.pes > free * (1 + 1e-3), kw  # the bound binds
         K = do_from_q(prob.basis.q(s.theta), loop.G)
         f = do_figures(loop.P_d, loop.C_d, K, loop.delay, None, b, w, exact=False)
         assert f["stable"] and max(f["violations_db"].values()) <= 0.01, (kw, f["violations_db"])
-        key = {"mt_max_db": "mt", "effort_delta_db": "effort", "rejection": "rejection", "uncertainty": "ms",
-               "effort_var_cap_pct": "effort_var_cap"}
-        assert {key[next(iter(kw))], "noise_cap"} <= set(f["violations_db"]), kw   # the bound was checked
+        key = {
+            "mt_max_db": "mt",
+            "effort_delta_db": "effort",
+            "rejection": "rejection",
+            "uncertainty": "ms",
+            "effort_var_cap_pct": "effort_var_cap",
+        }
+        assert {key[next(iter(kw))], "noise_cap"} <= set(f["violations_db"]), (
+            kw
+        )  # the bound was checked
 
 
 def test_uncertainty_fitted_from_the_population_guarantees_ms_on_every_member(hdd_loop):
     """|delta(w)| = max_i |P_i / P - 1|: the robust condition |S| + Ms |delta| |T| <= Ms then
     bounds |S_i| <= Ms on every member (checked exactly, not through the affine maps)."""
-    from dobgen.convex.convex import _variants, bounds_from_spec, build_problem, db, solve
-    from dobgen.loop.sampled import sampled_metrics
+    from dobgen.convex.convex import bounds_from_spec, build_problem, db, solve, spec_variants
     from dobgen.convex.youla import do_from_q
+    from dobgen.loop.sampled import sampled_metrics
+
     sp, loop = hdd_loop
-    vs, _ = _variants(sp)
-    cs = replace(sp.convex, margin_db=0.0, uncertainty_from_population=True, variant_ms_delta_db=None)
+    vs, _ = spec_variants(sp)
+    cs = replace(
+        sp.convex, margin_db=0.0, uncertainty_from_population=True, variant_ms_delta_db=None
+    )
     prob = build_problem(loop, cs, vs)
     assert prob.delta_w is not None and np.max(prob.delta_w[1]) > 0.1
     b = bounds_from_spec(prob, cs)
@@ -290,12 +350,12 @@ def test_narrowband_term_reduces_the_peak_frequency_response():
     """With the weight's 480 Hz peak as a narrowband disturbance in the objective, |y / w| at
     480 Hz drops well below the broadband optimum's."""
     from dobgen.convex.convex import bounds_from_spec, build_problem, solve
-    from dobgen.pipeline.design import design_pieces
+    from dobgen.convex.youla import youla_loop
+    from dobgen.loop.running import build_loop
     from dobgen.spec.parse import load_spec
-    from dobgen.convex.youla import running_loop
+
     sp = load_spec(EXAMPLES / "hdd_peak.toml")
-    _, _, _, P_d, C_d, _, delay = design_pieces(sp)
-    loop = running_loop(P_d, C_d, delay)
+    loop = youla_loop(build_loop(sp))
     wk = sp.weight.peaks[0].w_rad_s
     out = []
     for nbw in (0.0, 5.0):
@@ -313,21 +373,24 @@ def test_every_closed_loop_map_is_affine_in_q(delay):
     S = S_0 (1 + G Q), y/w = T_yw (1 + G Q) and a stable loop, with and without the delay."""
     import tomllib
 
+    from dobgen.convex.youla import YM, N, W, Y, do_from_q, fir_basis, youla_loop
     from dobgen.loop.analysis import disturbance_loop
-    from dobgen.pipeline.design import design_pieces
-    from dobgen.lti import siso
     from dobgen.loop.outer import loop_gain
+    from dobgen.loop.running import build_loop
     from dobgen.loop.sampled import running_controller
+    from dobgen.lti import siso
     from dobgen.spec.parse import parse_spec
-    from dobgen.convex.youla import N, W, Y, YM, do_from_q, fir_basis, running_loop
+
     data = tomllib.loads((EXAMPLES / "hdd_convex.toml").read_text())
     data["implementation"]["delay_samples"] = delay
     data.pop("population")
-    _, _, _, P_d, C_d, _, d = design_pieces(parse_spec(data))
-    loop = running_loop(P_d, C_d, d)
+    loop = youla_loop(build_loop(parse_spec(data)))
+    P_d, C_d, d = loop.P_d, loop.C_d, loop.delay
     G = loop.G
     rng = np.random.default_rng(3)
-    Q = fir_basis(8, P_d.dt).q(rng.normal(size=8) * 0.3 / abs(siso(G, np.array([2 * np.pi * 100.0]))[0]))
+    Q = fir_basis(8, P_d.dt).q(
+        rng.normal(size=8) * 0.3 / abs(siso(G, np.array([2 * np.pi * 100.0]))[0])
+    )
     K = do_from_q(Q, G)
     Cu = running_controller(C_d, K, d)
     assert disturbance_loop(P_d, Cu).is_stable()

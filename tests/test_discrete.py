@@ -1,13 +1,14 @@
 """Discrete-time DO: the loop that runs (issue: a DO that survives implementation)."""
+
 import numpy as np
 import pytest
 
-from dobgen.loop.baselines import conventional_do
 from dobgen.errors import DesignError
 from dobgen.hinf.genplant import close_loop
-from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, freqresp, hinf_norm, siso
+from dobgen.loop.baselines import conventional_do
 from dobgen.loop.outer import discrete_outer_loop
 from dobgen.loop.sampled import sampled_metrics
+from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, freqresp, hinf_norm, siso
 
 
 def test_current_estimator_sampled_margins_match_independent_check(hdd_design):
@@ -23,8 +24,13 @@ def test_current_estimator_sampled_margins_match_independent_check(hdd_design):
 def test_delayed_generalized_plant_against_block_diagram(hdd_discrete):
     d = hdd_discrete
     rng = np.random.default_rng(0)
-    K = StateSpace(np.diag([0.5, 0.3, -0.2]), rng.standard_normal((3, 1)), rng.standard_normal((1, 3)),
-                   np.array([[0.2]]), d.G.dt)
+    K = StateSpace(
+        np.diag([0.5, 0.3, -0.2]),
+        rng.standard_normal((3, 1)),
+        rng.standard_normal((1, 3)),
+        np.array([[0.2]]),
+        d.G.dt,
+    )
     T = close_loop(d.G, K)
     w = 2 * np.pi * np.array([2.0, 80.0, 700.0, 3000.0])
     z1 = np.exp(-1j * w / d.spec.sample_rate_hz)  # z^-1
@@ -37,6 +43,7 @@ def test_delayed_generalized_plant_against_block_diagram(hdd_discrete):
 
 def c2d_weight(d):
     from dobgen.lti import c2d
+
     return c2d(d.W, d.spec.sample_rate_hz, "tustin", prewarp_rad_s=d.spec.weight.bandwidth_rad_s)
 
 
@@ -48,15 +55,16 @@ def test_discrete_design_certificate_and_sampled_truth(hdd_discrete):
     assert max(abs(complex(*p)) for p in c.closed_loop_poles) < 1.0
     s = d.sampled.as_dict()
     assert s["with"]["stable"]
-    assert s["pes_improvement_pct"] > 15.0          # the discrete DO helps the loop that runs
+    assert s["pes_improvement_pct"] > 15.0  # the discrete DO helps the loop that runs
     assert abs(s["time_vs_frequency_ratio_error_pct"]) < 1.0
-    assert s["time_domain"]["samples"] >= 2 ** 17
+    assert s["time_domain"]["samples"] >= 2**17
     # |S_with/S_without| follows 1/W at low frequency (bound gamma/|W|)
     assert s["s_ratio_db"]["1"] < -12.0
 
 
 def test_continuous_do_does_not_survive_zoh_but_discrete_does(hdd_discrete):
     from dobgen.pipeline.design import compare_baselines
+
     rows = {r["label"]: r for r in compare_baselines(hdd_discrete.spec, hdd_discrete)}
     assert rows["no DO"]["pes_change_pct"] == 0.0
     disc = rows["discrete optimal DO"]
@@ -71,6 +79,7 @@ def test_conventional_do_matches_fig1_algebra(hdd_design):
     """u = (C - Q Pn^-1) y / (1 - Q) from d_hat = Q Pn^-1 y - Q u, u = C y - d_hat."""
     from dobgen.loop.baselines import binomial_q, relative_degree
     from dobgen.lti import c2d, tf2ss
+
     d = hdd_design
     fs = d.spec.sample_rate_hz
     C_d = d.sampled.C_d
@@ -80,13 +89,14 @@ def test_conventional_do_matches_fig1_algebra(hdd_design):
     assert r == 2
     w = 2 * np.pi * np.array([5.0, 300.0, 2000.0])
     Q = siso(c2d(tf2ss(*binomial_q(wq, r + 1)), fs, "tustin"), w)
-    Pn_d_tustin = siso(c2d(d.plant.Pn, fs, "tustin"), w)   # Tustin of Q/Pn = Tustin(Q)/Tustin(Pn)
+    Pn_d_tustin = siso(c2d(d.plant.Pn, fs, "tustin"), w)  # Tustin of Q/Pn = Tustin(Q)/Tustin(Pn)
     ref = (siso(C_d, w) - Q / Pn_d_tustin) / (1 - Q)
     assert np.allclose(siso(whole, w), ref, rtol=1e-6)
 
 
 def test_pole_disk_smaller_than_weight_pole_is_reported(hdd_discrete):
     from dobgen.hinf.lmi import synthesize
+
     zw = max(abs(z) for z in hdd_discrete.G.fixed_modes)
     with pytest.raises(DesignError, match="fixed mode"):
         synthesize(hdd_discrete.G, pole_radius=zw * 0.99)
@@ -108,7 +118,7 @@ def test_ois_improves_the_sampled_loop(ois_design):
     s = d.sampled.as_dict()
     assert d.certificate.gamma_agrees
     assert s["with"]["stable"] and s["pes_improvement_pct"] > 30.0
-    assert s["s_ratio_db"]["1"] < -13.0   # the weight asks -15 dB at low frequency
+    assert s["s_ratio_db"]["1"] < -13.0  # the weight asks -15 dB at low frequency
     assert abs(s["time_vs_frequency_ratio_error_pct"]) < 1.0
 
 
@@ -121,11 +131,13 @@ def test_narrowband_peak_attenuates_its_sinusoid(hdd_peak):
 
 def test_ms_limit_bandwidth_search_keeps_ms(hdd_discrete):
     from dataclasses import replace
-    from dobgen.pipeline.design import bandwidth_search, design_pieces
+
+    from dobgen.hinf.bandwidth import bandwidth_search
+
     sp = hdd_discrete.spec
     limit = hdd_discrete.sampled.without.ms_db + 0.5
     sp = replace(sp, synthesis=replace(sp.synthesis, sensitivity_limit_db=limit))
-    w, trace = bandwidth_search(sp, design_pieces(sp), steps=1)
+    w, trace = bandwidth_search(hdd_discrete.loop, sp, steps=1)
     ok = [t for t in trace if "ms_db" in t and abs(t["bandwidth_hz"] - w / 2 / np.pi) < 1e-6]
     assert ok and ok[0]["ms_db"] <= limit
     # what was refused was over the limit or failed
@@ -138,8 +150,14 @@ def test_output_variance_ignores_unobservable_mode_near_one():
     """A mode at z = 0.999999 that the output never sees must not spoil the variance
     (a Kronecker Lyapunov solve returned negative variances on such loops)."""
     from dobgen.lti import output_variance
-    g = StateSpace(np.diag([0.5, 0.999999]), np.array([[1.0], [1.0]]), np.array([[1.0, 0.0]]),
-                   np.zeros((1, 1)), 1e-4)
+
+    g = StateSpace(
+        np.diag([0.5, 0.999999]),
+        np.array([[1.0], [1.0]]),
+        np.array([[1.0, 0.0]]),
+        np.zeros((1, 1)),
+        1e-4,
+    )
     assert output_variance(g) == pytest.approx(1 / (1 - 0.25), rel=1e-9)
     h = StateSpace(np.array([[0.9]]), np.array([[1.0]]), np.array([[2.0]]), np.array([[0.5]]), 1e-4)
     assert output_variance(h) == pytest.approx(4 / (1 - 0.81) + 0.25, rel=1e-9)

@@ -1,7 +1,7 @@
 import numpy as np
 
-from dobgen.lti import siso
 from dobgen.loop.outer import design_outer_loop, loop_gain
+from dobgen.lti import siso
 from dobgen.plant.build import build_plant
 from dobgen.spec.parse import OuterLoopSpec, PolePair
 
@@ -13,8 +13,17 @@ def test_hdd_plant_matches_eq18(hdd_spec):
     wz, zz, wp, zp = 2 * np.pi * 8600, 0.004, 2 * np.pi * 8500, 0.01
     for f in (10.0, 108.0, 914.0, 8550.0, 13000.0):
         s = 2j * np.pi * f
-        ref = (Kt / Jm / (s ** 2 + Bd / Jm * s + Ks / Jm) * wn ** 2 / (s ** 2 + 2 * zn * wn * s + wn ** 2)
-               * (s ** 2 + 2 * zz * wz * s + wz ** 2) / (s ** 2 + 2 * zp * wp * s + wp ** 2) * wp ** 2 / wz ** 2)
+        ref = (
+            Kt
+            / Jm
+            / (s**2 + Bd / Jm * s + Ks / Jm)
+            * wn**2
+            / (s**2 + 2 * zn * wn * s + wn**2)
+            * (s**2 + 2 * zz * wz * s + wz**2)
+            / (s**2 + 2 * zp * wp * s + wp**2)
+            * wp**2
+            / wz**2
+        )
         got = siso(P, np.array([2 * np.pi * f]))[0]
         assert abs(got - ref) < 1e-8 * abs(ref)
 
@@ -44,8 +53,11 @@ def test_margins_by_independent_dense_sweep(hdd_design):
 
 def test_pole_method_places_the_poles(hdd_spec):
     pm = build_plant(hdd_spec)
-    spec = OuterLoopSpec("poles", controller_poles=(PolePair(2 * np.pi * 600, 0.8),),
-                         estimator_poles=(PolePair(2 * np.pi * 2500, 0.7),))
+    spec = OuterLoopSpec(
+        "poles",
+        controller_poles=(PolePair(2 * np.pi * 600, 0.8),),
+        estimator_poles=(PolePair(2 * np.pi * 2500, 0.7),),
+    )
     ol = design_outer_loop(pm.P, pm.Pn, spec)
     Pn = pm.Pn
     got = np.sort_complex(np.linalg.eigvals(Pn.A - Pn.B @ ol.K))
@@ -59,15 +71,18 @@ def test_pole_method_places_the_poles(hdd_spec):
 
 # --- any nominal order (issue 10 item 4) -----------------------------------------------------
 
+
 def _dcmotor():
-    from dobgen.spec.parse import load_spec
     from conftest import ROOT
+    from dobgen.spec.parse import load_spec
+
     return load_spec(ROOT / "tests" / "specs" / "dcmotor_targets.toml")
 
 
 def test_first_order_targets_search_meets_crossover_and_pm():
     from dobgen.app.progress import RecordingReporter, reporting
     from dobgen.spec.parse import RealPole
+
     sp = _dcmotor()
     pm = build_plant(sp)
     assert pm.Pn.n == 1
@@ -90,11 +105,16 @@ def test_first_order_targets_search_meets_crossover_and_pm():
 
 
 def test_one_state_state_space_nominal_with_real_poles():
-    from dobgen.spec.parse import OuterLoopSpec, RealPole
     from dobgen.lti import StateSpace
+    from dobgen.spec.parse import OuterLoopSpec, RealPole
+
     P = StateSpace(np.array([[-20.0]]), np.array([[1.0]]), np.array([[1000.0]]), np.zeros((1, 1)))
-    spec = OuterLoopSpec("poles", controller_poles=(RealPole(300.0),), estimator_poles=(RealPole(1500.0),),
-                         nominal_order=1)
+    spec = OuterLoopSpec(
+        "poles",
+        controller_poles=(RealPole(300.0),),
+        estimator_poles=(RealPole(1500.0),),
+        nominal_order=1,
+    )
     ol = design_outer_loop(P, P, spec)
     assert np.allclose(np.linalg.eigvals(P.A - P.B @ ol.K), [-300.0])
     assert np.allclose(np.linalg.eigvals(P.A - ol.L @ P.C), [-1500.0])
@@ -107,20 +127,30 @@ def test_one_state_state_space_nominal_with_real_poles():
 def test_third_order_nominal_targets_search_puts_the_rest_at_multiples():
     from dobgen.loop.outer import dominant_poles
     from dobgen.spec.parse import PolePair, RealPole
+
     ps = dominant_poles(100.0, 0.6, 5)
     assert ps == (PolePair(100.0, 0.6), PolePair(200.0, 0.7), RealPole(300.0))
     assert sum(p.order for p in ps) == 5
     # a rigid body with a first-order actuator lag (3rd-order nominal): the search meets the targets
     from dobgen.lti import tf2ss
+
     P = tf2ss([1e6], np.polymul([1.0, 0.0, 0.0], [1.0, 2000.0]))
-    spec = OuterLoopSpec("targets", crossover_rad_s=2 * np.pi * 30.0, gain_margin_db=None,
-                         phase_margin_deg=40.0, sensitivity_peak_db=None, nominal_order=3)
+    spec = OuterLoopSpec(
+        "targets",
+        crossover_rad_s=2 * np.pi * 30.0,
+        gain_margin_db=None,
+        phase_margin_deg=40.0,
+        sensitivity_peak_db=None,
+        nominal_order=3,
+    )
     ol = design_outer_loop(P, P, spec)
     assert abs(ol.figures.fc_hz - 30.0) <= 0.3 and abs(ol.figures.pm_deg - 40.0) <= 1.0
     assert len(ol.controller_poles) == 2 and isinstance(ol.controller_poles[1], RealPole)
-    assert np.allclose(np.sort_complex(np.linalg.eigvals(P.A - P.B @ ol.K)),
-                       np.sort_complex(np.array([r for p in ol.controller_poles for r in p.roots()])), rtol=1e-6)
-
+    assert np.allclose(
+        np.sort_complex(np.linalg.eigvals(P.A - P.B @ ol.K)),
+        np.sort_complex(np.array([r for p in ol.controller_poles for r in p.roots()])),
+        rtol=1e-6,
+    )
 
 
 def test_crossover_above_half_the_sample_rate_is_refused_before_synthesis():
@@ -130,13 +160,20 @@ def test_crossover_above_half_the_sample_rate_is_refused_before_synthesis():
     import pytest
 
     from conftest import EXAMPLES
-    from dobgen.pipeline.design import design_pieces
     from dobgen.errors import DesignError
+    from dobgen.loop.running import build_loop
     from dobgen.spec.parse import parse_spec
+
     d = tomllib.loads((EXAMPLES / "hdd.toml").read_text())
     d["sample_rate_hz"] = 2000.0
     d["weight"]["base"]["bandwidth_hz"] = 50.0
-    d["outer_loop"] = {"method": "poles", "controller_poles": [{"freq_hz": 3000.0}, {"freq_hz": 3100.0}],
-                       "estimator_poles": [{"freq_hz": 8000.0}, {"freq_hz": 9000.0}]}
-    with pytest.raises(DesignError, match=r"crosses over at 3\d{3} Hz, at or above half the sample rate \(1000 Hz\)"):
-        design_pieces(parse_spec(d))
+    d["outer_loop"] = {
+        "method": "poles",
+        "controller_poles": [{"freq_hz": 3000.0}, {"freq_hz": 3100.0}],
+        "estimator_poles": [{"freq_hz": 8000.0}, {"freq_hz": 9000.0}],
+    }
+    with pytest.raises(
+        DesignError,
+        match=r"crosses over at 3\d{3} Hz, at or above half the sample rate \(1000 Hz\)",
+    ):
+        build_loop(parse_spec(d))

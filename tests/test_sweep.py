@@ -1,4 +1,5 @@
 """Dask sweeps: identical results for 1 and 2 workers, failed tasks reported, bad grids refused early."""
+
 import subprocess
 import sys
 
@@ -27,7 +28,9 @@ def sweep_spec(tmp_path_factory):
 
 
 def test_sweep_same_results_for_one_and_two_workers(sweep_spec, hdd_discrete, tmp_path):
-    from dobgen.verify.sweep import rows_csv, run_sweep, summary, write_outputs
+    from dobgen.report.sweep import rows_csv, write_outputs
+    from dobgen.verify.sweep import run_sweep, summary
+
     r1 = run_sweep(sweep_spec, ["weight.base.bandwidth_hz=200"], workers=1, chunk=1)
     r2 = run_sweep(sweep_spec, ["weight.base.bandwidth_hz=200"], workers=2, chunk=1)
     assert r1.workers == 1 and r2.workers == 2
@@ -50,23 +53,56 @@ def test_sweep_same_results_for_one_and_two_workers(sweep_spec, hdd_discrete, tm
 
 
 def test_sweep_bad_grid_is_refused_before_any_work(sweep_spec):
-    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "sweep", str(sweep_spec), "--grid",
-                        "weight.base.no_such_key=1,2"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 8 and "weight.base.no_such_key" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dobgen.cli",
+            "sweep",
+            str(sweep_spec),
+            "--grid",
+            "weight.base.no_such_key=1,2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (
+        r.returncode == 8 and "weight.base.no_such_key" in r.stderr and "Traceback" not in r.stderr
+    )
 
 
 def test_failed_design_gives_rows_with_the_error(sweep_spec):
     import tomllib
 
-    from dobgen.verify.sweep import member_task, render, SweepResult, parse_grid, summary
+    from dobgen.report.sweep import render
+    from dobgen.verify.sweep import SweepResult, member_task, parse_grid, summary
+
     base = tomllib.loads(sweep_spec.read_text())
-    (rows, _), _ = member_task(base, {"weight.base.bandwidth_hz": 5.0}, None,
-                               ({"ok": False, "error": "DesignError: no DO"}, 0), (0, 1), 1, False)
+    (rows, _), _ = member_task(
+        base,
+        {"weight.base.bandwidth_hz": 5.0},
+        None,
+        ({"ok": False, "error": "DesignError: no DO"}, 0),
+        (0, 1),
+        1,
+        False,
+    )
     assert [r["member_index"] for r in rows] == [0, 1]
     assert all(r["error"] == "design failed: DesignError: no DO" for r in rows)
-    res = SweepResult(parse_grid(["weight.base.bandwidth_hz=5"]), ({"weight.base.bandwidth_hz": 5.0},),
-                      ({"ok": False, "error": "DesignError: no DO"},), tuple({"point": 0, **r} for r in rows),
-                      2, 1, 2, 1.0, 0.5)
+    res = SweepResult(
+        parse_grid(["weight.base.bandwidth_hz=5"]),
+        ({"weight.base.bandwidth_hz": 5.0},),
+        ({"ok": False, "error": "DesignError: no DO"},),
+        tuple({"point": 0, **r} for r in rows),
+        2,
+        1,
+        2,
+        1.0,
+        0.5,
+    )
     s = summary(res)[0]
     assert not s["design_ok"] and s["evaluated"] == 0 and s["worst_ms_increase_db"] == float("inf")
-    assert "failed: DesignError: no DO" in render(res) and "weight.base.bandwidth_hz=5.0 member 1" in render(res)
+    assert "failed: DesignError: no DO" in render(
+        res
+    ) and "weight.base.bandwidth_hz=5.0 member 1" in render(res)

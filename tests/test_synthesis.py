@@ -1,5 +1,5 @@
-import numpy as np
 import control
+import numpy as np
 
 from dobgen.hinf.genplant import close_loop
 from dobgen.lti import StateSpace, freqresp, hinf_norm, siso
@@ -12,7 +12,9 @@ def test_generalized_plant_against_independent_interconnection(hdd_design):
     rng = np.random.default_rng(1)
     n = 3
     A = -np.diag([800.0, 3000.0, 9000.0]) + 50 * rng.standard_normal((n, n))
-    K = StateSpace(A, 1e2 * rng.standard_normal((n, 1)), rng.standard_normal((1, n)), np.array([[0.3]]))
+    K = StateSpace(
+        A, 1e2 * rng.standard_normal((n, 1)), rng.standard_normal((1, n)), np.array([[0.3]])
+    )
     T = close_loop(d.G, K)
     w = 2 * np.pi * np.array([3.0, 50.0, 400.0, 1500.0, 8000.0])
     P, C, W, Kw = (siso(g, w) for g in (d.plant.P, d.outer.C, d.W, K))
@@ -27,7 +29,9 @@ def test_gamma_matches_recomputed_norm(hdd_design):
     assert c.closed_loop_stable
     assert c.hinf_norm <= c.gamma * (1 + 1e-6)
     assert (c.gamma - c.hinf_norm) / c.gamma < 0.02
-    assert abs(c.gamma_brl - c.hinf_norm) / c.hinf_norm < 0.01  # the BRL LMI solves for the HDD loop
+    assert (
+        abs(c.gamma_brl - c.hinf_norm) / c.hinf_norm < 0.01
+    )  # the BRL LMI solves for the HDD loop
     assert c.gamma_agrees
     assert c.min_eig_X > 0 and c.min_eig_Y > 0 and c.min_eig_XIY > 0
 
@@ -57,11 +61,14 @@ def test_do_improves_pes_and_shapes_low_frequency_sensitivity(hdd_design):
     assert 0.0 < d.pes_improvement_pct < d.continuous_pes_improvement_pct
     from dobgen.loop.analysis import controller_with_do
     from dobgen.loop.outer import loop_gain
+
     w = np.array([2 * np.pi * 1.0])
     for f in (1.0, 10.0, 100.0, 1000.0):
         w = np.array([2 * np.pi * f])
         S0 = 1 / (1 + siso(loop_gain(d.plant.P, controller_with_do(d.outer.C, None)), w)[0])
-        S1 = 1 / (1 + siso(loop_gain(d.plant.P, controller_with_do(d.outer.C, d.synthesis.K)), w)[0])
+        S1 = 1 / (
+            1 + siso(loop_gain(d.plant.P, controller_with_do(d.outer.C, d.synthesis.K)), w)[0]
+        )
         # S1/S0 = (w - u_DO)/w, so |W S1/S0| <= gamma: the weight's shape is imposed on S
         bound = d.synthesis.gamma / abs(siso(d.W, w)[0])
         assert abs(S1 / S0) <= bound * (1 + 1e-6), f

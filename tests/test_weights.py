@@ -1,8 +1,8 @@
 import numpy as np
 
+from dobgen.hinf.weights import build_weight
 from dobgen.lti import siso
 from dobgen.spec.parse import PeakSpec, WeightSpec
-from dobgen.hinf.weights import build_weight
 
 
 def _db(x):
@@ -19,7 +19,7 @@ def test_paper_w_base_is_minus_14_db_at_1hz(hdd_spec):
 def test_w_base_independent_formula():
     ws = WeightSpec(upper_db=6.0, lower_db=-20.0, bandwidth_rad_s=300.0, order=2)
     W = build_weight(ws)
-    M, A, wb, n = 10 ** 0.3, 10 ** -1.0, 300.0, 2
+    M, A, wb, n = 10**0.3, 10**-1.0, 300.0, 2
     for w in (1.0, 100.0, 300.0, 3000.0):
         s = 1j * w
         ref = ((s / M ** (1 / n) + wb) / (s + wb * A ** (1 / n))) ** n

@@ -9,7 +9,7 @@ where the DO acts (``u = u_C - v``, then the delay):
     measurement   y_m = y + n              (n: sensor / output noise)
     y             = P_d (plant input)
 
-Without the DO this loop is stable; :func:`running_loop` returns it as one discrete
+Without the DO this loop is stable; :func:`youla_loop` returns it as one discrete
 system with inputs ``[w, n, v]`` and outputs ``[y, y_m, u]`` (``u`` the command
 ``C_d y_m - v`` before the delay).  The DO closes ``v = K y_m`` around the *stable*
 map ``G = T_{y_m v}`` (the paper's f(P, C): the outer loop closed on the full plant).
@@ -42,6 +42,7 @@ with f_c the crossover of the loop without the DO (the time scale on which the D
 ``pole_repeat`` times, slowest first, then ``n_fir`` FIR taps (:func:`kautz_basis`): every
 map the DO shapes carries these modes, and the unconstrained optimal Q contains them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -49,19 +50,50 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from dobgen.loop.running import Loop
 from dobgen.lti import StateSpace, freqresp, series
 
-W, N, V = 0, 1, 2          # inputs of the running loop
-Y, YM, U = 0, 1, 2         # outputs
+__all__ = [
+    "N",
+    "U",
+    "V",
+    "W",
+    "Y",
+    "YM",
+    "Basis",
+    "YoulaLoop",
+    "do_from_q",
+    "fir_basis",
+    "inner_basis",
+    "kautz_basis",
+    "laguerre_basis",
+    "loop_poles",
+    "q_from_do",
+    "youla_loop",
+]
+
+W, N, V = 0, 1, 2  # inputs of the running loop
+Y, YM, U = 0, 1, 2  # outputs
 
 
 @dataclass(frozen=True, eq=False)
-class RunningLoop:
-    """The loop that runs without the DO: inputs [w, n, v], outputs [y, y_m, u]."""
+class YoulaLoop:
+    """The loop that runs without the DO as one system: inputs [w, n, v], outputs [y, y_m, u]."""
+
+    loop: Loop
     sys: StateSpace
-    P_d: StateSpace
-    C_d: StateSpace
-    delay: int
+
+    @property
+    def P_d(self) -> StateSpace:
+        return self.loop.P_d
+
+    @property
+    def C_d(self) -> StateSpace:
+        return self.loop.C_d
+
+    @property
+    def delay(self) -> int:
+        return self.loop.delay
 
     def map(self, out: int, inp: int) -> StateSpace:
         """The SISO closed-loop map from input ``inp`` to output ``out`` (no DO)."""
@@ -77,12 +109,13 @@ class RunningLoop:
         return float(np.max(np.abs(self.sys.poles())))
 
 
-def running_loop(P_d: StateSpace, C_d: StateSpace, delay: int) -> RunningLoop:
+def youla_loop(loop: Loop) -> YoulaLoop:
     """Assemble the loop that runs (plant, discrete outer loop, delay) with the DO open."""
+    P_d, C_d, delay = loop.P_d, loop.C_d, loop.delay
     if P_d.shape != (1, 1) or C_d.shape != (1, 1):
-        raise ValueError("running_loop: SISO plant and outer loop expected")
+        raise ValueError("youla_loop: SISO plant and outer loop expected")
     if np.any(P_d.D != 0):
-        raise ValueError("running_loop: the ZOH plant must be strictly proper")
+        raise ValueError("youla_loop: the ZOH plant must be strictly proper")
     Ap, Bp, Cp = P_d.A, P_d.B, P_d.C
     Ac, Bc, Cc, Dc = C_d.A, C_d.B, C_d.C, C_d.D
     npl, nc, nd = P_d.n, C_d.n, int(delay)
@@ -104,7 +137,7 @@ def running_loop(P_d: StateSpace, C_d: StateSpace, delay: int) -> RunningLoop:
     B[sc, N] = Bc[:, 0]
     if nd:
         if nd != 1:
-            raise ValueError("running_loop: delay of 0 or 1 sample")
+            raise ValueError("youla_loop: delay of 0 or 1 sample")
         A[sp, sd] = Bp
         A[sd] = Cu
         B[sd] = Du
@@ -116,7 +149,7 @@ def running_loop(P_d: StateSpace, C_d: StateSpace, delay: int) -> RunningLoop:
     D[YM, N] = 1.0
     C[U] = Cu[0]
     D[U] = Du
-    return RunningLoop(StateSpace(A, B, C, D, P_d.dt), P_d, C_d, int(delay))
+    return YoulaLoop(loop, StateSpace(A, B, C, D, P_d.dt))
 
 
 # ---------------------------------------------------------------------------
@@ -136,8 +169,7 @@ def do_from_q(Q: StateSpace, G: StateSpace) -> StateSpace:
 
 def q_from_do(K: StateSpace, G: StateSpace) -> StateSpace:
     """Q = K (1 - G K)^-1: the Youla parameter of a given DO (stable iff the DO stabilizes)."""
-    A = np.block([[K.A, K.B @ G.C],
-                  [G.B @ K.C, G.A + G.B @ K.D @ G.C]])
+    A = np.block([[K.A, K.B @ G.C], [G.B @ K.C, G.A + G.B @ K.D @ G.C]])
     B = np.vstack([K.B, G.B @ K.D])
     C = np.hstack([K.C, K.D @ G.C])
     return StateSpace(A, B, C, K.D, G.dt)
@@ -155,9 +187,9 @@ def _allpass_section(p: complex, dt: float) -> StateSpace:
         return StateSpace([[a]], [[r]], [[r]], [[-a]], dt)
     # 2nd-order all-pass (1 - p z)(1 - conj(p) z) / ((z - p)(z - conj(p))) in controllable form,
     # then the similarity that makes its controllability gramian I (orthogonal system matrix).
-    den = np.real(np.poly([p, np.conj(p)]))          # z^2 + a1 z + a2
+    den = np.real(np.poly([p, np.conj(p)]))  # z^2 + a1 z + a2
     a1, a2 = den[1], den[2]
-    num = den[::-1]                                  # a2 z^2 + a1 z + 1
+    num = den[::-1]  # a2 z^2 + a1 z + 1
     A = np.array([[-a1, -a2], [1.0, 0.0]])
     B = np.array([[1.0], [0.0]])
     Dd = num[0]
@@ -175,13 +207,14 @@ class Basis:
     ``A``, ``B``: the cascade's state equations (A A' + B B' = I: orthonormal functions).
     ``kind``: fir | laguerre | kautz; ``poles``: the section poles (one per section).
     """
+
     A: np.ndarray
     B: np.ndarray
     dt: float
     kind: str
     poles: tuple[complex, ...]
     note: str
-    extra: StateSpace | None = None   # one more (stable SISO) function, e.g. a given DO's own Q
+    extra: StateSpace | None = None  # one more (stable SISO) function, e.g. a given DO's own Q
 
     @property
     def size(self) -> int:
@@ -210,16 +243,16 @@ class Basis:
         A, B, n, ne, Ce, De = self._parts()
         if self.extra is None:
             return StateSpace(A, B, theta[None, 1:], [[theta[0]]], self.dt)
-        C = np.hstack([theta[None, 1:n + 1], theta[-1] * Ce])
+        C = np.hstack([theta[None, 1 : n + 1], theta[-1] * Ce])
         return StateSpace(A, B, C, [[theta[0] + theta[-1] * De[0, 0]]], self.dt)
 
-    def with_function(self, g: StateSpace, label: str) -> "Basis":
+    def with_function(self, g: StateSpace, label: str) -> Basis:
         """The same basis and one more function ``g`` (stable): the span then contains g."""
         return Basis(self.A, self.B, self.dt, self.kind, self.poles, f"{self.note} + {label}", g)
 
     def freq(self, w: np.ndarray) -> np.ndarray:
         """(len(w), size) complex responses of the basis functions."""
-        if self.kind == "fir" and self.extra is None:      # x_k = z^-k e exactly
+        if self.kind == "fir" and self.extra is None:  # x_k = z^-k e exactly
             return np.exp(-1j * np.outer(w * self.dt, np.arange(self.size)))
         return freqresp(self.functions(), w)[:, :, 0]
 
@@ -239,10 +272,14 @@ def fir_basis(n_taps: int, dt: float) -> Basis:
 
 
 def laguerre_basis(n: int, pole: float, dt: float) -> Basis:
-    return inner_basis([pole] * (n - 1), dt, "laguerre", f"Laguerre, {n} functions, pole z = {pole:.4f}")
+    return inner_basis(
+        [pole] * (n - 1), dt, "laguerre", f"Laguerre, {n} functions, pole z = {pole:.4f}"
+    )
 
 
-def loop_poles(loop: RunningLoop, max_hz: float | None = None, min_abs: float = 0.05) -> list[complex]:
+def loop_poles(
+    loop: YoulaLoop, max_hz: float | None = None, min_abs: float = 0.05
+) -> list[complex]:
     """Poles of the running loop without the DO that a DO acting on them can use:
     one per conjugate pair (upper half plane), |z| >= ``min_abs`` (deadbeat modes are FIR's),
     below ``max_hz``, slowest first."""
@@ -254,13 +291,21 @@ def loop_poles(loop: RunningLoop, max_hz: float | None = None, min_abs: float = 
         f = abs(np.log(p)) * fs / (2 * np.pi)
         if max_hz is not None and f > max_hz:
             continue
-        out.append(complex(p.real, max(p.imag, 0.0)) if abs(p.imag) > 1e-12 else complex(p.real, 0.0))
+        out.append(
+            complex(p.real, max(p.imag, 0.0)) if abs(p.imag) > 1e-12 else complex(p.real, 0.0)
+        )
     out.sort(key=lambda z: -abs(z))
     return out
 
 
-def kautz_basis(loop: RunningLoop, n_target: int, n_fir: int, repeat: int = 1,
-                max_hz: float | None = None, extra_poles=()) -> Basis:
+def kautz_basis(
+    loop: YoulaLoop,
+    n_target: int,
+    n_fir: int,
+    repeat: int = 1,
+    max_hz: float | None = None,
+    extra_poles=(),
+) -> Basis:
     """Kautz/Laguerre functions on the running loop's own poles, then FIR taps.
 
     Choice of poles: the closed-loop poles of the loop that runs without the DO (below
@@ -280,6 +325,12 @@ def kautz_basis(loop: RunningLoop, n_target: int, n_fir: int, repeat: int = 1,
         chosen.append(p)
         n += k
     poles = chosen + [0.0] * max(n_fir - 1, 0)
-    txt = ", ".join(f"{abs(p):.4f}@{abs(np.angle(p)) / (2 * np.pi * loop.sys.dt):.0f} Hz" for p in chosen)
-    return inner_basis(poles, loop.sys.dt, "kautz",
-                       f"Kautz/Laguerre on the loop's poles ({txt}) and {n_fir} FIR taps")
+    txt = ", ".join(
+        f"{abs(p):.4f}@{abs(np.angle(p)) / (2 * np.pi * loop.sys.dt):.0f} Hz" for p in chosen
+    )
+    return inner_basis(
+        poles,
+        loop.sys.dt,
+        "kautz",
+        f"Kautz/Laguerre on the loop's poles ({txt}) and {n_fir} FIR taps",
+    )

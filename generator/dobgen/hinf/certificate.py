@@ -10,6 +10,7 @@ bounded-real lemma: an LMI solved by bisection on gamma on the scaled, balanced 
 whose Lyapunov matrix is then verified with numpy (the LMI evaluated at the solver's P must be
 negative definite), so the certified bound does not rest on the solver's own status.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -19,29 +20,31 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from dobgen.hinf.genplant import GeneralizedPlant, close_loop
-from dobgen.lti import StateSpace, d2c_bilinear, hinf_norm, hinf_norm_grid
+from dobgen.balance import balanced_truncation
 from dobgen.hinf.conditioning import scale_plant
+from dobgen.hinf.genplant import GeneralizedPlant, close_loop
 from dobgen.hinf.lmi import Synthesis, unscale_controller
+from dobgen.loop.method import NO, UNKNOWN, YES, Check
+from dobgen.lti import StateSpace, d2c_bilinear, hinf_norm, hinf_norm_grid
 
-AGREEMENT = 0.01   # BRL gamma vs recomputed norm
+__all__ = [
+    "AGREEMENT",
+    "BrlResult",
+    "Certificate",
+    "NORM_TWO_WAYS",
+    "brl_certify",
+    "brl_gamma",
+    "certify",
+    "riccati_crosscheck",
+]
+
+AGREEMENT = 0.01  # BRL gamma vs recomputed norm
 NORM_TWO_WAYS = 1e-6  # Hamiltonian vs refined sweep (relative)
-YES, NO, UNKNOWN = "yes", "no", "not established"
-
-
-@dataclass(frozen=True)
-class Check:
-    name: str
-    verdict: str       # yes | no | not established
-    detail: str = ""
-
-    def as_dict(self) -> dict:
-        return {"check": self.name, "verdict": self.verdict, "detail": self.detail}
 
 
 @dataclass(frozen=True)
 class BrlResult:
-    gamma: float | None        # verified upper bound on ||T||inf (None: not established)
+    gamma: float | None  # verified upper bound on ||T||inf (None: not established)
     solves: int
     statuses: tuple[str, ...]
     max_eig_lmi: float | None  # largest eigenvalue of the BRL matrix at the verified point (< 0)
@@ -60,10 +63,12 @@ class Certificate:
     hinf_norm_sweep: float
     gamma_brl: float | None
     hinf_peak_hz: float
-    gamma_agrees: bool            # the BRL check's verdict is "yes"
+    gamma_agrees: bool  # the BRL check's verdict is "yes"
     brl_verdict: str
     closed_loop_stable: bool
-    spectral_abscissa: float | None  # continuous: max Re(s) (rad/s); None for discrete (see spectral_radius)
+    spectral_abscissa: (
+        float | None
+    )  # continuous: max Re(s) (rad/s); None for discrete (see spectral_radius)
     spectral_radius: float | None  # discrete: max |z|
     closed_loop_poles: tuple[tuple[float, float], ...]
     min_eig_X: float
@@ -71,7 +76,7 @@ class Certificate:
     min_eig_XIY: float
     controller_max_pole_hz: float  # continuous: max |s| / 2 pi; discrete: max |ln z| fs / 2 pi
     controller_max_pole_radius: float | None  # discrete: max |z| of the DO
-    controller_pole_angle_hz: float | None    # discrete: max |arg z| fs / 2 pi
+    controller_pole_angle_hz: float | None  # discrete: max |arg z| fs / 2 pi
     riccati_ran: bool
     riccati_gamma: float | None
     riccati_noise: float | None
@@ -113,17 +118,31 @@ def _hinfsyn(full: StateSpace, gamma_start: float | None):
     if gamma_start is not None:
         try:
             from slycot import sb10ad
-            out = sb10ad(full.n, full.B.shape[1], full.C.shape[0], 1, 1, float(gamma_start),
-                         full.A, full.B, full.C, full.D)
+
+            out = sb10ad(
+                full.n,
+                full.B.shape[1],
+                full.C.shape[0],
+                1,
+                1,
+                float(gamma_start),
+                full.A,
+                full.B,
+                full.C,
+                full.D,
+            )
             return StateSpace(out[1], out[2], out[3], out[4]), float(out[0])
         except Exception:  # noqa: BLE001  (slycot raises its own error types)
             pass
     import control  # dobgen[riccati] brings python-control with slycot
+
     K, _, gam, _ = control.hinfsyn(control.ss(full.A, full.B, full.C, full.D), 1, 1)
     return StateSpace(K.A, K.B, K.C, K.D), float(gam)
 
 
-def riccati_crosscheck(G: GeneralizedPlant, noise: float, gamma_start: float | None = None) -> tuple[float | None, str]:
+def riccati_crosscheck(
+    G: GeneralizedPlant, noise: float, gamma_start: float | None = None
+) -> tuple[float | None, str]:
     """python-control hinfsyn (slycot) on the scaled plant with a measurement-noise input.
 
     D21 = 0 violates the Riccati method's rank condition, so a second disturbance
@@ -138,13 +157,17 @@ def riccati_crosscheck(G: GeneralizedPlant, noise: float, gamma_start: float | N
     pen = noise if abs(float(Gs.D12[0, 0])) < 1e-12 else 0.0
     B = np.hstack([Gs.B1, np.zeros((n, 1)), Gs.B2])
     C = np.vstack([Gs.C1, np.zeros((1, n)), Gs.C2])
-    D = np.block([[Gs.D11, np.zeros((1, 1)), Gs.D12],
-                  [np.zeros((1, 2)), np.array([[pen]])],
-                  [Gs.D21, np.array([[noise]]), Gs.D22]])
+    D = np.block(
+        [
+            [Gs.D11, np.zeros((1, 1)), Gs.D12],
+            [np.zeros((1, 2)), np.array([[pen]])],
+            [Gs.D21, np.array([[noise]]), Gs.D22],
+        ]
+    )
     full = StateSpace(Gs.A, B, C, D, Gs.dt)
     how = ""
     if Gs.dt:
-        full = d2c_bilinear(full)   # same H-inf norm; hinfsyn is continuous-time
+        full = d2c_bilinear(full)  # same H-inf norm; hinfsyn is continuous-time
         how = ", discrete plant via the bilinear map"
     try:
         K, gam = _hinfsyn(full, gamma_start)
@@ -168,15 +191,16 @@ def _brl_form(T: StateSpace) -> tuple[StateSpace, float]:
     image of a discrete loop (same norm), a balanced realization when the gramians allow it
     (else a diagonal balance), and unit time scale.  Returns it with the relative truncation
     bound (0: exact similarity)."""
-    from dobgen.balance import balanced_truncation
-    _, (sca, _) = sla.matrix_balance(T.A, permute=False, separate=True)   # exact diagonal similarity
-    T = StateSpace((T.A * sca[None, :]) / sca[:, None], T.B / sca[:, None], T.C * sca[None, :], T.D, T.dt)
+    _, (sca, _) = sla.matrix_balance(T.A, permute=False, separate=True)  # exact diagonal similarity
+    T = StateSpace(
+        (T.A * sca[None, :]) / sca[:, None], T.B / sca[:, None], T.C * sca[None, :], T.D, T.dt
+    )
     h = d2c_bilinear(T) if T.dt else T
     bound = 0.0
     try:
         hb, hsv = balanced_truncation(h, 1e-12, min_keep=1)
         if np.all(np.isfinite(hb.A)) and hb.is_stable():
-            bound = float(2 * np.sum(hsv[hb.n:]))
+            bound = float(2 * np.sum(hsv[hb.n :]))
             h = hb
     except (np.linalg.LinAlgError, ValueError):
         pass
@@ -189,17 +213,22 @@ def _brl_form(T: StateSpace) -> tuple[StateSpace, float]:
 
 def _brl_matrix(A, B, C, D, P, g):
     m, p = B.shape[1], C.shape[0]
-    return np.block([[A.T @ P + P @ A, P @ B, C.T], [B.T @ P, -g * np.eye(m), D.T], [C, D, -g * np.eye(p)]])
+    return np.block(
+        [[A.T @ P + P @ A, P @ B, C.T], [B.T @ P, -g * np.eye(m), D.T], [C, D, -g * np.eye(p)]]
+    )
 
 
 def _brl_feasible(h: StateSpace, g: float | None, solver: str):
     """Solve the continuous BRL at level g (None: minimize g); return (P, g, status)."""
     import cvxpy as cp
+
     A, B, C, D = h.A, h.B, h.C, h.D
     n, m, p = h.n, B.shape[1], C.shape[0]
     P = cp.Variable((n, n), symmetric=True)
     gv = cp.Variable() if g is None else g
-    M = cp.bmat([[A.T @ P + P @ A, P @ B, C.T], [B.T @ P, -gv * np.eye(m), D.T], [C, D, -gv * np.eye(p)]])
+    M = cp.bmat(
+        [[A.T @ P + P @ A, P @ B, C.T], [B.T @ P, -gv * np.eye(m), D.T], [C, D, -gv * np.eye(p)]]
+    )
     cons = [(M + M.T) / 2 << -1e-9 * np.eye(n + m + p), P >> 1e-9 * np.eye(n)]
     prob = cp.Problem(cp.Minimize(gv) if g is None else cp.Minimize(0), cons)
     try:
@@ -223,7 +252,9 @@ def _verified(h: StateSpace, P, g) -> float | None:
     return e if e < 0 else None
 
 
-def brl_certify(T: StateSpace, norm: float, solver: str = "CLARABEL", rel_tol: float = 1e-3) -> BrlResult:
+def brl_certify(
+    T: StateSpace, norm: float, solver: str = "CLARABEL", rel_tol: float = 1e-3
+) -> BrlResult:
     """Verified bounded-real-lemma bound on ||T||inf, bisected down to within ``rel_tol`` of
     the recomputed norm (a true lower bound).  A point counts only when numpy confirms the
     LMI at the solver's P; if none does, the bound is not established."""
@@ -265,8 +296,13 @@ def brl_certify(T: StateSpace, norm: float, solver: str = "CLARABEL", rel_tol: f
             else:
                 lo = mid
     if best is None:
-        return BrlResult(None, solves, tuple(statuses), None,
-                         "no solver point passed the numerical verification of the LMI")
+        return BrlResult(
+            None,
+            solves,
+            tuple(statuses),
+            None,
+            "no solver point passed the numerical verification of the LMI",
+        )
     g = best + trunc
     note = f"verified BRL bound {g:.6g} ({solves} LMI solves, bisection on gamma"
     note += f"; balanced-truncation bound {trunc:.2g} added)" if trunc else ")"
@@ -292,7 +328,11 @@ def _pole_summary(K: StateSpace) -> tuple[float, float | None, float | None]:
         return float(np.max(np.abs(pk)) / (2 * np.pi)), None, None
     fs = 1.0 / K.dt
     nz = pk[np.abs(pk) > 0]
-    nat = float(np.max(np.abs(np.log(nz.astype(complex)))) * fs / (2 * np.pi)) if nz.size else float("inf")
+    nat = (
+        float(np.max(np.abs(np.log(nz.astype(complex)))) * fs / (2 * np.pi))
+        if nz.size
+        else float("inf")
+    )
     return nat, float(np.max(np.abs(pk))), float(np.max(np.abs(np.angle(pk))) * fs / (2 * np.pi))
 
 
@@ -303,11 +343,21 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
     checks: list[Check] = []
     rho = float(np.max(np.abs(poles))) if poles.size else 0.0
     if G.dt:
-        checks.append(Check("closed-loop poles of T_zw inside the unit circle", YES if stable else NO,
-                            f"spectral radius {rho:.6f}"))
+        checks.append(
+            Check(
+                "closed-loop poles of T_zw inside the unit circle",
+                YES if stable else NO,
+                f"spectral radius {rho:.6f}",
+            )
+        )
     else:
-        checks.append(Check("closed-loop poles of T_zw in the left half plane", YES if stable else NO,
-                            f"spectral abscissa {float(np.max(poles.real)):.4g} rad/s"))
+        checks.append(
+            Check(
+                "closed-loop poles of T_zw in the left half plane",
+                YES if stable else NO,
+                f"spectral abscissa {float(np.max(poles.real)):.4g} rad/s",
+            )
+        )
     norm, wpk, sweep = float("inf"), float("nan"), float("inf")
     brl = BrlResult(None, 0, (), None, "closed loop unstable: not run")
     if stable:
@@ -316,12 +366,22 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
         # the sweep is a lower bound: it may fall short of the Hamiltonian peak only by its grid
         # resolution, and must never exceed it
         two = norm * (1 - 1e-3) <= sweep <= norm * (1 + NORM_TWO_WAYS)
-        checks.append(Check("H-inf norm of T_zw two ways (Hamiltonian level sets; sweep refined at every pole "
-                            "and local maximum)", YES if two else UNKNOWN,
-                            f"Hamiltonian {norm:.6g}, sweep {sweep:.6g}"))
+        checks.append(
+            Check(
+                "H-inf norm of T_zw two ways (Hamiltonian level sets; sweep refined at every pole "
+                "and local maximum)",
+                YES if two else UNKNOWN,
+                f"Hamiltonian {norm:.6g}, sweep {sweep:.6g}",
+            )
+        )
         within = norm <= syn.gamma * (1 + 1e-6)
-        checks.append(Check("synthesis bound gamma >= recomputed norm", YES if within else NO,
-                            f"gamma {syn.gamma:.6g}, norm {norm:.6g}"))
+        checks.append(
+            Check(
+                "synthesis bound gamma >= recomputed norm",
+                YES if within else NO,
+                f"gamma {syn.gamma:.6g}, norm {norm:.6g}",
+            )
+        )
         brl = brl_certify(T, norm, syn.solver)
     if brl.gamma is None:
         brl_v = UNKNOWN
@@ -329,22 +389,52 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
     else:
         brl_v = YES if abs(brl.gamma - norm) <= AGREEMENT * norm else UNKNOWN
         detail = f"{brl.note}; recomputed norm {norm:.6g}"
-    checks.append(Check("bounded-real-lemma LMI bound of the returned DO vs recomputed norm (1 %)", brl_v, detail))
-    used = [s for s in syn.stages if not s["stage"].startswith("stage 2 attempt") and "rejected" not in s["status"]]
-    st_ok = all(s["status"] == "optimal" for s in used) if used else syn.status.startswith("optimal")
-    checks.append(Check("LMI solver status optimal at every stage", YES if st_ok else UNKNOWN,
-                        "; ".join(f"{s['stage'].split(' (')[0]}: {s['status']}, max constraint violation "
-                                  f"{s['max_constraint_violation']:.2g}, {s['iterations']} iterations"
-                                  for s in syn.stages)))
+    checks.append(
+        Check(
+            "bounded-real-lemma LMI bound of the returned DO vs recomputed norm (1 %)",
+            brl_v,
+            detail,
+        )
+    )
+    used = [
+        s
+        for s in syn.stages
+        if not s["stage"].startswith("stage 2 attempt") and "rejected" not in s["status"]
+    ]
+    st_ok = (
+        all(s["status"] == "optimal" for s in used) if used else syn.status.startswith("optimal")
+    )
+    checks.append(
+        Check(
+            "LMI solver status optimal at every stage",
+            YES if st_ok else UNKNOWN,
+            "; ".join(
+                f"{s['stage'].split(' (')[0]}: {s['status']}, max constraint violation "
+                f"{s['max_constraint_violation']:.2g}, {s['iterations']} iterations"
+                for s in syn.stages
+            ),
+        )
+    )
     pos = syn.min_eig_X > 0 and syn.min_eig_Y > 0 and syn.min_eig_XIY > 0
-    checks.append(Check("eigenvalues of X, Y, [[X, I], [I, Y]] positive", YES if pos else NO,
-                        f"{syn.min_eig_X:.3e}, {syn.min_eig_Y:.3e}, {syn.min_eig_XIY:.3e}"))
+    checks.append(
+        Check(
+            "eigenvalues of X, Y, [[X, I], [I, Y]] positive",
+            YES if pos else NO,
+            f"{syn.min_eig_X:.3e}, {syn.min_eig_Y:.3e}, {syn.min_eig_XIY:.3e}",
+        )
+    )
     t0 = time.perf_counter()
     rg, note = riccati_crosscheck(G, noise, gamma_start=4.0 * syn.gamma_opt)
     rtime = time.perf_counter() - t0
     if rg is not None:
-        checks.append(Check("Riccati cross-check (python-control hinfsyn, slycot): its gamma within 2 % of the "
-                            "LMI optimum or below", YES if rg <= syn.gamma_opt * 1.02 else NO, note))
+        checks.append(
+            Check(
+                "Riccati cross-check (python-control hinfsyn, slycot): its gamma within 2 % of the "
+                "LMI optimum or below",
+                YES if rg <= syn.gamma_opt * 1.02 else NO,
+                note,
+            )
+        )
     else:
         checks.append(Check("Riccati cross-check (python-control hinfsyn, slycot)", UNKNOWN, note))
     extra = []
@@ -353,74 +443,53 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
         nk = hinf_norm(Tk)[0] if Tk.is_stable() else float("inf")
         met = bool(nk <= ch.bound * 1.01)
         extra.append({"label": ch.label, "bound": ch.bound, "norm": float(nk), "met": met})
-        checks.append(Check(f"extra channel '{ch.label}': norm recomputed against its bound", YES if met else NO,
-                            f"norm {nk:.6g}, bound {ch.bound:g}"))
+        checks.append(
+            Check(
+                f"extra channel '{ch.label}': norm recomputed against its bound",
+                YES if met else NO,
+                f"norm {nk:.6g}, bound {ch.bound:g}",
+            )
+        )
     nat, krad, kang = _pole_summary(syn.K)
     return Certificate(
-        solver=syn.solver, status=syn.status, lmi_tolerance=syn.tolerance, solve_time_s=syn.solve_time_s,
-        gamma_opt=syn.gamma_opt, gamma=syn.gamma, hinf_norm=float(norm), hinf_norm_sweep=float(sweep),
+        solver=syn.solver,
+        status=syn.status,
+        lmi_tolerance=syn.tolerance,
+        solve_time_s=syn.solve_time_s,
+        gamma_opt=syn.gamma_opt,
+        gamma=syn.gamma,
+        hinf_norm=float(norm),
+        hinf_norm_sweep=float(sweep),
         gamma_brl=brl.gamma,
         hinf_peak_hz=float(wpk / (2 * np.pi)) if np.isfinite(wpk) else float("inf"),
-        gamma_agrees=brl_v == YES, brl_verdict=brl_v, closed_loop_stable=stable,
+        gamma_agrees=brl_v == YES,
+        brl_verdict=brl_v,
+        closed_loop_stable=stable,
         spectral_abscissa=None if G.dt else float(np.max(poles.real)),
         spectral_radius=rho if G.dt else None,
-        closed_loop_poles=tuple((float(p.real), float(p.imag)) for p in sorted(poles, key=lambda z: (z.real, z.imag))),
-        min_eig_X=syn.min_eig_X, min_eig_Y=syn.min_eig_Y, min_eig_XIY=syn.min_eig_XIY,
-        controller_max_pole_hz=nat, controller_max_pole_radius=krad, controller_pole_angle_hz=kang,
-        riccati_ran=rg is not None, riccati_gamma=rg, riccati_noise=noise if rg is not None else None,
-        riccati_note=note, riccati_time_s=rtime, lmi_stages=tuple(syn.stages),
+        closed_loop_poles=tuple(
+            (float(p.real), float(p.imag)) for p in sorted(poles, key=lambda z: (z.real, z.imag))
+        ),
+        min_eig_X=syn.min_eig_X,
+        min_eig_Y=syn.min_eig_Y,
+        min_eig_XIY=syn.min_eig_XIY,
+        controller_max_pole_hz=nat,
+        controller_max_pole_radius=krad,
+        controller_pole_angle_hz=kang,
+        riccati_ran=rg is not None,
+        riccati_gamma=rg,
+        riccati_noise=noise if rg is not None else None,
+        riccati_note=note,
+        riccati_time_s=rtime,
+        lmi_stages=tuple(syn.stages),
         conditioning=dict(syn.conditioning or {}),
-        brl={"gamma": brl.gamma, "solves": brl.solves, "statuses": list(brl.statuses),
-             "max_eig_lmi_at_bound": brl.max_eig_lmi, "note": brl.note},
-        extra_channels=tuple(extra), verdicts=tuple(checks))
-
-
-def report_lines(c: Certificate, syn: Synthesis, discrete: bool) -> list[str]:
-    """The certificate section of report.md: figures, then every check with its verdict."""
-    out = ["## Certificate", "",
-           f"- solver: {c.solver}, status `{c.status}`, LMI strictness {c.lmi_tolerance:g}; "
-           "solve time printed by `dobgen design` (kept out of this file so that it is reproducible)"]
-    for s in c.lmi_stages:
-        out.append(f"  - {s['stage']}: status `{s['status']}`, gamma {s['gamma']:.6g}, largest constraint "
-                   f"violation {s['max_constraint_violation']:.2g}, {s['iterations']} iterations")
-    out.append((f"- gamma: stage-1 optimum {c.gamma_opt:.4f}; returned DO bound {c.gamma:.4f} "
-                f"(stage 2: gamma <= (1 + {syn.gamma_relax:g}) gamma_opt, [[X, I], [I, Y]] >= {syn.xy_margin:g} I, "
-                "X, Y bounded)") if syn.regularized else f"- gamma: {c.gamma:.4f} (stage 1 only)")
-    if syn.route == "bilinear":
-        out.append("- the discrete LMIs were solved on the bilinear image z = (1 + s)/(1 - s) of the plant "
-                   "(same H-inf norm and stability), the DO mapped back exactly")
-    brl = f"{c.gamma_brl:.6f}" if c.gamma_brl is not None else "not established"
-    out.append(f"- ||T_zw||inf recomputed from the reconstructed DO: {c.hinf_norm:.6f} at {c.hinf_peak_hz:.1f} Hz "
-               f"(Hamiltonian level sets; refined sweep {c.hinf_norm_sweep:.6f}); verified bounded-real-lemma "
-               f"bound: {brl}")
-    if discrete:
-        out.append(f"- closed loop T_zw stable: **{'yes' if c.closed_loop_stable else 'NO'}**, spectral radius "
-                   f"{c.spectral_radius:.6f} ({len(c.closed_loop_poles)} poles, listed in design.json)")
-    else:
-        out.append(f"- closed loop T_zw stable: **{'yes' if c.closed_loop_stable else 'NO'}**, spectral abscissa "
-                   f"{c.spectral_abscissa:.4g} rad/s ({len(c.closed_loop_poles)} poles, listed in design.json)")
-    out.append(f"- min eig X = {c.min_eig_X:.3e}, min eig Y = {c.min_eig_Y:.3e}, min eig [[X, I], [I, Y]] = "
-               f"{c.min_eig_XIY:.3e} (scaled problem" + ("" if discrete else f", time scale {syn.scaling_w0:.4g} rad/s")
-               + ")")
-    k = c.conditioning
-    if k:
-        out.append(f"- reconstruction: cond(I - X Y) = {k.get('cond_I_minus_XY', float('nan')):.3g}, cond X = "
-                   f"{k.get('cond_X', float('nan')):.3g}, cond Y = {k.get('cond_Y', float('nan')):.3g}; DO realization: "
-                   f"{k.get('realization', '?')}, {k.get('states', '?')} states"
-                   + (f" ({k['states_removed']} removed, relative error bound {k['truncation_bound_rel']:.2g})"
-                      if k.get("states_removed") else ""))
-    if discrete and c.controller_max_pole_radius is not None:
-        out.append(f"- fastest DO pole: |z| = {c.controller_max_pole_radius:.6f}; natural frequency |ln z| fs / 2 pi "
-                   f"= {c.controller_max_pole_hz:.1f} Hz; largest pole angle arg(z) fs / 2 pi = "
-                   f"{c.controller_pole_angle_hz:.1f} Hz")
-    else:
-        out.append(f"- fastest DO pole: {c.controller_max_pole_hz:.1f} Hz")
-    out.append(f"- Riccati cross-check: {c.riccati_note}")
-    for e in c.extra_channels:
-        out.append(f"- extra channel {e['label']}: norm {e['norm']:.4f} against bound {e['bound']:g}: "
-                   f"{'met' if e['met'] else 'NOT met'}")
-    out += ["", "| check | verdict | detail |", "|---|---|---|"]
-    for ch in c.verdicts:
-        v = ch.verdict if ch.verdict == YES else f"**{ch.verdict.upper()}**"
-        out.append(f"| {ch.name} | {v} | {ch.detail} |")
-    return out + [""]
+        brl={
+            "gamma": brl.gamma,
+            "solves": brl.solves,
+            "statuses": list(brl.statuses),
+            "max_eig_lmi_at_bound": brl.max_eig_lmi,
+            "note": brl.note,
+        },
+        extra_channels=tuple(extra),
+        verdicts=tuple(checks),
+    )

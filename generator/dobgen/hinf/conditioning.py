@@ -5,23 +5,33 @@ time scaling s = w0 s~ (A, B / w0), a balanced state basis, and unit
 scaling of the measurement y and of the control u.  ``Scaling`` records
 them so the controller found for the scaled problem can be mapped back.
 """
+
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.linalg as sla
 
-from dobgen.balance import _gramians, _psd_sqrt, balanced, balanced_truncation, balancing_transform, minimal_balanced
+from dobgen.balance import (
+    _gramians,
+    balancing_transform,
+    minimal_balanced,
+)
 from dobgen.hinf.genplant import Channel, GeneralizedPlant
+
+__all__ = [
+    "Scaling",
+    "minimal_balanced",
+    "scale_plant",
+]
 
 
 @dataclass(frozen=True, eq=False)
 class Scaling:
-    w0: float        # time scale (rad/s); 1 for discrete plants
-    T: np.ndarray    # x = T x~
-    sy: float        # y~ = y / sy
-    su: float        # u = su u~
+    w0: float  # time scale (rad/s); 1 for discrete plants
+    T: np.ndarray  # x = T x~
+    sy: float  # y~ = y / sy
+    su: float  # u = su u~
 
 
 def _io_scales(A, B1, B2, C1, C2, discrete) -> tuple[float, float]:
@@ -37,7 +47,9 @@ def _io_scales(A, B1, B2, C1, C2, discrete) -> tuple[float, float]:
     return 1.0, 1.0
 
 
-def scale_plant(G: GeneralizedPlant, w0: float | None = None, balance: bool = True) -> tuple[GeneralizedPlant, Scaling]:
+def scale_plant(
+    G: GeneralizedPlant, w0: float | None = None, balance: bool = True
+) -> tuple[GeneralizedPlant, Scaling]:
     discrete = bool(G.dt)
     if w0 is None:
         if discrete:
@@ -64,16 +76,13 @@ def scale_plant(G: GeneralizedPlant, w0: float | None = None, balance: bool = Tr
     su2 = 1.0 / (float(np.linalg.norm(B2)) or 1.0)
     B2, C2 = B2 * su2, C2 / sy2
     sy, su = sy * sy2, su * su2
-    Gs = GeneralizedPlant(A, B1, B2, C1, C2, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt,
-                          (), G.fixed_modes)
+    Gs = GeneralizedPlant(
+        A, B1, B2, C1, C2, G.D11, G.D12 * su, G.D21 / sy, G.D22 * su / sy, G.dt, (), G.fixed_modes
+    )
     Ti = np.linalg.inv(T)
-    extra = tuple(Channel(Ti @ c.B1 / w0, c.C1 @ T, c.D11, c.D12 * su, c.D21 / sy, c.bound, c.label)
-                  for c in G.extra)
-    from dataclasses import replace
+    extra = tuple(
+        Channel(Ti @ c.B1 / w0, c.C1 @ T, c.D11, c.D12 * su, c.D21 / sy, c.bound, c.label)
+        for c in G.extra
+    )
     Gs = replace(Gs, extra=extra)
     return Gs, Scaling(w0, T, sy, su)
-
-
-def minimal_balanced(g, tol: float = 1e-9):
-    """Balanced realization of a stable system without its states below ``tol`` (at least one)."""
-    return balanced_truncation(g, tol, min_keep=1)[0]

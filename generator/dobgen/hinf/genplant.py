@@ -10,6 +10,7 @@ An optional second channel (``extra``) bounds the combined loop's output
 sensitivity: an output disturbance n enters the measurement y, and
 z2 = (y + n) / Ms_max; with its own bound 1 this keeps |S| <= Ms_max.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -18,10 +19,18 @@ import numpy as np
 
 from dobgen.lti import StateSpace
 
+__all__ = [
+    "Channel",
+    "GeneralizedPlant",
+    "close_loop",
+    "generalized_plant",
+]
+
 
 @dataclass(frozen=True, eq=False)
 class Channel:
     """Another performance channel w_k -> z_k of the same plant (shared A, B2, C2)."""
+
     B1: np.ndarray
     C1: np.ndarray
     D11: np.ndarray
@@ -52,17 +61,25 @@ class GeneralizedPlant:
 
     def as_ss(self) -> StateSpace:
         """[w; u] -> [z; y] as one system."""
-        return StateSpace(self.A, np.hstack([self.B1, self.B2]), np.vstack([self.C1, self.C2]),
-                          np.block([[self.D11, self.D12], [self.D21, self.D22]]), self.dt)
+        return StateSpace(
+            self.A,
+            np.hstack([self.B1, self.B2]),
+            np.vstack([self.C1, self.C2]),
+            np.block([[self.D11, self.D12], [self.D21, self.D22]]),
+            self.dt,
+        )
 
-    def channel(self, k: int) -> "GeneralizedPlant":
+    def channel(self, k: int) -> GeneralizedPlant:
         """The plant seen through extra channel k as its main channel."""
         c = self.extra[k]
-        return GeneralizedPlant(self.A, c.B1, self.B2, c.C1, self.C2, c.D11, c.D12, c.D21, self.D22, self.dt)
+        return GeneralizedPlant(
+            self.A, c.B1, self.B2, c.C1, self.C2, c.D11, c.D12, c.D21, self.D22, self.dt
+        )
 
 
-def generalized_plant(P: StateSpace, C: StateSpace, W: StateSpace, delay: bool = False,
-                      ms_limit: float | None = None) -> GeneralizedPlant:
+def generalized_plant(
+    P: StateSpace, C: StateSpace, W: StateSpace, delay: bool = False, ms_limit: float | None = None
+) -> GeneralizedPlant:
     """Eq. 16 built from P (u -> y), the outer loop C (y -> u_C) and the weight W."""
     if delay and not P.dt:
         raise ValueError("a computation delay needs a discrete plant")
@@ -73,7 +90,7 @@ def generalized_plant(P: StateSpace, C: StateSpace, W: StateSpace, delay: bool =
     A = np.zeros((n, n))
     B1 = np.zeros((n, 1))
     B2 = np.zeros((n, 1))
-    Bn = np.zeros((n, 1))   # output disturbance n (extra channel)
+    Bn = np.zeros((n, 1))  # output disturbance n (extra channel)
     sP, sC, sW = slice(iP, iP + nP), slice(iC, iC + nC), slice(iW, iW + nW)
     A[sP, sP] = P.A
     A[sC, sP] = C.B @ P.C
@@ -108,11 +125,21 @@ def generalized_plant(P: StateSpace, C: StateSpace, W: StateSpace, delay: bool =
     C2[0, sP] = P.C[0]
     extra = ()
     if ms_limit is not None:
-        extra = (Channel(Bn, C2 / ms_limit, np.array([[1.0 / ms_limit]]), np.zeros((1, 1)),
-                         np.ones((1, 1)), 1.0, f"|S| <= {20 * np.log10(ms_limit):.2f} dB"),)
+        extra = (
+            Channel(
+                Bn,
+                C2 / ms_limit,
+                np.array([[1.0 / ms_limit]]),
+                np.zeros((1, 1)),
+                np.ones((1, 1)),
+                1.0,
+                f"|S| <= {20 * np.log10(ms_limit):.2f} dB",
+            ),
+        )
     fixed = tuple(complex(v) for v in np.linalg.eigvals(W.A)) if W.n else ()
-    return GeneralizedPlant(A, B1, B2, C1, C2, W.D.copy(), D12, np.zeros((1, 1)), np.zeros((1, 1)), P.dt,
-                            extra, fixed)
+    return GeneralizedPlant(
+        A, B1, B2, C1, C2, W.D.copy(), D12, np.zeros((1, 1)), np.zeros((1, 1)), P.dt, extra, fixed
+    )
 
 
 def close_loop(G: GeneralizedPlant, K: StateSpace) -> StateSpace:

@@ -26,6 +26,7 @@ Discrete time (bounded-real lemma, same variables):
     [ *               *               *                  *                 g I               (D11+D12 Dh D21)']
     [ *               *               *                  *                 *                 g I             ]
 """
+
 from __future__ import annotations
 
 import time
@@ -34,19 +35,40 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from dobgen.balance import well_conditioned
+from dobgen.balance import balanced_truncation, well_conditioned
 from dobgen.errors import DesignError
-from dobgen.hinf.genplant import GeneralizedPlant, close_loop
-from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
 from dobgen.hinf.conditioning import Scaling, scale_plant
+from dobgen.hinf.genplant import Channel, GeneralizedPlant, close_loop
+from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
+
+__all__ = [
+    "EPS",
+    "FALLBACK",
+    "LmiSolution",
+    "SOLVER_OPTS",
+    "STATUS_WORDS",
+    "SolverFailure",
+    "Synthesis",
+    "minimal_plant",
+    "reconstruct",
+    "reconstruct_conditioned",
+    "solve_lmi",
+    "synthesize",
+    "unscale_controller",
+]
 
 EPS = 1e-7  # strictness margin of the LMIs, in the scaled problem
 FALLBACK = {"CLARABEL": "SCS"}  # tried when the first solver fails numerically
-SOLVER_OPTS = {"SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000},
-               # the gamma optimum needs ~7 digits (stage 2 relaxes it by 2 %): a duality gap of
-               # 1e-7 ends Clarabel's slow crawl at the degenerate optimum (I - X Y singular)
-               "CLARABEL": {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7}}
-STATUS_WORDS = {"optimal": "optimal", "optimal_inaccurate": "inaccurate (solver: solution may be inaccurate)"}
+SOLVER_OPTS = {
+    "SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200000},
+    # the gamma optimum needs ~7 digits (stage 2 relaxes it by 2 %): a duality gap of
+    # 1e-7 ends Clarabel's slow crawl at the degenerate optimum (I - X Y singular)
+    "CLARABEL": {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7},
+}
+STATUS_WORDS = {
+    "optimal": "optimal",
+    "optimal_inaccurate": "inaccurate (solver: solution may be inaccurate)",
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,24 +82,29 @@ class LmiSolution:
     gamma: float
     status: str
     solve_time_s: float
-    residual: float = 0.0         # largest constraint violation at the returned point
+    residual: float = 0.0  # largest constraint violation at the returned point
     iterations: int = 0
     stage: str = ""
 
     def record(self) -> dict:
         """What the certificate keeps of this LMI stage."""
-        return {"stage": self.stage, "status": self.status, "gamma": self.gamma,
-                "max_constraint_violation": self.residual, "iterations": self.iterations}
+        return {
+            "stage": self.stage,
+            "status": self.status,
+            "gamma": self.gamma,
+            "max_constraint_violation": self.residual,
+            "iterations": self.iterations,
+        }
 
 
 @dataclass(frozen=True, eq=False)
 class Synthesis:
     """Result of the two-stage synthesis."""
 
-    K: StateSpace               # the DO: y -> u_DO (the one used downstream)
-    gamma: float                # LMI bound of the returned controller
-    gamma_opt: float            # stage-1 optimum
-    K_opt: StateSpace | None    # stage-1 controller (may be ill-conditioned)
+    K: StateSpace  # the DO: y -> u_DO (the one used downstream)
+    gamma: float  # LMI bound of the returned controller
+    gamma_opt: float  # stage-1 optimum
+    K_opt: StateSpace | None  # stage-1 controller (may be ill-conditioned)
     regularized: bool
     solver: str
     status: str
@@ -89,9 +116,9 @@ class Synthesis:
     tolerance: float
     gamma_relax: float
     xy_margin: float
-    stages: tuple[dict, ...] = ()       # every LMI stage: status, gamma, residual, iterations
-    conditioning: dict | None = None    # condition numbers of the reconstruction
-    route: str = "direct"               # "direct" or "bilinear" (discrete problem via z = (1+s)/(1-s))
+    stages: tuple[dict, ...] = ()  # every LMI stage: status, gamma, residual, iterations
+    conditioning: dict | None = None  # condition numbers of the reconstruction
+    route: str = "direct"  # "direct" or "bilinear" (discrete problem via z = (1+s)/(1-s))
 
     def stage_times(self) -> tuple[float, ...]:
         return tuple(s.get("time_s", 0.0) for s in self.stages)
@@ -108,23 +135,57 @@ def _lmi(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, g):
     nw, nz = B1.shape[1], C1.shape[0]
     I = np.eye(n)
     if not Gs.dt:
-        M = cp.bmat([
-            [A @ X + X @ A.T + B2 @ Ch + Ch.T @ B2.T, Ah.T + A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, (C1 @ X + D12 @ Ch).T],
-            [(Ah.T + A + B2 @ Dh @ C2).T, A.T @ Y + Y @ A + Bh @ C2 + C2.T @ Bh.T, Y @ B1 + Bh @ D21, (C1 + D12 @ Dh @ C2).T],
-            [(B1 + B2 @ Dh @ D21).T, (Y @ B1 + Bh @ D21).T, -g * np.eye(nw), (D11 + D12 @ Dh @ D21).T],
-            [C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, D11 + D12 @ Dh @ D21, -g * np.eye(nz)],
-        ])
+        M = cp.bmat(
+            [
+                [
+                    A @ X + X @ A.T + B2 @ Ch + Ch.T @ B2.T,
+                    Ah.T + A + B2 @ Dh @ C2,
+                    B1 + B2 @ Dh @ D21,
+                    (C1 @ X + D12 @ Ch).T,
+                ],
+                [
+                    (Ah.T + A + B2 @ Dh @ C2).T,
+                    A.T @ Y + Y @ A + Bh @ C2 + C2.T @ Bh.T,
+                    Y @ B1 + Bh @ D21,
+                    (C1 + D12 @ Dh @ C2).T,
+                ],
+                [
+                    (B1 + B2 @ Dh @ D21).T,
+                    (Y @ B1 + Bh @ D21).T,
+                    -g * np.eye(nw),
+                    (D11 + D12 @ Dh @ D21).T,
+                ],
+                [C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, D11 + D12 @ Dh @ D21, -g * np.eye(nz)],
+            ]
+        )
         return _sym(M) << -EPS * np.eye(M.shape[0])
     Zwz = np.zeros((n, nz))
     r1 = [X, I, A @ X + B2 @ Ch, A + B2 @ Dh @ C2, B1 + B2 @ Dh @ D21, Zwz]
     r2 = [I, Y, Ah, Y @ A + Bh @ C2, Y @ B1 + Bh @ D21, Zwz]
-    M = cp.bmat([
-        r1, r2,
-        [r1[2].T, r2[2].T, X, I, np.zeros((n, nw)), (C1 @ X + D12 @ Ch).T],
-        [r1[3].T, r2[3].T, I, Y, np.zeros((n, nw)), (C1 + D12 @ Dh @ C2).T],
-        [r1[4].T, r2[4].T, np.zeros((nw, n)), np.zeros((nw, n)), g * np.eye(nw), (D11 + D12 @ Dh @ D21).T],
-        [Zwz.T, Zwz.T, C1 @ X + D12 @ Ch, C1 + D12 @ Dh @ C2, (D11 + D12 @ Dh @ D21), g * np.eye(nz)],
-    ])
+    M = cp.bmat(
+        [
+            r1,
+            r2,
+            [r1[2].T, r2[2].T, X, I, np.zeros((n, nw)), (C1 @ X + D12 @ Ch).T],
+            [r1[3].T, r2[3].T, I, Y, np.zeros((n, nw)), (C1 + D12 @ Dh @ C2).T],
+            [
+                r1[4].T,
+                r2[4].T,
+                np.zeros((nw, n)),
+                np.zeros((nw, n)),
+                g * np.eye(nw),
+                (D11 + D12 @ Dh @ D21).T,
+            ],
+            [
+                Zwz.T,
+                Zwz.T,
+                C1 @ X + D12 @ Ch,
+                C1 + D12 @ Dh @ C2,
+                (D11 + D12 @ Dh @ D21),
+                g * np.eye(nz),
+            ],
+        ]
+    )
     return _sym(M) >> EPS * np.eye(M.shape[0])
 
 
@@ -139,9 +200,15 @@ def _disk(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, r: float):
     return _sym(M) << -EPS * np.eye(4 * n)
 
 
-def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float | None = None,
-              xy_margin: float = 0.0, pole_radius: float | None = None, extra=None,
-              allow_fallback: str = "bilinear") -> LmiSolution:
+def solve_lmi(
+    Gs: GeneralizedPlant,
+    solver: str = "CLARABEL",
+    gamma_max: float | None = None,
+    xy_margin: float = 0.0,
+    pole_radius: float | None = None,
+    extra=None,
+    allow_fallback: str = "bilinear",
+) -> LmiSolution:
     """Solve the LMIs on a (scaled) generalized plant.
 
     ``gamma_max`` None: minimize g (stage 1).  Otherwise (stage 2) g <= gamma_max,
@@ -158,8 +225,10 @@ def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float |
     Dh = cp.Variable((nu, ny))
     g = cp.Variable()
     I = np.eye(n)
-    cons = [_lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g),
-            cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n)]
+    cons = [
+        _lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g),
+        cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n),
+    ]
     for k, ch in enumerate(Gs.extra):  # multi-objective: shared X, Y and controller variables
         cons.append(_lmi(Gs.channel(k), X, Y, Ah, Bh, Ch, Dh, ch.bound))
     if pole_radius is not None:
@@ -190,19 +259,35 @@ def solve_lmi(Gs: GeneralizedPlant, solver: str = "CLARABEL", gamma_max: float |
             except cp.error.SolverError as e:
                 raise SolverFailure(f"LMI solvers {solver} and {used} failed: {e}") from None
         else:
-            raise SolverFailure(f"LMI solver {solver} failed numerically; try synthesis.solver = \"CLARABEL\"")
+            raise SolverFailure(
+                f'LMI solver {solver} failed numerically; try synthesis.solver = "CLARABEL"'
+            )
     dt = time.perf_counter() - t0
     if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
-        raise DesignError(f"LMI synthesis infeasible or unsolved: solver {used} returned status "
-                          f"'{prob.status}'")
+        raise DesignError(
+            f"LMI synthesis infeasible or unsolved: solver {used} returned status '{prob.status}'"
+        )
     status = STATUS_WORDS.get(prob.status, prob.status)
     if used != solver:
         status += f" ({solver} failed numerically; solved by {used})"
     resid = max([0.0] + [float(np.max(c.violation())) for c in cons])
     iters = int(getattr(prob.solver_stats, "num_iters", 0) or 0)
-    return LmiSolution(X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value, float(g.value),
-                       status, dt, resid, iters, "stage 1 (minimize gamma)" if gamma_max is None else
-                       "stage 2 (regularize: gamma <= (1 + delta) gamma_opt, bounded X, Y)")
+    return LmiSolution(
+        X.value,
+        Y.value,
+        Ah.value,
+        Bh.value,
+        Ch.value,
+        Dh.value,
+        float(g.value),
+        status,
+        dt,
+        resid,
+        iters,
+        "stage 1 (minimize gamma)"
+        if gamma_max is None
+        else "stage 2 (regularize: gamma <= (1 + delta) gamma_opt, bounded X, Y)",
+    )
 
 
 def reconstruct(Gs: GeneralizedPlant, s: LmiSolution) -> StateSpace:
@@ -220,18 +305,23 @@ def reconstruct_conditioned(Gs: GeneralizedPlant, s: LmiSolution) -> tuple[State
     X, Y = s.X, s.Y
     U, sig, Vt = np.linalg.svd(np.eye(Gs.n) - X @ Y)
     if sig[-1] <= 1e-14 * sig[0]:
-        raise DesignError("I - X Y is singular: the LMI solution cannot be turned into a full-order controller")
-    M = U * np.sqrt(sig)          # M N' = I - X Y
+        raise DesignError(
+            "I - X Y is singular: the LMI solution cannot be turned into a full-order controller"
+        )
+    M = U * np.sqrt(sig)  # M N' = I - X Y
     Nt = np.sqrt(sig)[:, None] * Vt
     N = Nt.T
     DK = s.Dh
-    CK = np.linalg.solve(M, (s.Ch - DK @ Gs.C2 @ X).T).T          # (Ch - DK C2 X) M'^-1
+    CK = np.linalg.solve(M, (s.Ch - DK @ Gs.C2 @ X).T).T  # (Ch - DK C2 X) M'^-1
     BK = np.linalg.solve(N, s.Bh - Y @ Gs.B2 @ DK)
     # the same expression holds in continuous and discrete time
     core = s.Ah - N @ BK @ Gs.C2 @ X - Y @ Gs.B2 @ CK @ M.T - Y @ (Gs.A + Gs.B2 @ DK @ Gs.C2) @ X
     AK = np.linalg.solve(N, np.linalg.solve(M, core.T).T)
-    cond = {"cond_I_minus_XY": float(sig[0] / sig[-1]), "cond_X": float(np.linalg.cond(X)),
-            "cond_Y": float(np.linalg.cond(Y))}
+    cond = {
+        "cond_I_minus_XY": float(sig[0] / sig[-1]),
+        "cond_X": float(np.linalg.cond(X)),
+        "cond_Y": float(np.linalg.cond(Y)),
+    }
     return StateSpace(AK, BK, CK, DK, Gs.dt), cond
 
 
@@ -254,7 +344,6 @@ class SolverFailure(DesignError):
 def _bilinear_plant(G: GeneralizedPlant) -> tuple[GeneralizedPlant, np.ndarray]:
     """Continuous plant with the same H-inf problem (z = (1 + s)/(1 - s)); returns it with D22 set
     to 0 and the D22 that the controller must absorb."""
-    from dobgen.hinf.genplant import Channel
     nw = [G.B1.shape[1]] + [c.B1.shape[1] for c in G.extra]
     nz = [G.C1.shape[0]] + [c.C1.shape[0] for c in G.extra]
     B = np.hstack([G.B1] + [c.B1 for c in G.extra] + [G.B2])
@@ -264,23 +353,43 @@ def _bilinear_plant(G: GeneralizedPlant) -> tuple[GeneralizedPlant, np.ndarray]:
     blocks = [(G.D11, G.D12, G.D21)] + [(c.D11, c.D12, c.D21) for c in G.extra]
     r0 = c0 = 0
     for (d11, d12, d21), a, b in zip(blocks, nz, nw):
-        D[r0:r0 + a, c0:c0 + b] = d11
-        D[r0:r0 + a, -nu:] = d12
-        D[-ny:, c0:c0 + b] = d21
+        D[r0 : r0 + a, c0 : c0 + b] = d11
+        D[r0 : r0 + a, -nu:] = d12
+        D[-ny:, c0 : c0 + b] = d21
         r0, c0 = r0 + a, c0 + b
     D[-ny:, -nu:] = G.D22
     g = d2c_bilinear(StateSpace(G.A, B, C, D, G.dt))
     cw = np.cumsum([0] + nw)
     cz = np.cumsum([0] + nz)
-    part = [(g.B[:, cw[k]:cw[k + 1]], g.C[cz[k]:cz[k + 1]], g.D[cz[k]:cz[k + 1], cw[k]:cw[k + 1]],
-             g.D[cz[k]:cz[k + 1], -nu:], g.D[-ny:, cw[k]:cw[k + 1]]) for k in range(len(nw))]
+    part = [
+        (
+            g.B[:, cw[k] : cw[k + 1]],
+            g.C[cz[k] : cz[k + 1]],
+            g.D[cz[k] : cz[k + 1], cw[k] : cw[k + 1]],
+            g.D[cz[k] : cz[k + 1], -nu:],
+            g.D[-ny:, cw[k] : cw[k + 1]],
+        )
+        for k in range(len(nw))
+    ]
     extra = tuple(Channel(*part[k + 1], c.bound, c.label) for k, c in enumerate(G.extra))
-    Gc = GeneralizedPlant(g.A, part[0][0], g.B[:, -nu:], part[0][1], g.C[-ny:], part[0][2], part[0][3],
-                          part[0][4], np.zeros((ny, nu)), 0.0, extra, ())
+    Gc = GeneralizedPlant(
+        g.A,
+        part[0][0],
+        g.B[:, -nu:],
+        part[0][1],
+        g.C[-ny:],
+        part[0][2],
+        part[0][3],
+        part[0][4],
+        np.zeros((ny, nu)),
+        0.0,
+        extra,
+        (),
+    )
     return Gc, g.D[-ny:, -nu:]
 
 
-def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> "Synthesis":
+def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> Synthesis:
     """Discrete synthesis through the bilinear map: the continuous LMIs on the mapped plant
     (same H-inf norm, same stability), the controller mapped back exactly.
 
@@ -297,12 +406,20 @@ def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> "Synth
         Kc = StateSpace(A, B, E @ K0.C, E @ K0.D)
         return c2d_bilinear(Kc, G.dt)
 
-    return _two_stage(G, Gc, back, solver, regularize, gamma_relax, xy_margin, None, None, "bilinear")
+    return _two_stage(
+        G, Gc, back, solver, regularize, gamma_relax, xy_margin, None, None, "bilinear"
+    )
 
 
-def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool = True,
-               gamma_relax: float = 0.02, xy_margin: float = 0.03, pole_radius: float | None = None,
-               extra=None) -> Synthesis:
+def synthesize(
+    G: GeneralizedPlant,
+    solver: str = "CLARABEL",
+    regularize: bool = True,
+    gamma_relax: float = 0.02,
+    xy_margin: float = 0.03,
+    pole_radius: float | None = None,
+    extra=None,
+) -> Synthesis:
     """Two-stage synthesis: minimize gamma, then (default) regularize within (1+delta) gamma_opt.
 
     A discrete problem without pole disk or extra constraints is solved through the bilinear
@@ -317,10 +434,13 @@ def synthesize(G: GeneralizedPlant, solver: str = "CLARABEL", regularize: bool =
         if pole_radius <= fixed:
             raise DesignError(
                 f"synthesis.pole_radius {pole_radius:g} is infeasible: the weight's pole |z| = {fixed:.6f} is a "
-                "fixed mode of the generalized plant (unobservable from y), so no DO can move it inside the disk")
+                "fixed mode of the generalized plant (unobservable from y), so no DO can move it inside the disk"
+            )
     if G.dt and pole_radius is None and extra is None:
         return _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin)
-    return _two_stage(G, G, lambda K: K, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, "direct")
+    return _two_stage(
+        G, G, lambda K: K, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, "direct"
+    )
 
 
 def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
@@ -328,7 +448,6 @@ def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
     (square-root balanced truncation of [w; u] -> [z; y] at ``tol`` times the largest Hankel
     singular value): the LMIs shrink with n^2 variables.  Unchanged when the plant carries extra
     channels or is not stable (then its gramians are not defined)."""
-    from dobgen.balance import balanced_truncation
     if G.extra or not G.as_ss().is_stable():
         return G
     try:
@@ -338,11 +457,25 @@ def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
     if g.n >= G.n or not np.all(np.isfinite(g.A)) or not g.is_stable():
         return G
     nw, nz = G.B1.shape[1], G.C1.shape[0]
-    return GeneralizedPlant(g.A, g.B[:, :nw], g.B[:, nw:], g.C[:nz], g.C[nz:], g.D[:nz, :nw], g.D[:nz, nw:],
-                            g.D[nz:, :nw], g.D[nz:, nw:], G.dt, (), G.fixed_modes)
+    return GeneralizedPlant(
+        g.A,
+        g.B[:, :nw],
+        g.B[:, nw:],
+        g.C[:nz],
+        g.C[nz:],
+        g.D[:nz, :nw],
+        g.D[:nz, nw:],
+        g.D[nz:, :nw],
+        g.D[nz:, nw:],
+        G.dt,
+        (),
+        G.fixed_modes,
+    )
 
 
-def _two_stage(G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, route) -> Synthesis:
+def _two_stage(
+    G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, route
+) -> Synthesis:
     """Both LMI stages on ``Gw`` (G itself, or its bilinear image), controllers mapped to G by ``back``."""
     n_full = Gw.n
     Gw = minimal_plant(Gw)
@@ -350,9 +483,11 @@ def _two_stage(G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_rad
     fb = "scs"
     s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra, allow_fallback=fb)
     stages = [dict(s1.record(), time_s=s1.solve_time_s)]
-    try:   # the stage-1 optimum is shown for reference; near the optimum I - X Y may be singular
+    try:  # the stage-1 optimum is shown for reference; near the optimum I - X Y may be singular
         K1 = well_conditioned(back(unscale_controller(reconstruct(Gs, s1), sc)))[0]
-        if not _verify(G, K1)[0]:   # a near-optimal reconstruction that does not stabilize is not shown
+        if not _verify(G, K1)[
+            0
+        ]:  # a near-optimal reconstruction that does not stabilize is not shown
             K1 = None
     except (DesignError, np.linalg.LinAlgError, ValueError):
         K1 = None
@@ -364,12 +499,26 @@ def _two_stage(G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_rad
         for attempt in range(4):
             t0 = time.perf_counter()
             try:
-                s2 = solve_lmi(Gs, solver, gamma_max=(1 + gamma_relax) * s1.gamma, xy_margin=margin,
-                               pole_radius=pole_radius, extra=extra, allow_fallback="none")
+                s2 = solve_lmi(
+                    Gs,
+                    solver,
+                    gamma_max=(1 + gamma_relax) * s1.gamma,
+                    xy_margin=margin,
+                    pole_radius=pole_radius,
+                    extra=extra,
+                    allow_fallback="none",
+                )
             except DesignError as e:
-                stages.append({"stage": f"stage 2 attempt with xy_margin {margin:g}", "status": f"failed: {e}",
-                               "gamma": float("nan"), "max_constraint_violation": float("nan"), "iterations": 0,
-                               "time_s": time.perf_counter() - t0})
+                stages.append(
+                    {
+                        "stage": f"stage 2 attempt with xy_margin {margin:g}",
+                        "status": f"failed: {e}",
+                        "gamma": float("nan"),
+                        "max_constraint_violation": float("nan"),
+                        "iterations": 0,
+                        "time_s": time.perf_counter() - t0,
+                    }
+                )
                 total += time.perf_counter() - t0
                 s2 = None
             else:
@@ -383,31 +532,59 @@ def _two_stage(G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_rad
         if s2 is not None:
             final, xy_margin = s2, margin
         else:
-            regularize = False   # the stage-1 solution is returned, and the certificate says so
+            regularize = False  # the stage-1 solution is returned, and the certificate says so
     Kraw, cond = reconstruct_conditioned(Gs, final)
     Kf, real = well_conditioned(back(unscale_controller(Kraw, sc)))
     cond.update(real)
     cond.update({"plant_states": n_full, "plant_states_in_lmi": Gw.n})
     ok, _ = _verify(G, Kf)
     if not ok:
-        rho = np.max(np.abs(close_loop(G, Kf).poles())) if G.dt else np.max(close_loop(G, Kf).poles().real)
-        what = f"closed-loop spectral radius {rho:.6f}" if G.dt else f"closed-loop spectral abscissa {rho:.3g} rad/s"
-        raise DesignError("the reconstructed DO does not stabilize the generalized plant "
-                          f"({what}; reconstruction: cond(I - X Y) = {cond['cond_I_minus_XY']:.3g}, "
-                          f"cond X = {cond['cond_X']:.3g}, cond Y = {cond['cond_Y']:.3g}); "
-                          "the LMI solution is numerically unreliable")
+        rho = (
+            np.max(np.abs(close_loop(G, Kf).poles()))
+            if G.dt
+            else np.max(close_loop(G, Kf).poles().real)
+        )
+        what = (
+            f"closed-loop spectral radius {rho:.6f}"
+            if G.dt
+            else f"closed-loop spectral abscissa {rho:.3g} rad/s"
+        )
+        raise DesignError(
+            "the reconstructed DO does not stabilize the generalized plant "
+            f"({what}; reconstruction: cond(I - X Y) = {cond['cond_I_minus_XY']:.3g}, "
+            f"cond X = {cond['cond_X']:.3g}, cond Y = {cond['cond_Y']:.3g}); "
+            "the LMI solution is numerically unreliable"
+        )
     n = Gs.n
     XIY = np.block([[final.X, np.eye(n)], [np.eye(n), final.Y]])
-    kept = [st for st in stages if not st["stage"].startswith("stage 2 attempt")
-            and "rejected" not in st["status"]]
-    worst = "optimal" if all(st["status"] == "optimal" for st in kept) else \
-        "; ".join(f"{st['stage'].split(' (')[0]}: {st['status']}" for st in kept)
+    kept = [
+        st
+        for st in stages
+        if not st["stage"].startswith("stage 2 attempt") and "rejected" not in st["status"]
+    ]
+    worst = (
+        "optimal"
+        if all(st["status"] == "optimal" for st in kept)
+        else "; ".join(f"{st['stage'].split(' (')[0]}: {st['status']}" for st in kept)
+    )
     via = " (discrete problem solved through the bilinear map)" if route == "bilinear" else ""
     return Synthesis(
-        K=Kf, gamma=final.gamma, gamma_opt=s1.gamma, K_opt=K1, regularized=regularize,
-        solver=solver, status=worst + via, solve_time_s=total,
+        K=Kf,
+        gamma=final.gamma,
+        gamma_opt=s1.gamma,
+        K_opt=K1,
+        regularized=regularize,
+        solver=solver,
+        status=worst + via,
+        solve_time_s=total,
         min_eig_X=float(np.linalg.eigvalsh(final.X).min()),
         min_eig_Y=float(np.linalg.eigvalsh(final.Y).min()),
         min_eig_XIY=float(np.linalg.eigvalsh((XIY + XIY.T) / 2).min()),
-        scaling_w0=sc.w0, tolerance=EPS, gamma_relax=gamma_relax, xy_margin=xy_margin,
-        stages=tuple(stages), conditioning=cond, route=route)
+        scaling_w0=sc.w0,
+        tolerance=EPS,
+        gamma_relax=gamma_relax,
+        xy_margin=xy_margin,
+        stages=tuple(stages),
+        conditioning=cond,
+        route=route,
+    )

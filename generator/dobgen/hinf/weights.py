@@ -1,10 +1,19 @@
 """Weights of section 2.2: W_base (eq. 4), W_peak (eq. 5) and W = W_base W_peak (eq. 6)."""
+
 from __future__ import annotations
 
 import numpy as np
 
-from dobgen.lti import StateSpace, series, tf2ss
+from dobgen.errors import DesignError
+from dobgen.lti import StateSpace, c2d, series, tf2ss
 from dobgen.spec.parse import PeakSpec, WeightSpec
+
+__all__ = [
+    "build_weight",
+    "discrete_weight",
+    "w_base_tf",
+    "w_peak_tf",
+]
 
 
 def w_base_tf(upper_db: float, lower_db: float, wb: float, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -48,17 +57,29 @@ def discrete_weight(ws: WeightSpec, fs: float) -> StateSpace:
     frequency (W_base at its bandwidth, each W_peak at its centre), so that a narrowband peak
     lands exactly where the spec puts it (one prewarp for the whole weight moved a 480 Hz peak
     to 477 Hz at 10.68 kHz)."""
-    from dobgen.lti import c2d
-    parts = [c2d(tf2ss(*w_base_tf(ws.upper_db, ws.lower_db, ws.bandwidth_rad_s, ws.order)), fs, "tustin",
-                 prewarp_rad_s=ws.bandwidth_rad_s)]
+    parts = [
+        c2d(
+            tf2ss(*w_base_tf(ws.upper_db, ws.lower_db, ws.bandwidth_rad_s, ws.order)),
+            fs,
+            "tustin",
+            prewarp_rad_s=ws.bandwidth_rad_s,
+        )
+    ]
     for p in ws.peaks:
         if p.w_rad_s >= np.pi * fs:
-            from dobgen.errors import DesignError
-            raise DesignError(f"weight peak at {p.w_rad_s / 2 / np.pi:g} Hz is at or above Nyquist "
-                              f"({fs / 2:g} Hz): it cannot be discretized")
+            raise DesignError(
+                f"weight peak at {p.w_rad_s / 2 / np.pi:g} Hz is at or above Nyquist "
+                f"({fs / 2:g} Hz): it cannot be discretized"
+            )
         parts.append(c2d(tf2ss(*w_peak_tf(p)), fs, "tustin", prewarp_rad_s=p.w_rad_s))
     f = getattr(ws, "factor", None)
-    if f is not None:   # an extra state-space factor: prewarped at the base bandwidth
-        parts.append(c2d(StateSpace(np.array(f.A), np.array(f.B), np.array(f.C), np.array(f.D)), fs, "tustin",
-                         prewarp_rad_s=ws.bandwidth_rad_s))
+    if f is not None:  # an extra state-space factor: prewarped at the base bandwidth
+        parts.append(
+            c2d(
+                StateSpace(np.array(f.A), np.array(f.B), np.array(f.C), np.array(f.D)),
+                fs,
+                "tustin",
+                prewarp_rad_s=ws.bandwidth_rad_s,
+            )
+        )
     return series(*parts)

@@ -8,15 +8,25 @@
   the plant input, the continuous closed loop w -> y ZOH-discretized at the spec's
   sample rate (= the accumulated discrete PSD over 0..fs/2).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from dobgen.balance import well_conditioned
 from dobgen.loop.figures import LoopFigures, default_grid, loop_figures
-from dobgen.lti import StateSpace, c2d, output_variance, parallel, siso
 from dobgen.loop.outer import loop_gain
+from dobgen.lti import StateSpace, c2d, output_variance, parallel, siso
+
+__all__ = [
+    "LoopMetrics",
+    "analyse",
+    "controller_with_do",
+    "disturbance_loop",
+    "pes_variance",
+]
 
 
 @dataclass(frozen=True)
@@ -49,13 +59,12 @@ def pes_variance(P: StateSpace, Cu: StateSpace, fs: float) -> float:
     if not T.is_stable():
         return float("inf")
     if not T.dt:
-        T = c2d(T, fs)   # ZOH of the closed loop; the variance sum is diagonally balanced inside
+        T = c2d(T, fs)  # ZOH of the closed loop; the variance sum is diagonally balanced inside
     return output_variance(T)
 
 
 def analyse(P: StateSpace, C: StateSpace, K: StateSpace | None, fs: float) -> LoopMetrics:
     if K is not None:
-        from dobgen.balance import well_conditioned
         K = well_conditioned(K)[0]
     Cu = controller_with_do(C, K)
     L = loop_gain(P, Cu)
@@ -64,6 +73,7 @@ def analyse(P: StateSpace, C: StateSpace, K: StateSpace | None, fs: float) -> Lo
     Pw = siso(P, w)
     mt = float(20 * np.log10(np.max(np.abs(Pw / (1 + Lw)))))
 
-    def factors(x):   # L = -P (C - K): the independent evaluation for Ms
+    def factors(x):  # L = -P (C - K): the independent evaluation for Ms
         return -siso(P, x) * (siso(C, x) - (siso(K, x) if K is not None else 0.0))
+
     return LoopMetrics(loop_figures(L, w, factors=factors), mt, pes_variance(P, Cu, fs))

@@ -26,16 +26,40 @@ position error: force -> (y, w), output disturbance -> (y_m, n), sensor noise ->
 The PES variance objective is sum_i || T_{entry_i} F_i ||_2^2 with F_i = ``channel.shaping``;
 :func:`runout_sequence` gives the periodic runout, whose error is S at its harmonics.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from dobgen.loop.running import disturbance_shaping
 from dobgen.lti import StateSpace, c2d, output_variance, series, siso, tf2ss
 from dobgen.spec.parse import DisturbanceSetSpec, Spec
 
-SIM_SAMPLES = 2 ** 13    # without rotation: samples of the PES 3-sigma simulation
+__all__ = [
+    "Channel",
+    "DisturbanceSet",
+    "Entry",
+    "Figures",
+    "INPUT",
+    "OUTPUT",
+    "SENSOR",
+    "SIM_SAMPLES",
+    "disturbance_set",
+    "error_loop",
+    "figures",
+    "flutter_filter",
+    "impulse_response",
+    "nrpe_variance",
+    "pes_variance",
+    "runout_error",
+    "runout_sequence",
+    "shaping_filters",
+    "simulate",
+]
+
+SIM_SAMPLES = 2**13  # without rotation: samples of the PES 3-sigma simulation
 
 # ---------------------------------------------------------------------------
 # where a disturbance enters
@@ -45,9 +69,9 @@ SIM_SAMPLES = 2 ** 13    # without rotation: samples of the PES 3-sigma simulati
 class Entry:
     """A disturbance entry point and the closed-loop map from it to the position error e."""
 
-    name: str                 # "input" | "output" | "sensor"
-    column: int               # column of :func:`error_loop`'s input [w, d, n]
-    youla: tuple[str, str]    # (output, input) of the Youla running loop
+    name: str  # "input" | "output" | "sensor"
+    column: int  # column of :func:`error_loop`'s input [w, d, n]
+    youla: tuple[str, str]  # (output, input) of the Youla running loop
 
     def closed_loop(self, P_d: StateSpace, Cu: StateSpace) -> StateSpace:
         g = error_loop(P_d, Cu)
@@ -63,7 +87,7 @@ def error_loop(P_d: StateSpace, Cu: StateSpace) -> StateSpace:
     """The loop that runs, inputs [w, d, n] (plant input, output, sensor), output e."""
     Ap, Bp, Cp = P_d.A, P_d.B, P_d.C
     A = np.block([[Ap + Bp @ Cu.D @ Cp, Bp @ Cu.C], [Cu.B @ Cp, Cu.A]])
-    Bm = np.vstack([Bp @ Cu.D, Cu.B])       # how the measurement y_m enters
+    Bm = np.vstack([Bp @ Cu.D, Cu.B])  # how the measurement y_m enters
     B = np.hstack([np.vstack([Bp, np.zeros((Cu.n, 1))]), Bm, Bm])
     C = np.hstack([Cp, np.zeros((1, Cu.n))])
     return StateSpace(A, B, C, np.array([[0.0, 1.0, 0.0]]), P_d.dt)
@@ -81,8 +105,8 @@ class Channel:
 @dataclass(frozen=True, eq=False)
 class DisturbanceSet:
     channels: tuple[Channel, ...]
-    runout: np.ndarray | None        # one revolution of repeatable runout at the output (or None)
-    sectors_per_rev: int             # 0: no rotation
+    runout: np.ndarray | None  # one revolution of repeatable runout at the output (or None)
+    sectors_per_rev: int  # 0: no rotation
     revolutions: int
     seed: int
 
@@ -118,10 +142,14 @@ def disturbance_set(spec: Spec) -> DisturbanceSet:
     dt = 1.0 / fs
     ds = spec.disturbance_set
     if ds is None:
-        from dobgen.pipeline.design import disturbance_shaping
         sh = disturbance_shaping(spec)
-        return DisturbanceSet((Channel("force noise", INPUT, sh if sh is not None else _gain(1.0, dt)),),
-                              None, 0, 50, 1)
+        return DisturbanceSet(
+            (Channel("force noise", INPUT, sh if sh is not None else _gain(1.0, dt)),),
+            None,
+            0,
+            50,
+            1,
+        )
     ch = []
     if ds.force_noise > 0:
         ch.append(Channel("force noise", INPUT, _gain(ds.force_noise, dt)))
@@ -129,9 +157,16 @@ def disturbance_set(spec: Spec) -> DisturbanceSet:
         ch.append(Channel("sensor noise", SENSOR, _gain(ds.sensor_noise, dt)))
     for f in ds.flutter:
         if f.amplitude > 0:
-            ch.append(Channel(f"flutter {f.w_rad_s / 2 / np.pi:g} Hz", OUTPUT,
-                              flutter_filter(f.w_rad_s, f.zeta, f.amplitude, fs)))
-    return DisturbanceSet(tuple(ch), runout_sequence(ds), ds.sectors_per_rev, ds.revolutions, ds.seed)
+            ch.append(
+                Channel(
+                    f"flutter {f.w_rad_s / 2 / np.pi:g} Hz",
+                    OUTPUT,
+                    flutter_filter(f.w_rad_s, f.zeta, f.amplitude, fs),
+                )
+            )
+    return DisturbanceSet(
+        tuple(ch), runout_sequence(ds), ds.sectors_per_rev, ds.revolutions, ds.seed
+    )
 
 
 def shaping_filters(spec: Spec) -> tuple[Channel, ...]:
@@ -148,15 +183,17 @@ class Figures:
     """PES figures of one loop under a disturbance set (NaN where not applicable)."""
 
     stable: bool
-    pes_var_exact: float         # stationary variance of e from the stochastic channels (exact)
+    pes_var_exact: float  # stationary variance of e from the stochastic channels (exact)
     channel_var: tuple[float, ...]
-    rro_pp_exact: float          # steady-state peak-to-peak error of the runout (exact, DFT)
+    rro_pp_exact: float  # steady-state peak-to-peak error of the runout (exact, DFT)
     rro_var_exact: float
-    pes_3sigma_exact: float      # 3 sqrt(stochastic + runout variance)
+    pes_3sigma_exact: float  # 3 sqrt(stochastic + runout variance)
     pes_3sigma_sim: float
     rpe_pp_sim: float
     nrpe_3sigma_sim: float
-    nrpe_3sigma_exact: float     # 3 sqrt(expected NRPE variance over the revolutions; stationary without rotation)
+    nrpe_3sigma_exact: (
+        float  # 3 sqrt(expected NRPE variance over the revolutions; stationary without rotation)
+    )
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -182,10 +219,13 @@ def _filter(g: StateSpace, x: np.ndarray) -> np.ndarray:
     if g.n == 0:
         return g.D[0, 0] * x
     from scipy.signal import dlsim
+
     return dlsim((g.A, g.B, g.C, g.D, g.dt), x)[1][:, 0]
 
 
-def simulate(P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet, samples: int, warmup: int = 2048) -> np.ndarray:
+def simulate(
+    P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet, samples: int, warmup: int = 2048
+) -> np.ndarray:
     """Position error e over ``samples`` samples after ``warmup`` samples (a whole number of
     revolutions when the disk rotates), stepping the loop sample by sample with every
     disturbance applied together."""
@@ -199,6 +239,7 @@ def simulate(P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet, samples: int, 
         inp[:, OUTPUT.column] += np.resize(ds.runout, n)
     g = error_loop(P_d, Cu)
     from scipy.signal import dlsim
+
     return dlsim((g.A, g.B, g.C, g.D, g.dt), inp)[1][warmup:, 0]
 
 
@@ -228,7 +269,7 @@ def nrpe_variance(P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet) -> float:
     total = 0.0
     for c in ds.channels:
         h = impulse_response(series(c.shaping, c.entry.closed_loop(P_d, Cu)))
-        r = [float(h[: len(h) - k * N] @ h[k * N:]) if k * N < len(h) else 0.0 for k in range(R)]
+        r = [float(h[: len(h) - k * N] @ h[k * N :]) if k * N < len(h) else 0.0 for k in range(R)]
         total += r[0] - (r[0] + 2 * sum((1 - k / R) * r[k] for k in range(1, R))) / R
     return total
 
@@ -251,29 +292,45 @@ def pes_variance(P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet) -> float:
     return float(var)
 
 
-def figures(P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet, simulate_too: bool = True) -> Figures:
+def figures(
+    P_d: StateSpace, Cu: StateSpace, ds: DisturbanceSet, simulate_too: bool = True
+) -> Figures:
     g = error_loop(P_d, Cu)
     nan = float("nan")
     if not g.is_stable():
         inf = float("inf")
-        return Figures(False, inf, tuple(inf for _ in ds.channels), inf, inf, inf, inf, inf, inf, inf)
-    cv = tuple(output_variance(series(c.shaping, c.entry.closed_loop(P_d, Cu))) for c in ds.channels)
+        return Figures(
+            False, inf, tuple(inf for _ in ds.channels), inf, inf, inf, inf, inf, inf, inf
+        )
+    cv = tuple(
+        output_variance(series(c.shaping, c.entry.closed_loop(P_d, Cu))) for c in ds.channels
+    )
     var = float(sum(cv))
     rpp = rvar = 0.0
     if ds.runout is not None:
         er = _periodic_error(P_d, Cu, ds.runout)
-        rpp, rvar = float(np.ptp(er)), float(np.mean(er ** 2))
+        rpp, rvar = float(np.ptp(er)), float(np.mean(er**2))
     p3s = r3 = n3 = nan
     if simulate_too:
         sec = ds.sectors_per_rev
         samples = ds.revolutions * sec if sec else SIM_SAMPLES
         e = simulate(P_d, Cu, ds, samples)
-        p3s = 3 * float(np.sqrt(np.mean(e ** 2)))
+        p3s = 3 * float(np.sqrt(np.mean(e**2)))
         if sec:
             rev = e.reshape(ds.revolutions, sec)
             rpe = rev.mean(axis=0)
             r3 = float(np.ptp(rpe))
             n3 = 3 * float(np.std(rev - rpe[None, :]))
     nvar = nrpe_variance(P_d, Cu, ds) if ds.sectors_per_rev else var
-    return Figures(True, var, cv, rpp, rvar, 3 * float(np.sqrt(var + rvar)), p3s, r3, n3,
-                   3 * float(np.sqrt(max(nvar, 0.0))))
+    return Figures(
+        True,
+        var,
+        cv,
+        rpp,
+        rvar,
+        3 * float(np.sqrt(var + rvar)),
+        p3s,
+        r3,
+        n3,
+        3 * float(np.sqrt(max(nvar, 0.0))),
+    )

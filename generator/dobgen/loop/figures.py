@@ -16,6 +16,7 @@ the factor responses when the caller gives them (``factors``), else from L's own
 When the two disagree by more than ``MS_AGREE_DB`` the figure is not established: ``ms_db`` is
 NaN and ``ms_check`` says why.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -24,6 +25,16 @@ import numpy as np
 from scipy.optimize import brentq
 
 from dobgen.lti import StateSpace, hinf_norm, peak_grid, refine_peaks, siso
+
+__all__ = [
+    "LoopFigures",
+    "MS_AGREE_DB",
+    "closed_loop_stable",
+    "default_grid",
+    "loop_figures",
+    "ms_two_ways",
+    "sensitivity",
+]
 
 MS_AGREE_DB = 0.02
 
@@ -40,8 +51,13 @@ class LoopFigures:
     ms_check: dict = field(default_factory=dict, compare=False)
 
     def as_dict(self) -> dict:
-        return {"fc_hz": self.fc_hz, "gm_db": self.gm_db, "pm_deg": self.pm_deg,
-                "fs_hz": self.fs_hz, "ms_db": self.ms_db}
+        return {
+            "fc_hz": self.fc_hz,
+            "gm_db": self.gm_db,
+            "pm_deg": self.pm_deg,
+            "fs_hz": self.fs_hz,
+            "ms_db": self.ms_db,
+        }
 
 
 def default_grid(L: StateSpace, n: int = 3000) -> np.ndarray:
@@ -80,26 +96,41 @@ def _crossings(w, f):
 
 def _sweep_peak(resp_fn, w, Sw) -> tuple[float, float]:
     """Largest |S| on the grid, refined (grid zoom) at every local maximum."""
-    return refine_peaks(lambda x: 1.0 / np.abs(1.0 + resp_fn(x)), w, Sw, peaks=12, rounds=4, points=21)
+    return refine_peaks(
+        lambda x: 1.0 / np.abs(1.0 + resp_fn(x)), w, Sw, peaks=12, rounds=4, points=21
+    )
 
 
-def ms_two_ways(L: StateSpace, w: np.ndarray, resp: np.ndarray, factors=None) -> tuple[float, float, dict]:
+def ms_two_ways(
+    L: StateSpace, w: np.ndarray, resp: np.ndarray, factors=None
+) -> tuple[float, float, dict]:
     """Ms (dB) and its frequency (Hz): Hamiltonian H-inf norm of S against the refined sweep."""
     fn = factors if factors is not None else (lambda x: siso(L, x))
     Sw = 1.0 / np.abs(1.0 + (fn(w) if factors is not None else resp))
     sweep, wsw = _sweep_peak(fn, w, Sw)
     S = sensitivity(L)
-    ham, wh = (hinf_norm(S) if S is not None and S.is_stable() else (float("nan"), float("nan")))
+    ham, wh = hinf_norm(S) if S is not None and S.is_stable() else (float("nan"), float("nan"))
     d_sweep = 20 * np.log10(sweep)
     how = "product of factor responses" if factors is not None else "L's realization"
-    if not np.isfinite(ham):   # unstable loop: the peak of |S| on the sweep (no H-inf norm)
-        return d_sweep, wsw / (2 * np.pi), {"verdict": "not established", "sweep_db": d_sweep,
-                                            "detail": "closed loop unstable: only the sweep value"}
+    if not np.isfinite(ham):  # unstable loop: the peak of |S| on the sweep (no H-inf norm)
+        return (
+            d_sweep,
+            wsw / (2 * np.pi),
+            {
+                "verdict": "not established",
+                "sweep_db": d_sweep,
+                "detail": "closed loop unstable: only the sweep value",
+            },
+        )
     d_ham = 20 * np.log10(ham)
     ok = abs(d_ham - d_sweep) <= MS_AGREE_DB
-    chk = {"verdict": "yes" if ok else "not established", "hamiltonian_db": d_ham, "sweep_db": d_sweep,
-           "detail": f"Hamiltonian H-inf norm of S {d_ham:.3f} dB at {wh / 2 / np.pi:.1f} Hz; refined sweep "
-                     f"({how}) {d_sweep:.3f} dB at {wsw / 2 / np.pi:.1f} Hz"}
+    chk = {
+        "verdict": "yes" if ok else "not established",
+        "hamiltonian_db": d_ham,
+        "sweep_db": d_sweep,
+        "detail": f"Hamiltonian H-inf norm of S {d_ham:.3f} dB at {wh / 2 / np.pi:.1f} Hz; refined sweep "
+        f"({how}) {d_sweep:.3f} dB at {wsw / 2 / np.pi:.1f} Hz",
+    }
     return (d_ham if ok else float("nan")), wh / (2 * np.pi), chk
 
 
@@ -138,6 +169,16 @@ def loop_figures(L: StateSpace, w: np.ndarray | None = None, factors=None) -> Lo
     fs = np.nan
     if up:
         i = up[0]
-        fs = brentq(lambda t: 1.0 / abs(1.0 + ev(t)) - 1.0, w[i], w[i + 1], xtol=1e-9 * w[i]) / (2 * np.pi)
-    return LoopFigures(float(fc), float(gm), float(pm), float(fs), float(ms), closed_loop_stable(L),
-                       float(ms_hz), chk)
+        fs = brentq(lambda t: 1.0 / abs(1.0 + ev(t)) - 1.0, w[i], w[i + 1], xtol=1e-9 * w[i]) / (
+            2 * np.pi
+        )
+    return LoopFigures(
+        float(fc),
+        float(gm),
+        float(pm),
+        float(fs),
+        float(ms),
+        closed_loop_stable(L),
+        float(ms_hz),
+        chk,
+    )

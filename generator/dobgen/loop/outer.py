@@ -5,6 +5,7 @@ Sign convention (the consistent one; eq. 10 as printed gives positive feedback):
 so B_C = +L, C_C = -K, D_C = 0, and the plant input is u = u_C - u_DO + w.
 The loop gain with negative-feedback convention is L_o = P * K (sI - A_C)^-1 L.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -15,8 +16,23 @@ from scipy.optimize import least_squares
 from dobgen.app import progress
 from dobgen.errors import DesignError
 from dobgen.loop.figures import LoopFigures, loop_figures
-from dobgen.lti import StateSpace, series
+from dobgen.lti import StateSpace, c2d, series
 from dobgen.spec.parse import OuterLoopSpec, PolePair, RealPole
+
+__all__ = [
+    "OuterLoop",
+    "REST_MULTIPLES",
+    "REST_ZETA",
+    "TARGET_TOL",
+    "check_crossover",
+    "controller",
+    "describe_poles",
+    "design_outer_loop",
+    "discrete_outer_loop",
+    "dominant_poles",
+    "loop_gain",
+    "place",
+]
 
 # Tolerances the targets search must meet (fc relative, GM dB, PM deg, Ms dB).
 TARGET_TOL = {"fc_rel": 0.01, "gm_db": 0.3, "pm_deg": 1.0, "ms_db": 0.1}
@@ -29,12 +45,12 @@ Pole = PolePair | RealPole
 
 @dataclass(frozen=True, eq=False)
 class OuterLoop:
-    C: StateSpace            # y -> u_C (includes the minus sign: u_C = C y)
-    K: np.ndarray            # state-feedback gain (1 x n)
-    L: np.ndarray            # estimator gain (n x 1)
+    C: StateSpace  # y -> u_C (includes the minus sign: u_C = C y)
+    K: np.ndarray  # state-feedback gain (1 x n)
+    L: np.ndarray  # estimator gain (n x 1)
     controller_poles: tuple[Pole, ...]
     estimator_poles: tuple[Pole, ...]
-    figures: LoopFigures     # on the full plant P
+    figures: LoopFigures  # on the full plant P
 
 
 def _roots(poles) -> np.ndarray:
@@ -46,7 +62,9 @@ def _acker(A: np.ndarray, b: np.ndarray, roots: np.ndarray) -> np.ndarray:
     n = A.shape[0]
     Ctrb = np.column_stack([np.linalg.matrix_power(A, k) @ b for k in range(n)])
     if np.linalg.matrix_rank(Ctrb) < n:
-        raise DesignError("the nominal model is not controllable/observable: pole placement impossible")
+        raise DesignError(
+            "the nominal model is not controllable/observable: pole placement impossible"
+        )
     coeffs = np.real(np.poly(roots))
     phi = sum(c * np.linalg.matrix_power(A, n - k) for k, c in enumerate(coeffs))
     e = np.zeros((1, n))
@@ -93,12 +111,16 @@ def design_outer_loop(P: StateSpace, Pn: StateSpace, spec: OuterLoopSpec) -> Out
     if spec.method == "poles":
         n = sum(p.order for p in spec.controller_poles)
         if n != Pn.n:
-            raise DesignError(f"outer_loop: the poles add up to order {n} but the nominal model has order {Pn.n}")
+            raise DesignError(
+                f"outer_loop: the poles add up to order {n} but the nominal model has order {Pn.n}"
+            )
         ol = _design(P, Pn, spec.controller_poles, spec.estimator_poles)
         if not ol.figures.stable:
-            raise DesignError("the outer loop with the given poles does not stabilize the full plant P "
-                              f"(controller poles {describe_poles(ol.controller_poles)}, estimator poles "
-                              f"{describe_poles(ol.estimator_poles)})")
+            raise DesignError(
+                "the outer loop with the given poles does not stabilize the full plant P "
+                f"(controller poles {describe_poles(ol.controller_poles)}, estimator poles "
+                f"{describe_poles(ol.estimator_poles)})"
+            )
         return ol
     return _search(P, Pn, spec)
 
@@ -107,9 +129,11 @@ def check_crossover(ol: OuterLoop, fs: float) -> None:
     """The loop that runs must cross over below half the sample rate (checked before any synthesis)."""
     fc = ol.figures.fc_hz
     if np.isfinite(fc) and fc >= fs / 2:
-        raise DesignError(f"the outer loop crosses over at {fc:.4g} Hz, at or above half the sample rate "
-                          f"({fs / 2:g} Hz): sample_rate_hz must exceed twice the crossover (in practice 6-20 "
-                          f"times it); place the controller poles lower or raise sample_rate_hz")
+        raise DesignError(
+            f"the outer loop crosses over at {fc:.4g} Hz, at or above half the sample rate "
+            f"({fs / 2:g} Hz): sample_rate_hz must exceed twice the crossover (in practice 6-20 "
+            f"times it); place the controller poles lower or raise sample_rate_hz"
+        )
 
 
 def dominant_poles(w: float, zeta: float | None, n: int) -> tuple[Pole, ...]:
@@ -142,18 +166,34 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
     n = Pn.n
     wc = spec.crossover_rad_s
     names = ("fc", "GM", "PM", "Ms")
-    want = np.array([wc / (2 * np.pi), np.nan if spec.gain_margin_db is None else spec.gain_margin_db,
-                     spec.phase_margin_deg, np.nan if spec.sensitivity_peak_db is None else spec.sensitivity_peak_db])
+    want = np.array(
+        [
+            wc / (2 * np.pi),
+            np.nan if spec.gain_margin_db is None else spec.gain_margin_db,
+            spec.phase_margin_deg,
+            np.nan if spec.sensitivity_peak_db is None else spec.sensitivity_peak_db,
+        ]
+    )
     used = np.isfinite(want)
     tgt = want[used]
-    scale = np.array([want[0] * TARGET_TOL["fc_rel"], TARGET_TOL["gm_db"], TARGET_TOL["pm_deg"],
-                      TARGET_TOL["ms_db"]])[used]
+    scale = np.array(
+        [
+            want[0] * TARGET_TOL["fc_rel"],
+            TARGET_TOL["gm_db"],
+            TARGET_TOL["pm_deg"],
+            TARGET_TOL["ms_db"],
+        ]
+    )[used]
     pair = n >= 2
 
     def unpack(x):
         if pair:
-            return dominant_poles(wc * np.exp(x[0]), x[1], n), dominant_poles(wc * np.exp(x[2]), x[3], n)
-        return dominant_poles(wc * np.exp(x[0]), None, n), dominant_poles(wc * np.exp(x[1]), None, n)
+            return dominant_poles(wc * np.exp(x[0]), x[1], n), dominant_poles(
+                wc * np.exp(x[2]), x[3], n
+            )
+        return dominant_poles(wc * np.exp(x[0]), None, n), dominant_poles(
+            wc * np.exp(x[1]), None, n
+        )
 
     def figures(ol):
         f = ol.figures
@@ -170,17 +210,27 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
         return (v - tgt) / scale
 
     if pair:
-        starts = ([np.log(0.6), 0.7, np.log(2.5), 0.7], [np.log(0.8), 0.5, np.log(4.0), 0.5],
-                  [np.log(0.5), 0.9, np.log(1.5), 0.9], [np.log(1.0), 0.6, np.log(3.0), 1.0])
+        starts = (
+            [np.log(0.6), 0.7, np.log(2.5), 0.7],
+            [np.log(0.8), 0.5, np.log(4.0), 0.5],
+            [np.log(0.5), 0.9, np.log(1.5), 0.9],
+            [np.log(1.0), 0.6, np.log(3.0), 1.0],
+        )
         bounds = ([np.log(0.05), 0.05, np.log(0.2), 0.05], [np.log(5.0), 2.0, np.log(20.0), 3.0])
     else:
-        starts = ([np.log(0.6), np.log(2.5)], [np.log(1.0), np.log(4.0)], [np.log(0.3), np.log(1.5)],
-                  [np.log(2.0), np.log(8.0)])
+        starts = (
+            [np.log(0.6), np.log(2.5)],
+            [np.log(1.0), np.log(4.0)],
+            [np.log(0.3), np.log(1.5)],
+            [np.log(2.0), np.log(8.0)],
+        )
         bounds = ([np.log(0.01), np.log(0.05)], [np.log(20.0), np.log(50.0)])
     best, costs = None, []
     with progress.bar("outer-loop target search", total=len(starts)) as advance:
         for x0 in starts:
-            r = least_squares(resid, x0, bounds=bounds, diff_step=1e-4, xtol=1e-10, ftol=1e-10, max_nfev=60)
+            r = least_squares(
+                resid, x0, bounds=bounds, diff_step=1e-4, xtol=1e-10, ftol=1e-10, max_nfev=60
+            )
             advance()
             if best is None or r.cost < best.cost:
                 best = r
@@ -193,8 +243,10 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
     try:
         ol = _design(P, Pn, *unpack(best.x))
     except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
-        raise DesignError(f"outer-loop target search found no usable poles for this plant ({e}); "
-                          f"give outer_loop.method = \"poles\"") from None
+        raise DesignError(
+            f"outer-loop target search found no usable poles for this plant ({e}); "
+            f'give outer_loop.method = "poles"'
+        ) from None
     got = figures(ol)
     if not ol.figures.stable or not np.all(np.abs((got[used] - tgt) / scale) <= 1.0):
         units = (" Hz", " dB", " deg", " dB")
@@ -207,11 +259,14 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
             f"{'' if ol.figures.stable else ' (the loop is unstable)'} with controller poles "
             f"{describe_poles(ol.controller_poles)} and estimator poles {describe_poles(ol.estimator_poles)} "
             f"(tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB); relax the targets, or give outer_loop.method = "
-            f"\"poles\" (for example these poles, adjusted)")
+            f'"poles" (for example these poles, adjusted)'
+        )
     return ol
 
 
-def discrete_outer_loop(ol: OuterLoop, Pn: StateSpace, fs: float, form: str, delay: int = 0) -> StateSpace:
+def discrete_outer_loop(
+    ol: OuterLoop, Pn: StateSpace, fs: float, form: str, delay: int = 0
+) -> StateSpace:
     """The outer loop that runs at ``fs``: y[k] -> u_C[k] (discrete, u_C = C y convention).
 
     * ``current``: estimator-based state feedback redesigned on the ZOH nominal model
@@ -224,11 +279,12 @@ def discrete_outer_loop(ol: OuterLoop, Pn: StateSpace, fs: float, form: str, del
     with the one-sample input delay (state u[k-1]); the extra controller and estimator
     poles are placed at z = 0 (deadbeat), the others are the mapped continuous poles.
     """
-    from dobgen.lti import c2d
     if form == "tustin":
         return c2d(ol.C, fs, "tustin")
     if form not in ("current", "prediction"):
-        raise DesignError(f"unknown discrete outer-loop form {form!r}; valid: current, prediction, tustin")
+        raise DesignError(
+            f"unknown discrete outer-loop form {form!r}; valid: current, prediction, tustin"
+        )
     T = 1.0 / fs
     Pd = c2d(Pn, fs, "zoh")
     Phi, Gam, H = Pd.A, Pd.B, Pd.C

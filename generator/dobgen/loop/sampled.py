@@ -4,18 +4,40 @@ Frequency-domain figures (discrete margins, Ms, |S_with / S_without|, PES varian
 by a discrete Lyapunov equation) and a time-domain simulation of the same loop,
 stepped sample by sample, which is also the Python reference simulation.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from dobgen.balance import well_conditioned
 from dobgen.loop.analysis import disturbance_loop
 from dobgen.loop.figures import loop_figures
+from dobgen.loop.outer import TARGET_TOL, discrete_outer_loop, loop_gain
 from dobgen.lti import StateSpace, output_variance, parallel, series, siso
-from dobgen.loop.outer import loop_gain
 
-SIM_SAMPLES = 2 ** 17
+__all__ = [
+    "PES_AGREE",
+    "SIM_SAMPLES",
+    "S_RATIO_HZ",
+    "SampledMetrics",
+    "loop_response",
+    "loop_warnings",
+    "multisine",
+    "outer_targets_check",
+    "pes_two_ways",
+    "running_controller",
+    "running_outer_form",
+    "sampled_metrics",
+    "sensitivity_ratio_db",
+    "shaped_noise",
+    "simulate_loop",
+    "time_domain_check",
+    "unit_delay",
+]
+
+SIM_SAMPLES = 2**17
 S_RATIO_HZ = (1.0, 10.0, 100.0, 1000.0)
 
 
@@ -55,22 +77,30 @@ def _conditioned(K: StateSpace | None) -> StateSpace | None:
     number 1e21 moved Ms by half a dB."""
     if K is None:
         return None
-    from dobgen.balance import well_conditioned
     return well_conditioned(K)[0]
 
 
 def loop_response(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, delay: int):
     """L(e^jwT) from the separate factor responses: L = -P (C - K) z^-delay (independent of the
     assembled realization)."""
+
     def fn(w):
         w = np.asarray(w, float)
         cu = siso(C_d, w) - (siso(K_d, w) if K_d is not None else 0.0)
         return -siso(P_d, w) * cu * np.exp(-1j * w * P_d.dt * delay)
+
     return fn
 
 
-def sampled_metrics(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, delay: int,
-                    shaping: StateSpace | None = None, *, condition: bool = True) -> SampledMetrics:
+def sampled_metrics(
+    P_d: StateSpace,
+    C_d: StateSpace,
+    K_d: StateSpace | None,
+    delay: int,
+    shaping: StateSpace | None = None,
+    *,
+    condition: bool = True,
+) -> SampledMetrics:
     """Figures of the loop that runs.  Ms is computed two ways (Hamiltonian H-inf norm of S,
     refined sweep of the product of the factor responses) and NaN when they disagree
     (``ms_check`` says so); the DO is put in a minimal balanced realization first."""
@@ -86,13 +116,37 @@ def sampled_metrics(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, de
     f = loop_figures(L, factors=loop_response(P_d, C_d, K_d, delay))
     if not st:  # margins of an unstable loop are not meaningful
         nan = float("nan")
-        return SampledMetrics(False, rho, f.fc_hz, nan, nan, f.fs_hz, f.ms_db, nan, float("inf"), float("inf"),
-                              f.ms_hz, f.ms_check)
+        return SampledMetrics(
+            False,
+            rho,
+            f.fc_hz,
+            nan,
+            nan,
+            f.fs_hz,
+            f.ms_db,
+            nan,
+            float("inf"),
+            float("inf"),
+            f.ms_hz,
+            f.ms_check,
+        )
     wg = np.linspace(2 * np.pi * 0.5, np.pi / P_d.dt * (1 - 1e-9), 4000)
     mt = float(20 * np.log10(np.max(np.abs(siso(P_d, wg) / (1 + siso(L, wg))))))
     var = output_variance(T)
-    return SampledMetrics(st, rho, f.fc_hz, f.gm_db, f.pm_deg, f.fs_hz, f.ms_db, mt, var, float(np.sqrt(var)),
-                          f.ms_hz, f.ms_check)
+    return SampledMetrics(
+        st,
+        rho,
+        f.fc_hz,
+        f.gm_db,
+        f.pm_deg,
+        f.fs_hz,
+        f.ms_db,
+        mt,
+        var,
+        float(np.sqrt(var)),
+        f.ms_hz,
+        f.ms_check,
+    )
 
 
 def sensitivity_ratio_db(P_d, C_d, K_d, delay, freqs_hz=S_RATIO_HZ) -> dict:
@@ -107,7 +161,7 @@ def sensitivity_ratio_db(P_d, C_d, K_d, delay, freqs_hz=S_RATIO_HZ) -> dict:
     return {f"{f:g}": float(20 * np.log10(abs(a / b))) for f, a, b in zip(freqs_hz, S1, S0)}
 
 
-PES_AGREE = 0.02   # frequency- vs time-domain PES variance (relative)
+PES_AGREE = 0.02  # frequency- vs time-domain PES variance (relative)
 
 
 def pes_two_ways(without: SampledMetrics, with_do: SampledMetrics, td: dict) -> dict:
@@ -116,14 +170,23 @@ def pes_two_ways(without: SampledMetrics, with_do: SampledMetrics, td: dict) -> 
     e0 = td["var_without"] / without.pes_var - 1
     e1 = td["var_with"] / with_do.pes_var - 1
     ok = abs(e0) <= PES_AGREE and abs(e1) <= PES_AGREE
-    return {"verdict": "yes" if ok else "not established", "error_without_pct": 100 * e0,
-            "error_with_pct": 100 * e1,
-            "detail": f"impulse-response energy vs time-domain simulation: {100 * e0:+.2f} % without the DO, "
-                      f"{100 * e1:+.2f} % with it (limit {100 * PES_AGREE:g} %)"}
+    return {
+        "verdict": "yes" if ok else "not established",
+        "error_without_pct": 100 * e0,
+        "error_with_pct": 100 * e1,
+        "detail": f"impulse-response energy vs time-domain simulation: {100 * e0:+.2f} % without the DO, "
+        f"{100 * e1:+.2f} % with it (limit {100 * PES_AGREE:g} %)",
+    }
 
 
-def simulate_loop(P_d: StateSpace, C_d: StateSpace, K_d: StateSpace | None, delay: int,
-                  w: np.ndarray, do_on: np.ndarray | None = None) -> dict:
+def simulate_loop(
+    P_d: StateSpace,
+    C_d: StateSpace,
+    K_d: StateSpace | None,
+    delay: int,
+    w: np.ndarray,
+    do_on: np.ndarray | None = None,
+) -> dict:
     """Step the loop sample by sample: y = P x, u_C = C y, u_DO = K y, u = u_C - en u_DO,
     plant input = w + u (applied ``delay`` samples later).  Returns y, u traces."""
     N = len(w)
@@ -159,6 +222,7 @@ def shaped_noise(shaping: StateSpace | None, N: int, seed: int = 1) -> np.ndarra
     if shaping is None:
         return e
     from scipy.signal import dlsim
+
     _, yy, _ = dlsim((shaping.A, shaping.B, shaping.C, shaping.D, shaping.dt), e)
     return yy[:, 0]
 
@@ -191,14 +255,21 @@ def time_domain_check(P_d, C_d, K_d, delay, shaping=None, N: int = SIM_SAMPLES) 
     w = np.concatenate([e, e, e])
     if shaping is not None:
         from scipy.signal import dlsim
+
         _, yy, _ = dlsim((shaping.A, shaping.B, shaping.C, shaping.D, shaping.dt), w)
         w = yy[:, 0]
     w = w[N:]  # the filter's own transient is gone after one period
     last = slice(N, 2 * N)
     v0 = np.var(simulate_loop(P_d, C_d, None, delay, w)["y"][last])
     v1 = np.var(simulate_loop(P_d, C_d, K_d, delay, w)["y"][last])
-    return {"samples": 2 * N, "period": N, "input": "random-phase multisine", "var_without": float(v0),
-            "var_with": float(v1), "ratio": float(v1 / v0)}
+    return {
+        "samples": 2 * N,
+        "period": N,
+        "input": "random-phase multisine",
+        "var_without": float(v0),
+        "var_with": float(v1),
+        "ratio": float(v1 / v0),
+    }
 
 
 def outer_targets_check(ol_spec, s0: SampledMetrics) -> dict | None:
@@ -206,34 +277,52 @@ def outer_targets_check(ol_spec, s0: SampledMetrics) -> dict | None:
     checked on the loop that runs: the sampled outer loop alone."""
     if getattr(ol_spec, "method", None) != "targets":
         return None
-    from dobgen.loop.outer import TARGET_TOL
-    want = {"fc_hz": ol_spec.crossover_rad_s / (2 * np.pi), "gm_db": ol_spec.gain_margin_db,
-            "pm_deg": ol_spec.phase_margin_deg, "ms_db": ol_spec.sensitivity_peak_db}
+    want = {
+        "fc_hz": ol_spec.crossover_rad_s / (2 * np.pi),
+        "gm_db": ol_spec.gain_margin_db,
+        "pm_deg": ol_spec.phase_margin_deg,
+        "ms_db": ol_spec.sensitivity_peak_db,
+    }
     want = {k: v for k, v in want.items() if v is not None}  # GM and Ms targets are optional
     got = {"fc_hz": s0.fc_hz, "gm_db": s0.gm_db, "pm_deg": s0.pm_deg, "ms_db": s0.ms_db}
-    tol = {"fc_hz": TARGET_TOL["fc_rel"] * want["fc_hz"], "gm_db": TARGET_TOL["gm_db"],
-           "pm_deg": TARGET_TOL["pm_deg"], "ms_db": TARGET_TOL["ms_db"]}
+    tol = {
+        "fc_hz": TARGET_TOL["fc_rel"] * want["fc_hz"],
+        "gm_db": TARGET_TOL["gm_db"],
+        "pm_deg": TARGET_TOL["pm_deg"],
+        "ms_db": TARGET_TOL["ms_db"],
+    }
     # margins may exceed their target, Ms may be below it; fc must match
     miss = []
     for k in want:
         g, w, t = got[k], want[k], tol[k]
-        bad = (not np.isfinite(g)) or (k == "fc_hz" and abs(g - w) > t) or \
-            (k in ("gm_db", "pm_deg") and g < w - t) or (k == "ms_db" and g > w + t)
+        bad = (
+            (not np.isfinite(g))
+            or (k == "fc_hz" and abs(g - w) > t)
+            or (k in ("gm_db", "pm_deg") and g < w - t)
+            or (k == "ms_db" and g > w + t)
+        )
         if bad:
             miss.append(k)
     units = {"fc_hz": "Hz", "gm_db": "dB", "pm_deg": "deg", "ms_db": "dB"}
     names = {"fc_hz": "fc", "gm_db": "GM", "pm_deg": "PM", "ms_db": "Ms"}
     detail = ", ".join(f"{names[k]} {got[k]:.2f} {units[k]} (target {want[k]:.2f})" for k in want)
-    return {"verdict": "met" if not miss else "not met", "missed": miss, "sampled": got, "targets": want,
-            "detail": "outer loop alone, loop that runs: " + detail}
+    return {
+        "verdict": "met" if not miss else "not met",
+        "missed": miss,
+        "sampled": got,
+        "targets": want,
+        "detail": "outer loop alone, loop that runs: " + detail,
+    }
 
 
 def loop_warnings(s0: SampledMetrics, s1: SampledMetrics, checks: dict) -> tuple[str, ...]:
     """What the report must say loudly about the loop that runs."""
     out = []
     if s1.pes_var > s0.pes_var:
-        out.append(f"the DO makes the loop that runs worse: PES variance {100 * (s1.pes_var / s0.pes_var - 1):+.2f} % "
-                   "with the DO")
+        out.append(
+            f"the DO makes the loop that runs worse: PES variance {100 * (s1.pes_var / s0.pes_var - 1):+.2f} % "
+            "with the DO"
+        )
     for key, label in (("ms_without", "without the DO"), ("ms_with", "with the DO")):
         c = checks.get(key, {})
         if c.get("verdict") not in (None, "yes"):
@@ -242,24 +331,30 @@ def loop_warnings(s0: SampledMetrics, s1: SampledMetrics, checks: dict) -> tuple
         out.append(f"PES variance not established: {checks['pes']['detail']}")
     ot = checks.get("outer_targets")
     if ot and ot["verdict"] != "met":
-        out.append("outer-loop targets met on the continuous loop are not met on the loop that runs: " + ot["detail"])
+        out.append(
+            "outer-loop targets met on the continuous loop are not met on the loop that runs: "
+            + ot["detail"]
+        )
     return tuple(out)
 
 
-def running_outer_form(requested: str, ol, Pn: StateSpace, fs: float, delay: int, C_d: StateSpace) -> dict:
+def running_outer_form(
+    requested: str, ol, Pn: StateSpace, fs: float, delay: int, C_d: StateSpace
+) -> dict:
     """The outer-loop form by what runs: with a one-sample delay the ``current`` estimator has no
     current measurement to use and reduces to the ``prediction`` estimator (their responses agree
     to rounding); the label then names the prediction form."""
     out = {"requested": requested, "running": requested, "detail": ""}
     if requested != "current" or not delay:
         return out
-    from dobgen.loop.outer import discrete_outer_loop
     Cp = discrete_outer_loop(ol, Pn, fs, "prediction", delay)
     w = np.geomspace(2 * np.pi * 0.1, np.pi * fs * (1 - 1e-9), 400)
     a, b = siso(C_d, w), siso(Cp, w)
     dev = float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
     if dev < 1e-6:
         out["running"] = "prediction"
-        out["detail"] = (f"with a {delay}-sample computation delay the current estimator is the prediction "
-                         f"estimator (responses agree to {dev:.1g})")
+        out["detail"] = (
+            f"with a {delay}-sample computation delay the current estimator is the prediction "
+            f"estimator (responses agree to {dev:.1g})"
+        )
     return out

@@ -5,18 +5,25 @@ No backend is selected and pyplot is not used: the figures are plain
 :func:`make_plots` (the CLI) with deterministic metadata (byte-identical PNGs).
 matplotlib is the ``dobgen[plots]`` extra.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from dobgen.loop.analysis import controller_with_do, disturbance_loop
-from dobgen.pipeline.design import Design
 from dobgen.errors import MissingExtra
-from dobgen.lti import scale_io, series, siso
+from dobgen.loop.analysis import controller_with_do, disturbance_loop
 from dobgen.loop.outer import loop_gain
 from dobgen.loop.sampled import running_controller, unit_delay
+from dobgen.lti import scale_io, series, siso
+from dobgen.pipeline.design import Design
+from dobgen.plant.frd import load_frd
+
+__all__ = [
+    "figures",
+    "make_plots",
+]
 
 _META = {"Software": None}  # keep PNGs byte-identical across runs
 
@@ -51,11 +58,11 @@ def figures(d: Design) -> dict:
         (data against the fitted model, and the fit error per frequency).
     """
     sd = d.sampled
-    if d.with_do is not None:   # continuous design: the paper's continuous loops
+    if d.with_do is not None:  # continuous design: the paper's continuous loops
         f = np.geomspace(1, 5e4, 3000)
-        P, C, K = d.plant.P, d.outer.C, d.synthesis.K
+        P, C, K = d.plant.P, d.outer.C, d.do.K
         where = "continuous loop"
-    else:                       # discrete design: the loop that runs, up to Nyquist
+    else:  # discrete design: the loop that runs, up to Nyquist
         f = np.geomspace(1, d.spec.sample_rate_hz / 2 * 0.999, 3000)
         P, C, K = sd.P_d, running_controller(sd.C_d, None, sd.delay), sd.K_d
         if sd.delay:
@@ -91,8 +98,11 @@ def figures(d: Design) -> dict:
     figs["open_loops.png"] = fig
 
     fig, ax = _figure(figsize=(6, 6))
-    ms = ((d.without.figures.ms_db, d.with_do.figures.ms_db) if d.with_do is not None
-          else (sd.without.ms_db, sd.with_do.ms_db))
+    ms = (
+        (d.without.figures.ms_db, d.with_do.figures.ms_db)
+        if d.with_do is not None
+        else (sd.without.ms_db, sd.with_do.ms_db)
+    )
     for L, st, lab, m in ((L0, "m--", "outer", ms[0]), (L1, "r", "combined", ms[1])):
         ax.plot(L.real, L.imag, st, label=lab)
         r = 10 ** (-m / 20)
@@ -104,8 +114,10 @@ def figures(d: Design) -> dict:
     ax.legend()
     figs["nyquist.png"] = fig
 
-    for name, y0, y1, title in (("sensitivity.png", 1 / (1 + L0), 1 / (1 + L1), "Sensitivity (Fig. 7)"),
-                                ("torque.png", Pw / (1 + L0), Pw / (1 + L1), "Torque function P/(1+L) (Fig. 8)")):
+    for name, y0, y1, title in (
+        ("sensitivity.png", 1 / (1 + L0), 1 / (1 + L1), "Sensitivity (Fig. 7)"),
+        ("torque.png", Pw / (1 + L0), Pw / (1 + L1), "Torque function P/(1+L) (Fig. 8)"),
+    ):
         fig, ax = _figure(figsize=(7, 4))
         ax.semilogx(f, _db(y0), "m--", label="without DO")
         ax.semilogx(f, _db(y1), "r", label="with DO")
@@ -125,7 +137,10 @@ def figures(d: Design) -> dict:
         psd = np.abs(H) ** 2 * 2 / fs  # one-sided PSD of y for unit-variance white input
         a1.semilogy(fd, psd, st, label=lab)
         a2.plot(fd, np.cumsum(psd) * (fd[1] - fd[0]), st, label=lab)
-    a1.set(ylabel="PSD (unit^2/Hz)", title="PES of the loop that runs, disturbance at the plant input (Fig. 9)")
+    a1.set(
+        ylabel="PSD (unit^2/Hz)",
+        title="PES of the loop that runs, disturbance at the plant input (Fig. 9)",
+    )
     a2.set(xlabel="frequency (Hz)", ylabel="accumulated PES variance")
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
@@ -138,7 +153,6 @@ def figures(d: Design) -> dict:
 
 def _plant_fit(d: Design):
     """Measured plant response against the fitted model, and the fit's relative error per frequency."""
-    from dobgen.plant.frd import load_frd
     frd = load_frd(d.spec.plant_frd.path)
     Hm = siso(d.plant.P, frd.w)
     fig, (a1, a2, a3) = _figure(3, 1, figsize=(7, 8), sharex=True)
