@@ -171,7 +171,7 @@ def main(argv=None):
         do = load_do(a.do)
     spec = spec_from_problem(p, None, "hdd2")
     for fmt in a.formats.split(","):
-        _, r0, s0 = None, *measure(spec, fmt, "sos", None, None, "hdd2")[1:]
+        r0 = measure(spec, fmt, "sos", None, None, "hdd2")[1]
         print(
             f"{'dual-stage, no DO':<28} {fmt:<8} sos    {r0.instructions_per_step:8.1f} "
             f"instr/PES sample, mismatches {r0.mismatches}/{r0.samples}"

@@ -10,9 +10,10 @@ structure (dense, modal, sos), scaled, quantized and bounded like a single-actua
 * the output ``u_j``: ``l1(Fm_j) fs(v_j) + l1(DO_j) e_fs`` (the DO at ts / m).
 
 l1 norms are of the block's impulse response, so no sum can overflow while |e| <= e_fs.
-A block with a marginal mode (an integrator) has no l1 norm: fixed formats scale it by the
-sum over ``HORIZON`` samples (its states saturate beyond that, bit-exactly in the model) and
-its error bound holds over that horizon only.
+A block with a marginal mode (an integrator) has no l1 norm: fixed formats scale the nodes that
+see it by their sum over ``HORIZON`` samples (they saturate beyond that, bit-exactly in the
+model; the other nodes keep their l1 scaling, see multi_marginal.py) and its error bound holds
+over that horizon only.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from dobgen.codegen.multi_blocks import MultiSpec, do_channel
-from dobgen.codegen.numformat import EPS32, PartRun
+from dobgen.codegen.multi_marginal import node_bounds_split, slot_l1_split
+from dobgen.codegen.numformat import EPS32, NODE_MARGIN_ITER, PartRun
 from dobgen.codegen.program import (
     ScaledProgram,
     diff_l1,
@@ -149,11 +151,29 @@ def io_l1(g: StateSpace, marginal: bool) -> float:
 def _prepare(fmt, label, prog, in_scale, out_scale, marginal):
     if not marginal:
         return fmt.prepare(label, prog, slot_l1(prog), in_scale, out_scale)
-    l1 = slot_l1(prog, horizon=HORIZON)
     if not fmt.fixed:
-        return fmt.prepare(label, prog, l1, in_scale, out_scale)
+        return fmt.prepare(label, prog, slot_l1(prog, horizon=HORIZON), in_scale, out_scale)
+    l1 = slot_l1_split(prog, HORIZON)
     sp = scale_program(prog, in_scale, out_scale, l1)
     q = optimize_rounding(sp, quantize_program(sp, fmt.frac))
+    rows = np.arange(prog.n + 1, prog.nslots)
+    for _ in range(NODE_MARGIN_ITER):  # bounded nodes strictly inside full scale, as numformat
+        nb = node_bounds_split(q)
+        over = [r for r in rows if np.isfinite(nb[r]) and nb[r] > 1 - fmt.lsb and r != prog.out]
+        if not over:
+            break
+        sc = np.array(sp.scale, float)
+        for r in over:
+            sc[r] *= nb[r] / (1 - max(16 * fmt.lsb, 1e-8))
+        for _k in range(prog.n + 1):
+            for i, src in enumerate(prog.next_state):
+                sc[i] = sc[src]
+        coefs = [
+            [c * sc[src] / sc[prog.n + 1 + k] for src, c in r.terms]
+            for k, r in enumerate(prog.rows)
+        ]
+        sp = ScaledProgram(prog.with_coefficients(coefs), sc, False, l1.samples)
+        q = optimize_rounding(sp, quantize_program(sp, fmt.frac))
     sp = ScaledProgram(sp.prog, sp.scale, False, sp.l1_samples)
     return PartRun(label, prog, sp, q, q.dequantized(), False, float("nan"))
 

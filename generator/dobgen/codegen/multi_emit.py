@@ -9,7 +9,8 @@ back once.
 Q31 rounding: a row whose analytic magnitude bound (numformat.node_bounds: quantized
 coefficients and every rounding included, |input| <= full scale) stays below full scale cannot
 saturate, so it is rounded by the cheaper non-saturating helper (the same value as the model's
-saturating rounding); marginal blocks (no bound) and shifts above 32 keep the saturating one.
+saturating rounding); nodes that see a marginal mode (no bound; multi_marginal.py) and shifts
+above 32 keep the saturating one.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from dobgen.codegen.multi_compile import BlockRun
+from dobgen.codegen.multi_marginal import node_bounds_split
 from dobgen.codegen.numformat import node_bounds
 
 __all__ = ["c_block", "c_list", "fast_rows", "FAST_MARGIN"]
@@ -37,10 +39,10 @@ def c_list(vals, per_line: int = 8) -> str:
 def fast_rows(b: BlockRun, fmt) -> list[bool]:
     """Per row: True when the non-saturating rounding is exact (see the module docstring)."""
     prog = b.part.run
-    if not fmt.fixed or fmt.name != "q31" or not b.bounded:
+    if not fmt.fixed or fmt.name != "q31":
         return [False] * len(prog.rows)
     q = b.part.q
-    nb = node_bounds(q)
+    nb = node_bounds(q) if b.bounded else node_bounds_split(q)
     out = []
     for k in range(len(prog.rows)):
         slot = prog.n + 1 + k
