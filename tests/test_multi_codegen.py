@@ -213,3 +213,24 @@ def test_bad_do_and_format(tmp_path):
     with pytest.raises(CodegenError, match="unknown realization"):
         generate_multi(_problem(2), "q31", tmp_path / "o", realization="lattice")
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("fmt", ["q31", "float32"])
+def test_model_from_json_matches(tmp_path, fmt):
+    """multi.json rebuilds the model (what a SIL harness needs): the same commands."""
+    import json
+
+    from dobgen.codegen.multi_generate import scenarios
+    from dobgen.codegen.multi_model import MultiModel
+
+    g = generate_multi(
+        _problem(2), fmt, tmp_path / "o", do=_do(2, TS), realization="sos", name="js"
+    )
+    a = MultiModel.from_compiled(g.compiled, 4)
+    b = MultiModel.from_json(json.loads((g.out / "multi.json").read_text()))
+    s = scenarios(31, 300, np.random.default_rng(5))[0]
+    e = s["e"] if fmt == "q31" else (s["e"] / 2.0**31).astype(np.float32)
+    ua, ub = a.run(e, s["en"]), b.run(e, s["en"])
+    assert ua.shape == (300, 2, 2)
+    assert np.array_equal(ua, ub)
+    assert np.any(ua != 0)

@@ -20,6 +20,7 @@ import numpy as np
 from dobgen._version import __version__
 from dobgen.app.outdir import as_output
 from dobgen.app.resources import firmware_dir, templates_dir
+from dobgen.codegen.cmodel import program_to_dict
 from dobgen.codegen.multi_blocks import MultiSpec, spec_from_dict, spec_from_problem
 from dobgen.codegen.multi_compile import Compiled, compile_spec
 from dobgen.codegen.multi_emit import c_block, c_list
@@ -119,7 +120,7 @@ def float64_commands(comp: Compiled, e: np.ndarray, g: np.ndarray) -> np.ndarray
 def _check_model(comp: Compiled, scen: list, ramp_log2: int) -> dict:
     """Run the model on every scenario; compare with float64 against the analytic bounds."""
     fmt, spec = comp.fmt, comp.spec
-    model = MultiModel(comp, ramp_log2)
+    model = MultiModel.from_compiled(comp, ramp_log2)
     worst = np.zeros(spec.n)
     ramp = 1 << ramp_log2
     frac = fmt.frac or 31
@@ -261,6 +262,19 @@ def _figures(comp: Compiled, check: dict, prefix: str) -> dict:
     }
 
 
+def _programs(comp: Compiled) -> dict:
+    """Every block's program as it runs (integers and shifts, or float32 coefficients)."""
+    out = {}
+    for b in comp.blocks:
+        q = b.part.q
+        if q is not None:
+            shifts = [q.rshift(i) for i in range(len(q.coef))]
+            out[b.name] = program_to_dict(b.part.run, q.coef, shifts)
+        else:
+            out[b.name] = program_to_dict(b.part.run)
+    return out
+
+
 def _clean(x):
     if isinstance(x, dict):
         return {k: _clean(v) for k, v in x.items()}
@@ -340,6 +354,10 @@ def generate_multi(
     check = _check_model(comp, scen, ramp_log2)
     ctx = _context(comp, prefix, ramp_log2, scen)
     fig = _figures(comp, check, prefix)
+    fig["do_ramp_log2"] = ramp_log2
+    progs = _programs(comp)
+    for blk in fig["blocks"]:
+        blk["program"] = progs[blk["name"]]
     files = _render(ctx, prefix)
     files["multi.json"] = json.dumps(_clean(fig), indent=1, sort_keys=True) + "\n"
     with od.staging() as tmp:

@@ -10,37 +10,67 @@ from __future__ import annotations
 
 import numpy as np
 
+from dobgen.codegen.cmodel import program_from_dict
 from dobgen.codegen.multi_compile import Compiled
+from dobgen.codegen.numformat import get_format
 from dobgen.codegen.program import FixedState, Float32State
 
 __all__ = ["MultiModel"]
 
 
 class MultiModel:
-    """``step(e)`` returns the ``m x n`` command block; ``enabled`` switches the DO (ramped)."""
+    """``step(e)`` returns the ``m x n`` command block; ``enabled`` switches the DO (ramped).
 
-    def __init__(self, comp: Compiled, ramp_log2: int):
-        self.c = comp
-        self.fmt = comp.fmt
+    ``parts`` maps every block name (``cd_<ch>``, ``do_<ch>``, ``fm_<ch>``) to its integer
+    program (QProgram, fixed formats) or its float32 program; ``do`` is None, ``"ts"`` or
+    ``"ts/m"``."""
+
+    def __init__(
+        self, fmt: str, channels, m: int, e_full_scale: float, do, parts: dict, ramp_log2: int
+    ):
+        self.fmt = get_format(fmt)
+        self.channels, self.m, self.efs, self.do = tuple(channels), int(m), float(e_full_scale), do
+        self.parts = parts
         self.ramp_log2 = ramp_log2
         self.enabled = True
         self.ramp = 1 << ramp_log2
         self.reset()
 
-    def reset(self):
-        mk = (
-            (lambda b: FixedState(b.part.q))
-            if self.fmt.fixed
-            else (lambda b: Float32State(b.part.run))
+    @classmethod
+    def from_compiled(cls, comp: Compiled, ramp_log2: int) -> MultiModel:
+        fixed = comp.fmt.fixed
+        parts = {b.name: (b.part.q if fixed else b.part.run) for b in comp.blocks}
+        spec = comp.spec
+        do = None if spec.do is None else ("ts/m" if spec.do_fast else "ts")
+        return cls(comp.fmt.name, spec.channels, spec.m, spec.e_full_scale, do, parts, ramp_log2)
+
+    @classmethod
+    def from_json(cls, d: dict) -> MultiModel:
+        """The model of a generated controller from its ``multi.json``."""
+        frac = get_format(d["format"]).frac
+        parts = {b["name"]: program_from_dict(b["program"], frac) for b in d["blocks"]}
+        return cls(
+            d["format"],
+            d["channels"],
+            d["m"],
+            d["e_full_scale"],
+            d["do"],
+            parts,
+            int(d["do_ramp_log2"]),
         )
-        self.state = {b.name: mk(b) for b in self.c.blocks}
+
+    def reset(self):
+        fixed = self.fmt.fixed
+        self.state = {
+            k: (FixedState(p) if fixed else Float32State(p)) for k, p in self.parts.items()
+        }
 
     def _clamp(self, e):
         if self.fmt.fixed:
             lim = 1 << self.fmt.frac
             return max(-lim, min(lim - 1, int(e)))
         e = np.float32(e)
-        fs = np.float32(self.c.spec.e_full_scale)
+        fs = np.float32(self.efs)
         return np.float32(min(max(e, -fs), fs))
 
     def _add(self, a, b):
@@ -56,11 +86,9 @@ class MultiModel:
         e = self._clamp(e)
         full = 1 << self.ramp_log2
         self.ramp = min(full, self.ramp + 1) if self.enabled else max(0, self.ramp - 1)
-        spec, st = self.c.spec, self.state
-        m, ch = spec.m, spec.channels
+        st, m, ch = self.state, self.m, self.channels
         v = [st[f"cd_{c}"].step(e) for c in ch]
-        has_do = spec.do is not None
-        if has_do and not spec.do_fast:
+        if self.do == "ts":
             v = [self._add(v[j], self._ramped(st[f"do_{c}"].step(e))) for j, c in enumerate(ch)]
         u = []
         for _ in range(m):
@@ -68,7 +96,7 @@ class MultiModel:
             for j, c in enumerate(ch):
                 f = st.get(f"fm_{c}")
                 x = f.step(v[j]) if f is not None else v[j]
-                if has_do and spec.do_fast:
+                if self.do == "ts/m":
                     x = self._add(x, self._ramped(st[f"do_{c}"].step(e)))
                 row.append(x)
             u.append(row)
@@ -76,8 +104,9 @@ class MultiModel:
 
     def run(self, e: np.ndarray, en: np.ndarray) -> np.ndarray:
         """(N, m, n) commands for the inputs ``e`` with the DO switch ``en`` per sample."""
-        spec = self.c.spec
-        out = np.zeros((len(e), spec.m, spec.n), dtype=np.int64 if self.fmt.fixed else np.float32)
+        out = np.zeros(
+            (len(e), self.m, len(self.channels)), dtype=np.int64 if self.fmt.fixed else np.float32
+        )
         for k in range(len(e)):
             self.enabled = bool(en[k])
             out[k] = self.step(e[k])
