@@ -78,18 +78,22 @@ def rro_response(L: Lifted, rro: np.ndarray) -> np.ndarray:
     return np.fft.irfft(T.T * R[None, :], n=N, axis=1)
 
 
-def sensitivity_peak(L: Lifted) -> tuple[float, float]:
-    """(Ms, frequency in Hz) of RRO -> PES: Hamiltonian value, grid value if it is larger."""
+def sensitivity_peak(L: Lifted, grid: bool = True) -> tuple[float, float]:
+    """(Ms, frequency in Hz) of RRO -> PES: Hamiltonian value, and (``grid``) the value on a
+    dense log grid packed around the lightly damped poles and refined, if it is larger."""
     S = L.block("pes", "rro")
     val, w = hinf_norm(S)
-    gval, gw = hinf_norm_grid(S, n=3000)
-    if gval > val:
-        val, w = gval, gw
+    if grid:
+        gval, gw = hinf_norm_grid(S, n=3000)
+        if gval > val:
+            val, w = gval, gw
     return float(val), float(w / (2 * np.pi))
 
 
-def loop_figures(L: Lifted, rro: np.ndarray, track_pitch: float, names) -> Figures:
-    """All figures of one lifted loop (see the module docstring)."""
+def loop_figures(L: Lifted, rro: np.ndarray, track_pitch: float, names,
+                 grid: bool = True) -> Figures:
+    """All figures of one lifted loop (see the module docstring); ``grid``: see
+    :func:`sensitivity_peak`."""
     radius = float(np.max(np.abs(L.sys.poles())))
     if radius >= 1.0:
         nan = float("nan")
@@ -109,6 +113,6 @@ def loop_figures(L: Lifted, rro: np.ndarray, track_pitch: float, names) -> Figur
         sl = o[f"y_{nme}"]
         act_s[nme] = np.sqrt(sig2(sl))
         act_pk[nme] = float(np.max(np.abs(per[sl])) + PEAK_K * np.sqrt(np.max(cov[sl])))
-    ms, hz = sensitivity_peak(L)
+    ms, hz = sensitivity_peak(L, grid)
     return Figures(3 * s_fine, 300 * s_fine / track_pitch, 300 * s_pes / track_pitch, act_s,
                    act_pk, ms, 20 * np.log10(ms), hz, radius, True)

@@ -1,0 +1,201 @@
+"""The DO design on a multi-actuator problem: data, convex solves, exact checks, refinement.
+
+1. every case's loop with the given controllers is lifted to the PES rate and its exact
+   figures computed (the reference for the Ms limits, the effort caps and the ratios);
+2. the residual generator is built on the nominal case, the basis from the options;
+3. fixed-point convex solves (:mod:`convex`);
+4. the DO is realized and every case's loop with it is closed and checked exactly
+   (eigenvalues, Hamiltonian Ms, Lyapunov variance, RRO periodic state); where a case is
+   unstable or over its Ms limit, grid points are added around the offending frequency and
+   that case's gamma is tightened by the excess, and the problem is solved again.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from dobgen.errors import DesignError
+from dobgen.lti import StateSpace
+from dobgen.multi.basis import basis_response, benchmark_poles, orthonormal_basis
+from dobgen.multi.convex import (Options, Solution, column_scale, local_peaks, log, sensitivity,
+                                 solve)
+from dobgen.multi.figures import Figures, loop_figures
+from dobgen.multi.freqdata import case_data, freq_grid
+from dobgen.multi.multirate import Lifted, lift_loop, lift_plant
+from dobgen.multi.observer import close_do, do_block, residual_generator
+from dobgen.multi.problem import Problem
+
+__all__ = ["Design", "baseline", "design", "closed_with_do", "figures_with_do"]
+
+
+@dataclass
+class Design:
+    """A DO design: the DO (inputs [e, v_tot (n)], outputs n injections, at ts), its parts,
+    the figures without and with it per case, and the solve record."""
+
+    do: StateSpace
+    theta: np.ndarray
+    basis: tuple
+    residual: StateSpace
+    base: list
+    figures: list
+    gammas: np.ndarray
+    solution: Solution
+    rounds: int
+    seconds: float
+    notes: list
+
+
+def baseline(p: Problem) -> tuple[list, list]:
+    """(lifted loops, exact figures) of every case with the given controllers."""
+    loops, figs = [], []
+    for i, c in enumerate(p.cases):
+        L = lift_loop(p, c)
+        f = loop_figures(L, p.rro, p.track_pitch, p.names)
+        if not f.stable:
+            raise DesignError(f"the given controllers do not stabilize case {c.name} "
+                              f"(spectral radius {f.radius:.6f})")
+        loops.append(L)
+        figs.append(f)
+    return loops, figs
+
+
+def closed_with_do(L: Lifted, do: StateSpace) -> Lifted:
+    """The lifted loop with the DO closed (inputs w and rro remain)."""
+    g, o = L.sys, L.outputs
+    meas = list(range(*o["pes"].indices(g.shape[0]))) + list(range(*o["v"].indices(g.shape[0])))
+    inj = list(range(*L.inputs["inj"].indices(g.shape[1])))
+    cl = close_do(g, do, meas, inj)
+    return Lifted(cl, {"w": L.inputs["w"], "rro": L.inputs["rro"]}, L.outputs, L.noise_var)
+
+
+def figures_with_do(p: Problem, loops, do: StateSpace, grid: bool = True,
+                    verbose: bool = False) -> list:
+    """Exact figures of every case's loop with the DO."""
+    out = []
+    for L, c in zip(loops, p.cases):
+        out.append(loop_figures(closed_with_do(L, do), p.rro, p.track_pitch, p.names, grid))
+        log(f"  {c.name}: {out[-1].three_sigma_pct:.3f} % Tp, Ms {out[-1].ms_db:.2f} dB", verbose)
+    return out
+
+
+def _groups(p: Problem, L: Lifted) -> dict:
+    o, nf = L.outputs, p.n_fine
+    rows = lambda sl: list(range(*sl.indices(L.sys.shape[0])))
+    out = {"error": (rows(o["e_fine"]), 1.0 / nf)}
+    for a, act in enumerate(p.actuators):
+        if act.stroke_m is not None:
+            out[f"stroke_{act.name}"] = (rows(o[f"y_{act.name}"]), 1.0 / nf)
+        out[f"effort_{act.name}"] = ([rows(o["v"])[a]], 1.0)
+    return out
+
+
+def _limits(p: Problem, data0, opts: Options) -> dict:
+    out = {}
+    for act in p.actuators:
+        if act.stroke_m is not None:
+            out[f"stroke_{act.name}"] = (act.stroke_m / opts.stroke_k) ** 2
+        if opts.effort_factor:
+            g = data0.groups[f"effort_{act.name}"]
+            out[f"effort_{act.name}"] = opts.effort_factor * max(
+                max(float(np.sum(g.wt * g.a0)) for _ in [0]), 1e-300)
+    return out
+
+
+def _grid(p, loops, poles, opts, extra):
+    allp = np.concatenate([L.sys.poles() for L in loops] + [np.asarray(poles, complex)])
+    return np.unique(np.concatenate([freq_grid(p.ts, allp, n_log=opts.n_log), extra]))
+
+
+def _build_data(p, loops, R, w):
+    groups = _groups(p, loops[0])
+    return [case_data(L, R, w, p.rro, groups) for L in loops]
+
+
+def _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts):
+    """Fixed-point iterations on s with constraint generation on the Ms grid: each solve
+    constrains the active points; the violated local maxima of |S_i| (or points where
+    Re(1 - Delta q) <= 0) over the whole grid join the active set."""
+    scale = column_scale(data, Phi_ms, p.n)
+    active = [set(local_peaks(np.abs(cd.s0), 40)) | set(range(0, len(Phi_ms), 40))
+              for cd in data]
+    theta_prev, sol = None, None
+    for it in range(opts.fixed_point + opts.max_cuts):
+        sol = solve(data, Phi, Phi_ms, gammas, p.n, norm, limits, opts, theta_prev,
+                    [sorted(a) for a in active], scale)
+        if sol.status not in ("optimal", "optimal_inaccurate"):
+            raise DesignError(f"the DO problem is {sol.status} (Ms limits +{opts.ms_margin_db}"
+                              f" dB, stroke k={opts.stroke_k}, effort x{opts.effort_factor})")
+        added = 0
+        for i, cd in enumerate(data):
+            S, re = sensitivity(cd, Phi_ms, sol.theta)
+            excess = np.where(re <= 0, np.inf, S / gammas[i] - 1.0)
+            cand = [int(k) for k in local_peaks(excess, 25) if excess[k] > 1e-4]
+            new = set(cand) - active[i]
+            active[i] |= new
+            added += len(new)
+        log(f"  solve {it}: {sol.status}, worst normalized variance {sol.worst:.4f}, "
+            f"{added} Ms points added ({sol.seconds:.1f} s)", opts.verbose)
+        theta_prev = sol.theta
+        if not added and it >= opts.fixed_point - 1:
+            break
+    return sol
+
+
+def _check(p, loops, do, gammas_limit, verbose):
+    figs = figures_with_do(p, loops, do, grid=False, verbose=verbose)
+    bad = []
+    for i, f in enumerate(figs):
+        if not f.stable or f.ms > gammas_limit[i] * (1 + 1e-6):
+            bad.append(i)
+    return figs, bad
+
+
+def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Design:
+    """See the module docstring."""
+    t_start = time.time()
+    v = opts.verbose
+    if loops is None:
+        log("lifting the loops and computing the figures without the DO", v)
+        loops, base = baseline(p)
+    R = residual_generator(lift_plant(p, p.cases[p.nominal]))
+    poles = benchmark_poles(p.noises, p.ts, opts.n_fir, opts.repeat)
+    Ab, Bb = orthonormal_basis(poles)
+    limit = np.array([f.ms for f in base]) * 10 ** (opts.ms_margin_db / 20)
+    gammas = limit.copy()
+    extra = np.zeros(0)
+    notes, theta, sol, figs = [], None, None, None
+    for rnd in range(opts.refine + 1):
+        w = _grid(p, loops, poles, opts, extra)
+        log(f"round {rnd}: frequency data on {len(w)} points, {len(p.cases)} cases", v)
+        data = _build_data(p, loops, R, w)
+        Phi, Phi_ms = basis_response(Ab, Bb, data[0].w, p.ts), basis_response(Ab, Bb, w, p.ts)
+        norm = max(float(np.sum(d.groups["error"].wt * d.groups["error"].a0)) for d in data)
+        limits = _limits(p, data[p.nominal], opts)
+        sol = _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts)
+        theta = sol.theta
+        do = do_block(R, Ab, Bb, theta)
+        figs, bad = _check(p, loops, do, limit, v)
+        log(f"  exact check: worst 3 sigma {max(f.three_sigma_pct for f in figs):.3f} % Tp, "
+            f"violations {[p.cases[i].name for i in bad]}", v)
+        if not bad:
+            break
+        for i in bad:
+            f = figs[i]
+            if f.stable:
+                gammas[i] *= limit[i] / f.ms
+                wp = 2 * np.pi * f.ms_hz
+                extra = np.concatenate([extra, wp * (1 + np.linspace(-0.02, 0.02, 41))])
+                notes.append(f"round {rnd}: {p.cases[i].name} Ms {f.ms_db:.3f} dB over its "
+                             f"limit {20 * np.log10(limit[i]):.3f} dB at {f.ms_hz:.0f} Hz")
+            else:
+                gammas[i] *= 0.97
+                notes.append(f"round {rnd}: {p.cases[i].name} unstable "
+                             f"(radius {f.radius:.6f}); gamma tightened")
+    else:
+        raise DesignError("no DO met every Ms limit and stability after "
+                          f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases):]))
+    return Design(do, theta, (Ab, Bb), R, base, figs, gammas, sol, rnd, time.time() - t_start,
+                  notes)

@@ -1,0 +1,176 @@
+"""TOML description of a multi-actuator, multirate problem (format: docs/dual_stage.md).
+
+``load(path)`` parses with tomllib and validates everything before any long work: every
+error is a :class:`SpecError` naming the key.  Paths inside the file are relative to it.
+"""
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from dobgen.errors import SpecError
+from dobgen.lti import StateSpace, tf2ss
+from dobgen.multi.benchmark import load_rro
+from dobgen.multi.modal import ModalActuator, ModeTable
+from dobgen.multi.problem import Case, NoiseSource, Problem
+
+__all__ = ["load", "parse", "design_options"]
+
+
+def _get(d: dict, key: str, path: str, kind=None, default=...):
+    if key not in d:
+        if default is ...:
+            raise SpecError(f"{path}.{key}", "missing")
+        return default
+    v = d[key]
+    if kind is float and isinstance(v, int) and not isinstance(v, bool):
+        v = float(v)
+    if kind is not None and not isinstance(v, kind):
+        raise SpecError(f"{path}.{key}", f"must be {kind.__name__} (got {type(v).__name__})")
+    return v
+
+
+def _floats(v, path: str) -> list:
+    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                          for x in v):
+        raise SpecError(path, "must be a list of numbers")
+    return [float(x) for x in v]
+
+
+def _actuator(name: str, d: dict) -> ModalActuator:
+    path = f"plant.actuators.{name}"
+    modes = _get(d, "modes", path, dict)
+    table = ModeTable(*(tuple(_floats(_get(modes, k, f"{path}.modes"), f"{path}.modes.{k}"))
+                        for k in ("f_hz", "zeta", "kappa")))
+    stroke = _get(d, "stroke", path, float, None)
+    return ModalActuator(name, table, _get(d, "gain", path, float, 1.0),
+                         _get(d, "normalize_dc", path, bool, False), stroke)
+
+
+def _system(d: dict, path: str, base: Path, dt: float) -> StateSpace:
+    """A discrete system: ``file`` + ``key`` (JSON with A, B, C, D, dt), or inline A B C D
+    (``A`` empty or absent: a static gain D) with ``dt`` (default: the required rate)."""
+    if "file" in d:
+        f = base / _get(d, "file", path, str)
+        try:
+            data = json.loads(f.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SpecError(f"{path}.file", f"cannot read {f}: {exc}") from None
+        key = _get(d, "key", path, str)
+        if key not in data:
+            raise SpecError(f"{path}.key", f"{key!r} not in {f.name} ({', '.join(data)})")
+        d = dict(data[key])
+    try:
+        D = np.atleast_2d(np.array(d["D"], float))
+        A = np.array(d.get("A", []), float)
+        if A.size == 0:
+            return StateSpace(np.zeros((0, 0)), np.zeros((0, D.shape[1])),
+                              np.zeros((D.shape[0], 0)), D, float(d.get("dt", dt)))
+        return StateSpace(A, np.array(d["B"], float), np.array(d["C"], float), D,
+                          float(d.get("dt", dt)))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise SpecError(path, f"not a state space (A, B, C, D, dt): {exc}") from None
+
+
+def _noise(d: dict, i: int) -> NoiseSource:
+    path = f"disturbances.noise[{i}]"
+    name = _get(d, "name", path, str)
+    amp = _get(d, "amp", path, float, 1.0)
+    entry = _get(d, "entry", path, str)
+    if "mode" in d:
+        g, z, f = _floats(d["mode"], f"{path}.mode")
+        w = 2 * np.pi * f
+        mag = np.sqrt(abs(g) / w) or 1.0
+        filt = StateSpace([[0.0, w], [-w, -2 * z * w]], [[0.0], [mag]], [[g / (w * mag), 0.0]],
+                          [[0.0]])
+    elif "sections" in d:
+        secs = _get(d, "sections", path, list)
+        parts = [tf2ss(_floats(s.get("num"), f"{path}.sections[{k}].num"),
+                       _floats(s.get("den"), f"{path}.sections[{k}].den"))
+                 for k, s in enumerate(secs)]
+        filt = parts[0]
+        for g in parts[1:]:
+            filt = _series(filt, g)
+        filt = StateSpace(filt.A, filt.B, filt.C * _get(d, "gain", path, float, 1.0),
+                          filt.D * _get(d, "gain", path, float, 1.0))
+    else:
+        raise SpecError(path, "needs 'mode' = [g, zeta, f_hz] or 'sections' = [{num, den}, ...]")
+    return NoiseSource(name, filt, entry, amp)
+
+
+def _series(a: StateSpace, b: StateSpace) -> StateSpace:
+    A = np.block([[a.A, np.zeros((a.n, b.n))], [b.B @ a.C, b.A]])
+    return StateSpace(A, np.vstack([a.B, b.B @ a.D]), np.hstack([b.D @ a.C, b.C]), b.D @ a.D)
+
+
+def _cases(pop: dict, names: list) -> tuple[tuple, int]:
+    raw = _get(pop, "cases", "population", list)
+    cases = []
+    for i, c in enumerate(raw):
+        path = f"population.cases[{i}]"
+        extra = set(c) - set(names) - {"name"}
+        if extra:
+            raise SpecError(path, f"unknown actuator(s) {', '.join(sorted(extra))}; the plant "
+                                  f"has {', '.join(names)}")
+        fac = tuple(tuple(_floats(c.get(n, [1.0, 1.0, 1.0]), f"{path}.{n}")) for n in names)
+        cases.append(Case(str(c.get("name", f"case{i + 1}")), fac))
+    nominal = pop.get("nominal", cases[0].name if cases else "")
+    idx = [c.name for c in cases].index(nominal) if nominal in [c.name for c in cases] else -1
+    if idx < 0:
+        raise SpecError("population.nominal", f"{nominal!r} is not a case name")
+    return tuple(cases), idx
+
+
+def parse(doc: dict, base: Path) -> Problem:
+    """A :class:`Problem` from a parsed TOML document (see the module docstring)."""
+    drive = _get(doc, "drive", "", dict)
+    ts = _get(drive, "ts", "drive", float)
+    acts_d = _get(_get(doc, "plant", "", dict), "actuators", "plant", dict)
+    names = list(acts_d)
+    acts = tuple(_actuator(n, d) for n, d in acts_d.items())
+    ctrl = _get(doc, "controllers", "", dict)
+    mr = _get(doc, "multirate", "", dict)
+    m = _get(mr, "m", "multirate", int)
+    filt = _get(mr, "filters", "multirate", dict)
+    for what, d in (("controllers", ctrl), ("multirate.filters", filt)):
+        if set(d) != set(names):
+            raise SpecError(what, f"actuators {', '.join(sorted(d))} do not match the plant's "
+                                  f"{', '.join(names)} (one per actuator, same names)")
+    controllers = tuple(_system(ctrl[n], f"controllers.{n}", base, ts) for n in names)
+    filters = tuple(_system(filt[n], f"multirate.filters.{n}", base, ts / m) for n in names)
+    cases, nominal = _cases(_get(doc, "population", "", dict), names)
+    dist = _get(doc, "disturbances", "", dict)
+    noises = tuple(_noise(d, i) for i, d in enumerate(_get(dist, "noise", "disturbances", list)))
+    rro = np.zeros(1)
+    if "rro_file" in dist:
+        rro = load_rro(base / dist["rro_file"], _get(dist, "rro_scale", "disturbances", float, 1.0))
+    return Problem(acts, controllers, filters, ts, m, _get(drive, "n_fine", "drive", int, 20),
+                   cases, noises, rro, _get(drive, "track_pitch", "drive", float), nominal,
+                   {"name": drive.get("name", ""), "design": dict(doc.get("design", {}))})
+
+
+def load(path) -> Problem:
+    """Read and validate a TOML problem file."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise SpecError(str(path), f"cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(str(path), f"not valid TOML: {exc}") from None
+    return parse(doc, path.parent)
+
+
+def design_options(p: Problem):
+    """The [design] table as keyword arguments for :class:`dobgen.multi.convex.Options`."""
+    allowed = {"n_fir", "repeat", "ms_margin_db", "stroke_k", "effort_factor", "fixed_point",
+               "refine", "n_log"}
+    d = p.meta.get("design", {})
+    bad = set(d) - allowed
+    if bad:
+        raise SpecError("design", f"unknown key(s) {', '.join(sorted(bad))}; allowed: "
+                                  f"{', '.join(sorted(allowed))}")
+    return d
