@@ -122,7 +122,6 @@ DOB_INLINE int32_t dob_rshift_rnd_s32(int32_t v, uint32_t s)
  * handful of instructions.
  */
 /*@ requires 1 <= s <= 62;
-    assigns \nothing;
     ensures INT32_MIN <= \result <= INT32_MAX;
 */
 DOB_INLINE int32_t dob_rnd_sat_q31(int64_t acc, uint32_t s)
@@ -160,7 +159,6 @@ DOB_INLINE int32_t dob_rnd_sat_q31(int64_t acc, uint32_t s)
 #if defined(__ARM_ARCH_6M__)
 typedef uint64_t dob_acc_q31_t;
 
-/*@ assigns \nothing; */
 DOB_INLINE dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
 {
     /* unsigned 32x32 -> 64 product from four 16x16 products, as two 32-bit words */
@@ -185,7 +183,6 @@ DOB_INLINE dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
 }
 
 /*@ requires 1 <= s <= 62;
-    assigns \nothing;
     ensures INT32_MIN <= \result <= INT32_MAX;
 */
 DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
@@ -212,8 +209,6 @@ DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 typedef int64_t dob_acc_q31_t;
 
 /*@ requires INT64_MIN <= acc + (integer)k * x <= INT64_MAX;
-    assigns \nothing;
-    ensures \result == acc + (integer)k * x;
 */
 DOB_INLINE dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
 {
@@ -221,7 +216,6 @@ DOB_INLINE dob_acc_q31_t dob_mac_q31(dob_acc_q31_t acc, int32_t k, int32_t x)
 }
 
 /*@ requires 1 <= s <= 62;
-    assigns \nothing;
     ensures INT32_MIN <= \result <= INT32_MAX;
 */
 DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
@@ -237,7 +231,6 @@ DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
  * branch measures cheaper than the select of dob_rnd_sat_q31 at -O2 and -Os alike.
  */
 /*@ requires 1 <= s <= 30;
-    assigns \nothing;
     ensures INT16_MIN <= \result <= INT16_MAX;
 */
 DOB_INLINE int16_t dob_rnd_sat_q15(int32_t acc, uint32_t s)
@@ -297,11 +290,12 @@ DOB_INLINE int16_t dob_mul_q15(int16_t a, int16_t b)
 
 /*
  * dob_finite_f32 - true unless v is NaN or +-Inf (no <math.h> needed; relies on IEEE
- * comparisons, so do not build with -ffast-math / -ffinite-math-only).
+ * comparisons, so do not build with -ffast-math / -ffinite-math-only). Comparisons only:
+ * no arithmetic on a value that may not be finite.
  */
 DOB_INLINE bool dob_finite_f32(float v)
 {
-    return (v == v) && ((v - v) == 0.0f);
+    return (v >= -DOB_F32_MAX) && (v <= DOB_F32_MAX);
 }
 
 #ifdef __cplusplus

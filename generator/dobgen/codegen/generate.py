@@ -29,6 +29,7 @@ import numpy as np
 from dobgen.app import progress
 from dobgen._version import __version__
 from dobgen.codegen.cmodel import ControllerModel, program_to_dict
+from dobgen.codegen.contracts import float_boxes, limits_literals
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, freqresp
 from dobgen.codegen.numformat import EPS32, PartRun, get_format
@@ -430,6 +431,13 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
                structure_doc=STRUCTURES[cand.structure].doc, ramp=do_ramp, ramp_log2=do_ramp.bit_length() - 1,
                macs=cand.macs, bounded=fig["bounded"])
     ctx["parts"] = [_c_part("c", pc, nf, prefix), _c_part("d", pd, nf, prefix)]
+    ctx["lim_lo"], ctx["lim_hi"] = limits_literals(fmt)
+    ctx["state_box"] = []
+    for part, r in zip(ctx["parts"], (pc, pd)):
+        part["checks"] = []
+        if not fixed:
+            part["checks"], states = float_boxes(r, part["key"], yfs)
+            ctx["state_box"] += states
     ctx["xc_len"], ctx["xd_len"] = max(pc.run.n, 1), max(pd.run.n, 1)
     ctx["nsc"], ctx["nsd"] = pc.run.n, pd.run.n
     progress.stage(f"{cand.structure} chosen; checking the {fmt} model against float64 on the test vectors")
@@ -548,7 +556,7 @@ def _ramp_gain(en: np.ndarray, ramp: int) -> np.ndarray:
 def output_files(prefix: str) -> list[str]:
     """Every file codegen writes; a design name may not make one collide with another."""
     gen = [f"{prefix}.h", f"{prefix}.c", f"{prefix}_vectors.h", f"test_{prefix}.c", f"{prefix}.dbc"]
-    fixed = ["Makefile", "sil_adapter.h", "sil_adapter.c", "model.json", "pil_main.c", "codegen.json",
+    fixed = ["Makefile", "sil_adapter.h", "sil_adapter.c", "model.json", "pil_main.c", "prove_main.c", "codegen.json",
              "codegen.md", "cxx_link_test.cpp", *RUNTIME_FILES, *SIL_FILES]
     clash = sorted(set(gen) & set(fixed))
     if clash or len(set(gen)) != len(gen):
@@ -573,6 +581,7 @@ def _write(out, prefix, fmt, ctx, fig) -> Generated:
         "model.json": ctx["model_json"],
         f"{prefix}.dbc": ctx["dbc"],
         "pil_main.c": env.get_template("pil_main.c.j2").render(ctx),
+        "prove_main.c": env.get_template("prove_main.c.j2").render(ctx),
         "cxx_link_test.cpp": env.get_template("cxx_link_test.cpp.j2").render(ctx),
     }
     with as_output(out, "codegen").staging() as tmp:

@@ -1,0 +1,167 @@
+"""``dobgen prove DIR``: machine-checked absence of run-time errors in a generated controller.
+
+Runs Frama-C's abstract interpreter EVA (Debian's ``frama-c-base``) on the controller and
+the analysis entry ``prove_main.c`` that codegen writes beside it.  That entry builds every
+state the contract ``<prefix>_ok`` admits (fixed point: any integer value of every state;
+float32: any float inside each state's box), any DO switch and ramp position and any input,
+and runs one step; a second set of cases runs the whole API from ``init``.  EVA checks
+every operation (signed overflow, signed downcast, shifts, memory access, non-finite
+floats) and the ACSL contracts: the next state satisfies ``<prefix>_ok`` again, so one
+step proven is all time, by induction from ``init``.
+
+The result lists the alarms (must be 0), each ACSL property with its status, and the
+assumptions the proof rests on.
+"""
+from __future__ import annotations
+
+import csv
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dobgen.errors import VerificationError
+
+__all__ = ["FRAMA_C_ARGS", "Property", "ProveResult", "prove", "render"]
+
+TIMEOUT_S = 300
+FRAMA_C_ARGS = ("-machdep", "x86_32", "-warn-signed-downcast", "-warn-right-shift-negative",
+                "-eva", "-main", "dob_prove_main", "-eva-verbose", "0",
+                "-eva-auto-loop-unroll", "64", "-eva-slevel", "200")
+ALARM = re.compile(r"^\[eva:alarm\] (.+?): Warning: *\n?\s*(.*)$", re.M)
+PROVEN = ("Valid",)
+NOT_COUNTED = ("Considered valid",)   # Frama-C's own library specifications (assumed)
+
+
+@dataclass(frozen=True)
+class Property:
+    function: str
+    kind: str
+    status: str
+    where: str
+    text: str
+
+
+@dataclass
+class ProveResult:
+    directory: str
+    prefix: str
+    fmt: str
+    alarms: list[str]
+    properties: list[Property]
+    seconds: float
+    tool: str
+    assumptions: list[str] = field(default_factory=list)
+
+    @property
+    def counted(self) -> list[Property]:
+        return [p for p in self.properties if p.status not in NOT_COUNTED
+                and not p.kind.startswith("precondition of Frama_C")]
+
+    @property
+    def proven(self) -> int:
+        return sum(p.status in PROVEN for p in self.counted)
+
+    @property
+    def unreachable(self) -> list[Property]:
+        return [p for p in self.counted if p.status in ("Dead", "Unreachable")]
+
+    @property
+    def total(self) -> int:
+        return len(self.counted) - len(self.unreachable)
+
+    @property
+    def passed(self) -> bool:
+        return not self.alarms and self.total > 0 and self.proven == self.total
+
+
+def _controller(cdir: Path) -> tuple[str, str]:
+    hdr = sorted(cdir.glob("*_vectors.h"))
+    if not hdr or not (cdir / "prove_main.c").exists():
+        raise VerificationError(f"{cdir} is not a `dobgen codegen` output directory with prove_main.c "
+                                "(regenerate it with this dobgen)")
+    prefix = hdr[0].name[: -len("_vectors.h")]
+    if not (cdir / f"{prefix}.c").exists():
+        raise VerificationError(f"{cdir}: {prefix}.c is missing")
+    return prefix, prefix.rsplit("_", 1)[1]
+
+
+def _version() -> str:
+    r = subprocess.run(["frama-c", "-version"], capture_output=True, text=True)
+    return "Frama-C " + r.stdout.strip()
+
+
+def _assumptions(fmt: str) -> list[str]:
+    a = ["the compiler implements C99 with the <stdint.h> exact-width types (two's complement) and "
+         "converts an out-of-range unsigned value to a signed type modulo 2^N (GCC, Clang: yes); the "
+         "analysis uses the ILP32 data model of Cortex-M (-machdep x86_32)",
+         "the state is changed only through the API, starting with init, from one calling context "
+         "(the rule in the header); the contract predicate is then an invariant",
+         "output limits: each branch of the final clamp is analysed with the limits the analysis "
+         "entry lists (the limits enter only comparisons, no arithmetic); lo <= u <= hi is checked "
+         "for those pairs and for the full range"]
+    if fmt == "float32":
+        a += ["IEEE-754 binary32 arithmetic, round to nearest, no FMA contraction (the .c refuses "
+              "-ffast-math and turns contraction off itself)",
+              "the input is a finite float (NaN and +-Inf inputs take the rejection branch; that "
+              "branch is checked by the Unity tests, not by this analysis)",
+              "the state boxes are the proven l1 bounds times 4: that the reset never acts for "
+              "|y| <= full scale rests on codegen's l1 analysis, not on this proof"]
+    else:
+        a += ["the box of every state is its whole integer range (saturating rounding maps it into "
+              "itself); that the saturation never acts for the design's states rests on codegen's "
+              "l1 analysis (codegen.md), not on this proof"]
+    return a
+
+
+def prove(cdir: str | Path, timeout: float = TIMEOUT_S) -> ProveResult:
+    """Run Frama-C EVA on the generated directory ``cdir``; the directory is not written."""
+    if shutil.which("frama-c") is None:
+        raise VerificationError("frama-c is required for `dobgen prove` (scripts/setup.sh installs "
+                                "Debian's frama-c-base)")
+    cdir = Path(cdir).resolve()
+    prefix, fmt = _controller(cdir)
+    with tempfile.TemporaryDirectory() as td:
+        report = Path(td) / "report.csv"
+        cmd = ["frama-c", *FRAMA_C_ARGS, str(cdir / "prove_main.c"), str(cdir / f"{prefix}.c"),
+               "-cpp-extra-args=-I" + str(cdir), "-then", "-report-csv", str(report)]
+        t0 = time.perf_counter()
+        try:
+            r = subprocess.run(cmd, cwd=td, capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise VerificationError(f"frama-c timed out after {timeout:g} s on {cdir}") from None
+        dt = time.perf_counter() - t0
+        out = r.stdout + r.stderr
+        if r.returncode != 0 or not report.exists():
+            raise VerificationError(f"frama-c failed (exit {r.returncode}) on {cdir}:\n{out[-3000:]}")
+        with open(report, newline="") as f:
+            rows = list(csv.DictReader(f, delimiter="\t"))
+    props = [Property(x["function"], x["property kind"], x["status"], f"{Path(x['file']).name}:{x['line']}",
+                      x["property"]) for x in rows]
+    alarms = [f"{m.group(1)}: {m.group(2).strip()}" for m in ALARM.finditer(out)]
+    return ProveResult(str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt))
+
+
+def render(res: ProveResult) -> str:
+    """The terminal text of one proof."""
+    lines = [f"# prove: {res.prefix} ({res.fmt})", "",
+             f"{res.tool}, EVA on {res.prefix}.c with prove_main.c ({' '.join(FRAMA_C_ARGS)}), "
+             f"{res.seconds:.1f} s.", "",
+             f"Run-time-error alarms: {len(res.alarms)}",
+             f"ACSL properties proven: {res.proven} / {res.total}"
+             + (f" ({len(res.unreachable)} more in helpers this controller never calls)"
+                if res.unreachable else ""), ""]
+    lines += [f"- alarm: {a}" for a in res.alarms]
+    bad = [p for p in res.counted if p.status not in PROVEN and p not in res.unreachable]
+    lines += [f"- not proven ({p.status}): {p.function} {p.kind} at {p.where}: {p.text}" for p in bad]
+    lines += ["What is proven: for every state admitted by the contract and every input, one step has "
+              "no run-time error (signed overflow, signed downcast, invalid shift, invalid memory "
+              "access" + (", non-finite float" if res.fmt == "float32" else "") + ") and leaves a "
+              "state admitted by the contract, with u inside the output limits: by induction from "
+              "init, for all time.", "", "Assumptions:"]
+    lines += [f"- {a}" for a in res.assumptions]
+    lines += ["", "PROVEN" if res.passed else "NOT PROVEN"]
+    return "\n".join(lines) + "\n"
