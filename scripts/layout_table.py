@@ -60,13 +60,16 @@ def rows() -> list[tuple[str, str]]:
         if (PACKAGE / f"{name}.py").exists():
             out.append((f"`generator/dobgen/{name}.py`", first_line(PACKAGE / f"{name}.py")))
     folders = sorted(p.parent.name for p in PACKAGE.glob("*/__init__.py"))
-    order = [s for s in STAGES if s in folders] + [f for f in folders if f not in STAGES]
-    for name in order:
+    rest = [f for f in folders if f not in STAGES and f not in TOP]
+    for name in [s for s in STAGES if s in folders] + rest:
         if name.startswith("_"):
             continue
         out.append((f"`generator/dobgen/{name}/`", first_line(PACKAGE / name / "__init__.py")))
-    for name in TOP:
-        out.append((f"`generator/dobgen/{name}.py`", first_line(PACKAGE / f"{name}.py")))
+    for name in TOP:  # a module or a package
+        if (PACKAGE / f"{name}.py").exists():
+            out.append((f"`generator/dobgen/{name}.py`", first_line(PACKAGE / f"{name}.py")))
+        else:
+            out.append((f"`generator/dobgen/{name}/`", first_line(PACKAGE / name / "__init__.py")))
     out += [(f"`{k}`", v) for k, v in REPOSITORY.items()]
     return out
 

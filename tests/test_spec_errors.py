@@ -4,28 +4,50 @@ import tomllib
 
 import pytest
 
+from conftest import EXAMPLES, ROOT
 from dobgen.errors import SpecError
 from dobgen.spec.parse import parse_spec
-
-from conftest import EXAMPLES, ROOT
 
 
 def base():
     return tomllib.loads((EXAMPLES / "hdd.toml").read_text())
 
 
-@pytest.mark.parametrize("mutate, path, words", [
-    (lambda d: d.update(colour="red"), "colour", "unknown key"),
-    (lambda d: d["plant"]["sections"][1].update(freq_rad_s=1.0), "plant.sections[1].freq", "not both"),
-    (lambda d: d["plant"]["sections"][1].pop("freq_hz"), "plant.sections[1].freq", "freq_hz (Hz) or freq_rad_s"),
-    (lambda d: d["plant"]["sections"][0].update(kind="magic"), "plant.sections[0].kind", "valid choices"),
-    (lambda d: d["plant"].update(nominal=["nope"]), "plant.nominal[0]", "no section named"),
-    (lambda d: d["outer_loop"].update(gain_margin_db="big"), "outer_loop.gain_margin_db", "expected a number"),
-    (lambda d: d["weight"]["base"].update(lower_db=3.0), "weight.base.lower_db", "below upper_db"),
-    (lambda d: d.pop("sample_rate_hz"), "sample_rate_hz", "missing"),
-    (lambda d: d["synthesis"].update(solver="MOSEK9"), "synthesis.solver", "valid choices"),
-    (lambda d: d.update(name="Bad Name"), "name", "C identifier"),
-])
+@pytest.mark.parametrize(
+    "mutate, path, words",
+    [
+        (lambda d: d.update(colour="red"), "colour", "unknown key"),
+        (
+            lambda d: d["plant"]["sections"][1].update(freq_rad_s=1.0),
+            "plant.sections[1].freq",
+            "not both",
+        ),
+        (
+            lambda d: d["plant"]["sections"][1].pop("freq_hz"),
+            "plant.sections[1].freq",
+            "freq_hz (Hz) or freq_rad_s",
+        ),
+        (
+            lambda d: d["plant"]["sections"][0].update(kind="magic"),
+            "plant.sections[0].kind",
+            "valid choices",
+        ),
+        (lambda d: d["plant"].update(nominal=["nope"]), "plant.nominal[0]", "no section named"),
+        (
+            lambda d: d["outer_loop"].update(gain_margin_db="big"),
+            "outer_loop.gain_margin_db",
+            "expected a number",
+        ),
+        (
+            lambda d: d["weight"]["base"].update(lower_db=3.0),
+            "weight.base.lower_db",
+            "below upper_db",
+        ),
+        (lambda d: d.pop("sample_rate_hz"), "sample_rate_hz", "missing"),
+        (lambda d: d["synthesis"].update(solver="MOSEK9"), "synthesis.solver", "valid choices"),
+        (lambda d: d.update(name="Bad Name"), "name", "C identifier"),
+    ],
+)
 def test_bad_spec_names_the_key(mutate, path, words):
     d = base()
     mutate(d)
@@ -39,8 +61,11 @@ def test_cli_bad_spec_exits_nonzero_without_output(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text((EXAMPLES / "hdd.toml").read_text().replace("zeta = 0.1", "zeta = 'x'"))
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "design", str(bad), "--out", str(out)],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "dobgen.cli", "design", str(bad), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 8  # spec error (2 is a usage error)
     assert "plant.sections[1].zeta" in r.stderr
     assert not out.exists()
@@ -50,32 +75,42 @@ def test_cli_bad_spec_exits_nonzero_without_output(tmp_path):
 def test_cli_not_toml(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("name = [unclosed")
-    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "design", str(bad)], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "dobgen.cli", "design", str(bad)], capture_output=True, text=True
+    )
     assert r.returncode == 8 and "not valid TOML" in r.stderr
 
 
 def test_unreachable_targets_are_refused(tmp_path):
-    from dobgen.pipeline.design import design
     from dobgen.errors import DesignError
+    from dobgen.pipeline.design import design
+
     d = base()
     d["outer_loop"].update(gain_margin_db=40.0, phase_margin_deg=85.0)
     with pytest.raises(DesignError, match="targets not reachable") as e:
         design(parse_spec(d))
     # the message gives what the search reached and the poles it found
-    assert "best found fc" in str(e.value) and "controller poles [" in str(e.value) and " Hz, zeta " in str(e.value)
-
+    assert (
+        "best found fc" in str(e.value)
+        and "controller poles [" in str(e.value)
+        and " Hz, zeta " in str(e.value)
+    )
 
 
 # --- names: long names, runtime-file names ---------------------------------
 
-@pytest.mark.parametrize("name, words", [
-    ("a" * 300, "300 characters long; at most 40"),
-    ("dob_rows", "collides with dobgen's runtime and generated files"),
-    ("sil_node", "collides"),
-    ("test_x", "collides"),
-    ("makefile", "collides"),
-    ("_hidden", "does not start with '_'"),
-])
+
+@pytest.mark.parametrize(
+    "name, words",
+    [
+        ("a" * 300, "300 characters long; at most 40"),
+        ("dob_rows", "collides with dobgen's runtime and generated files"),
+        ("sil_node", "collides"),
+        ("test_x", "collides"),
+        ("makefile", "collides"),
+        ("_hidden", "does not start with '_'"),
+    ],
+)
 def test_bad_names_are_refused(name, words):
     d = base()
     d["name"] = name
@@ -86,6 +121,7 @@ def test_bad_names_are_refused(name, words):
 
 
 # --- sampling: causes named before any solve ------------------------------
+
 
 def _nyquist(mutate):
     d = base()
@@ -101,41 +137,57 @@ def test_weight_bandwidth_above_nyquist():
 
 
 def test_crossover_above_half_the_sample_rate():
-    e = _nyquist(lambda d: d.update(sample_rate_hz=1500.0) or d["weight"]["base"].update(bandwidth_hz=50.0))
+    e = _nyquist(
+        lambda d: d.update(sample_rate_hz=1500.0) or d["weight"]["base"].update(bandwidth_hz=50.0)
+    )
     assert e.path == "outer_loop.crossover" and "twice" in e.message and "1828" in e.message
 
 
 def test_nominal_mode_above_nyquist():
     def m(d):
         d["plant"]["nominal"] = ["actuator", "baseline_hf"]
+
     e = _nyquist(m)
     assert e.path == "plant.nominal" and "'baseline_hf'" in e.message and "13000 Hz" in e.message
 
 
 def test_peak_above_nyquist():
-    e = _nyquist(lambda d: d["weight"].update(peaks=[{"freq_hz": 7000.0, "zeta": 0.05, "depth_db": -20.0}]))
+    e = _nyquist(
+        lambda d: d["weight"].update(peaks=[{"freq_hz": 7000.0, "zeta": 0.05, "depth_db": -20.0}])
+    )
     assert e.path == "weight.peaks[0].freq"
 
 
 def test_plant_modes_above_nyquist_are_a_note_not_an_error():
     from dobgen.spec.parse import sampling_notes
-    notes = sampling_notes(parse_spec(base()))   # the paper's HDD: 8.5 and 13 kHz modes, Nyquist 5.34 kHz
+
+    notes = sampling_notes(
+        parse_spec(base())
+    )  # the paper's HDD: 8.5 and 13 kHz modes, Nyquist 5.34 kHz
     assert len(notes) == 1 and "8500, 13000 Hz" in notes[0] and "aliased" in notes[0]
 
 
 # --- sizes: a 124th-order plant is refused at once ------------------------
 
+
 def test_high_order_plant_is_refused_up_front():
     import time
+
     d = base()
-    d["plant"]["sections"] += [{"name": f"m{k}", "kind": "poles2", "freq_hz": 20000.0 + 100 * k, "zeta": 0.2}
-                               for k in range(59)]   # 6 + 118 = 124 states
+    d["plant"]["sections"] += [
+        {"name": f"m{k}", "kind": "poles2", "freq_hz": 20000.0 + 100 * k, "zeta": 0.2}
+        for k in range(59)
+    ]  # 6 + 118 = 124 states
     t = time.perf_counter()
     with pytest.raises(SpecError) as e:
         parse_spec(d)
-    assert time.perf_counter() - t < 5.0   # not a timing benchmark: 25 minutes would hang the suite
-    assert e.value.path == "plant.sections" and "order 124" in e.value.message and "at most" in e.value.message
-    assert "n^6" in e.value.message    # the reason is stated
+    assert time.perf_counter() - t < 5.0  # not a timing benchmark: 25 minutes would hang the suite
+    assert (
+        e.value.path == "plant.sections"
+        and "order 124" in e.value.message
+        and "at most" in e.value.message
+    )
+    assert "n^6" in e.value.message  # the reason is stated
 
 
 def test_high_order_state_space_nominal_is_refused():
@@ -144,8 +196,11 @@ def test_high_order_state_space_nominal_is_refused():
     ss = {"A": A, "B": [[0.0]] * (n - 1) + [[1.0]], "C": [[1.0] + [0.0] * (n - 1)]}
     d = base()
     d["plant"] = {"state_space": ss, "nominal_state_space": ss}
-    d["outer_loop"] = {"method": "poles", "controller_poles": [{"freq_hz": 100.0 * (k + 1)} for k in range(n)],
-                       "estimator_poles": [{"freq_hz": 300.0 * (k + 1)} for k in range(n)]}
+    d["outer_loop"] = {
+        "method": "poles",
+        "controller_poles": [{"freq_hz": 100.0 * (k + 1)} for k in range(n)],
+        "estimator_poles": [{"freq_hz": 300.0 * (k + 1)} for k in range(n)],
+    }
     with pytest.raises(SpecError) as e:
         parse_spec(d)
     assert e.value.path == "plant.nominal_state_space" and "order 14; at most 12" in e.value.message
@@ -153,11 +208,16 @@ def test_high_order_state_space_nominal_is_refused():
 
 # --- poles of any order ---------------------------------------------------
 
+
 def test_pole_lists_count_orders_and_accept_real_poles():
     from dobgen.spec.parse import PolePair, RealPole
+
     d = base()
-    d["outer_loop"] = {"method": "poles", "controller_poles": [{"freq_hz": 600.0}, {"real_rad_s": -5000.0}],
-                       "estimator_poles": [{"freq_hz": 2500.0, "zeta": 0.7}]}
+    d["outer_loop"] = {
+        "method": "poles",
+        "controller_poles": [{"freq_hz": 600.0}, {"real_rad_s": -5000.0}],
+        "estimator_poles": [{"freq_hz": 2500.0, "zeta": 0.7}],
+    }
     ol = parse_spec(d).outer_loop
     assert ol.controller_poles == (RealPole(2 * 3.141592653589793 * 600.0), RealPole(5000.0))
     assert ol.estimator_poles[0] == PolePair(2 * 3.141592653589793 * 2500.0, 0.7)
@@ -169,14 +229,29 @@ def test_pole_lists_count_orders_and_accept_real_poles():
         parse_spec(d)
 
 
-@pytest.mark.parametrize("mutate, path, words", [
-    (lambda d: d["plant"]["sections"][0].update(gain=1e300), "plant.sections[0]", "coefficients overflow"),
-    (lambda d: d["plant"]["sections"][1].update(freq_hz=1e-300), "plant.sections[1]", "underflows to 0"),
-    (lambda d: d["plant"]["sections"][2].update(zero_freq_hz=1e-300), "plant.sections[2].zero_freq", "underflows"),
-    (lambda d: d["weight"]["base"].update(upper_db=1e300), "weight.base.upper_db", "<= 300.0"),
-])
+@pytest.mark.parametrize(
+    "mutate, path, words",
+    [
+        (
+            lambda d: d["plant"]["sections"][0].update(gain=1e300),
+            "plant.sections[0]",
+            "coefficients overflow",
+        ),
+        (
+            lambda d: d["plant"]["sections"][1].update(freq_hz=1e-300),
+            "plant.sections[1]",
+            "underflows to 0",
+        ),
+        (
+            lambda d: d["plant"]["sections"][2].update(zero_freq_hz=1e-300),
+            "plant.sections[2].zero_freq",
+            "underflows",
+        ),
+        (lambda d: d["weight"]["base"].update(upper_db=1e300), "weight.base.upper_db", "<= 300.0"),
+    ],
+)
 def test_overflowing_numbers_are_spec_errors(mutate, path, words):
-    """Found by mutating every value of the examples to extremes: each is a SpecError, not a crash."""
+    """Every value of the examples mutated to extremes: each is a SpecError, not a crash."""
     d = base()
     mutate(d)
     with pytest.raises(SpecError) as e:
@@ -187,6 +262,7 @@ def test_overflowing_numbers_are_spec_errors(mutate, path, words):
 def test_plant_that_cannot_be_realized_is_a_design_error():
     from dobgen.errors import DesignError
     from dobgen.plant.build import build_plant
+
     d = tomllib.loads((ROOT / "tests" / "specs" / "dcmotor_targets.toml").read_text())
     d["plant"]["sections"][1]["num"] = [1e30]
     with pytest.raises(DesignError, match="cannot be realized numerically"):
@@ -196,10 +272,58 @@ def test_plant_that_cannot_be_realized_is_a_design_error():
 def test_one_state_state_space_nominal_parses_with_targets():
     """A first-order state-space nominal: no "needs a 2nd-order nominal" circle."""
     d = base()
-    d["plant"] = {"state_space": {"A": [[-20.0, 1.0], [0.0, -12566.37]], "B": [[0.0], [12566.37]],
-                                  "C": [[1000.0, 0.0]]},
-                  "nominal_state_space": {"A": [[-20.0]], "B": [[1.0]], "C": [[1000.0]]}}
+    d["plant"] = {
+        "state_space": {
+            "A": [[-20.0, 1.0], [0.0, -12566.37]],
+            "B": [[0.0], [12566.37]],
+            "C": [[1000.0, 0.0]],
+        },
+        "nominal_state_space": {"A": [[-20.0]], "B": [[1.0]], "C": [[1000.0]]},
+    }
     d["outer_loop"] = {"method": "targets", "crossover_hz": 100.0, "phase_margin_deg": 75.0}
     d["weight"]["base"]["bandwidth_hz"] = 20.0
     sp = parse_spec(d)
     assert sp.outer_loop.nominal_order == 1 and sp.outer_loop.gain_margin_db is None
+
+
+def test_every_table_error_is_reported_in_one_pass():
+    """Five mistakes in five tables: one SpecError naming all five, the first as before."""
+    d = base()
+    d["name"] = "Bad Name"
+    d["plant"]["sections"][1]["zeta"] = "x"
+    d["weight"]["base"]["lower_db"] = 300.0
+    d["synthesis"]["solver"] = "MOSEK9"
+    d["colour"] = "red"
+    with pytest.raises(SpecError) as e:
+        parse_spec(d)
+    paths = [p for p, _ in e.value.errors]
+    assert paths == [
+        "name",
+        "plant.sections[1].zeta",
+        "weight.base.lower_db",
+        "synthesis.solver",
+        "colour",
+    ]
+    assert e.value.path == "name" and "C identifier" in e.value.message
+    text = str(e.value)
+    assert text.startswith("5 spec errors:") and all(f"at {p}:" in text for p in paths)
+    with pytest.raises(SpecError) as e:  # an empty spec: every required key at once
+        parse_spec({})
+    assert [p for p, _ in e.value.errors] == [
+        "name",
+        "sample_rate_hz",
+        "plant",
+        "outer_loop",
+        "weight",
+    ]
+
+
+def test_one_error_keeps_its_single_line_message():
+    d = base()
+    d["synthesis"]["solver"] = "MOSEK9"
+    with pytest.raises(SpecError) as e:
+        parse_spec(d)
+    assert str(e.value) == (
+        "spec error at synthesis.solver: got 'MOSEK9'; valid choices: CLARABEL, SCS"
+    )
+    assert e.value.errors == [(e.value.path, e.value.message)]

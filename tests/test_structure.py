@@ -7,7 +7,7 @@ checks:
 - no module importing a floor above its own (the floors are listed in ``FLOORS``; ``multi/``
   is a stage of its own over ``foundation`` .. ``convex``, imported only from ``pipeline`` up);
 - imports of the package's own modules inside functions only where start-up time needs them
-  (``cli.py``, ``api.py`` and the lazy attributes of ``dobgen/__init__.py``);
+  (the ``cli`` package, ``api.py`` and the lazy attributes of ``dobgen/__init__.py``);
 - every module declares ``__all__``;
 - no module over 600 lines and no function over 80 lines;
 - README.md's layout table is the one ``scripts/layout_table.py`` generates.
@@ -47,7 +47,9 @@ FLOORS: tuple[tuple[str, ...], ...] = (
 )
 # multi/ is a stage of its own beside the single-actuator ones: placed over convex and under
 # pipeline, it may use foundation .. convex and only pipeline and above may use it.
-LAZY_IMPORTS_ALLOWED = {"dobgen.cli", "dobgen.api", "dobgen"}
+# the command line and the API load the stages on first use (start-up time); so do the lazy
+# attributes of the package itself (``dobgen.design`` etc.)
+LAZY_IMPORTS_ALLOWED = {"cli", "api", "__init__"}
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 
@@ -207,7 +209,7 @@ def lazy_imports(edges: list[Edge]) -> list[str]:
     return [
         f"{e.src}:{e.line} imports {e.dst} inside a function"
         for e in edges
-        if e.in_function and e.src not in LAZY_IMPORTS_ALLOWED
+        if e.in_function and stage(e.src) not in LAZY_IMPORTS_ALLOWED
     ]
 
 
@@ -274,7 +276,7 @@ def test_the_checker_sees_imports_and_circles():
     edges = import_edges()
     src = {(e.src, e.dst) for e in edges}
     assert ("dobgen.balance", "dobgen.lti") in src  # a top-level import
-    assert any(e.in_function and e.src == "dobgen.cli" for e in edges)  # cli loads lazily
+    assert any(e.in_function and e.src == "dobgen.cli.design" for e in edges)  # cli loads lazily
     fake = [Edge("a", "b", 1, False), Edge("b", "c", 1, True), Edge("c", "a", 1, False)]
     assert circles(fake + [Edge("c", "d", 1, False)]) == [["a", "b", "c"]]
     assert floor("dobgen.loop.outer") > floor("dobgen.plant.frd") > floor("dobgen.errors")

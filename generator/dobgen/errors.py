@@ -1,6 +1,6 @@
 """Exceptions with specific, user-facing messages.  The CLI maps each to an exit code.
 
-Exit codes (each means one thing; the README's "Exit codes" table is this one):
+Exit codes (each means one thing; the "Exit codes" table of docs/cli.md is this one):
 
 == =============================================================================
 0  success
@@ -13,8 +13,12 @@ Exit codes (each means one thing; the README's "Exit codes" table is this one):
 7  SIL fault injection: the injected faults went undetected
 8  spec error: the TOML spec is malformed or inconsistent (a bad design.json: 4)
 9  output error: the output directory is refused (user files) or cannot be written
+10 ``design --strict``: the design was written, but a certificate check failed or is not
+   established, or an outer-loop target is missed on the loop that runs
 == =============================================================================
 """
+
+from __future__ import annotations
 
 __all__ = [
     "EXIT_OK",
@@ -27,6 +31,7 @@ __all__ = [
     "EXIT_FAULTS_UNDETECTED",
     "EXIT_SPEC",
     "EXIT_OUTPUT",
+    "EXIT_STRICT",
     "EXIT_CODES",
     "DobgenError",
     "SpecError",
@@ -48,6 +53,7 @@ EXIT_FAULTS_DETECTED = 6
 EXIT_FAULTS_UNDETECTED = 7
 EXIT_SPEC = 8
 EXIT_OUTPUT = 9
+EXIT_STRICT = 10
 
 EXIT_CODES = {
     EXIT_OK: "success",
@@ -62,6 +68,8 @@ EXIT_CODES = {
     EXIT_FAULTS_UNDETECTED: "SIL fault injection: the injected faults went undetected",
     EXIT_SPEC: "spec error: the TOML spec is malformed or inconsistent",
     EXIT_OUTPUT: "output error: the output directory is refused or cannot be written",
+    EXIT_STRICT: "design --strict: a certificate check failed or is not established, or an "
+    "outer-loop target is missed on the loop that runs",
 }
 
 
@@ -72,14 +80,31 @@ class DobgenError(Exception):
 
 
 class SpecError(DobgenError):
-    """The design spec is malformed or inconsistent; names the key path."""
+    """The design spec is malformed or inconsistent; names the key path.
+
+    ``errors`` lists every (path, message) found in one pass (``path`` and ``message`` are the
+    first of them).
+    """
 
     exit_code = EXIT_SPEC
 
-    def __init__(self, path: str, message: str):
+    def __init__(self, path: str, message: str, errors: list[tuple[str, str]] | None = None):
         self.path = path
         self.message = message
-        super().__init__(f"spec error at {path}: {message}")
+        self.errors = list(errors) if errors else [(path, message)]
+        if len(self.errors) == 1:
+            super().__init__(f"spec error at {path}: {message}")
+        else:
+            super().__init__(
+                f"{len(self.errors)} spec errors:\n"
+                + "\n".join(f"  at {p}: {m}" for p, m in self.errors)
+            )
+
+    @classmethod
+    def joined(cls, found: list[SpecError]) -> SpecError:
+        """One error holding every error of ``found`` (its path and message: the first's)."""
+        errors = [pair for e in found for pair in e.errors]
+        return cls(errors[0][0], errors[0][1], errors)
 
 
 class DesignError(DobgenError):

@@ -18,6 +18,7 @@ import traceback
 import click
 
 from dobgen._version import __version__
+from dobgen.app.outdir import Terminated, clean_on_signals
 from dobgen.app.progress import ConsoleReporter, collect_warnings, reporting
 from dobgen.app.threads import limited_threads, thread_count
 from dobgen.errors import EXIT_INTERNAL, DobgenError, UsageError
@@ -123,6 +124,7 @@ def run(body):
         )
         rep = ConsoleReporter(show, verbose)
         with (
+            clean_on_signals(),
             reporting(rep),
             collect_warnings() as caught,
             limited_threads(threads if threads else 0),
@@ -137,6 +139,9 @@ def run(body):
         _fail(e)
     except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
         raise
+    except Terminated as e:  # SIGTERM / SIGHUP: staging folders are already removed
+        click.echo(f"dobgen: {e}; nothing was written", err=True)
+        sys.exit(128 + e.signum)
     except KeyboardInterrupt:
         click.echo("dobgen: interrupted", err=True)
         sys.exit(130)

@@ -1,8 +1,8 @@
 """Where dobgen finds its run-time files and its caches: the only module that knows.
 
 Package data
-    The repository's top-level ``templates/``, ``firmware/`` and ``sil/`` folders are
-    mapped into the package at build time as ``dobgen/_data/<folder>`` (setuptools
+    The repository's top-level ``templates/``, ``firmware/``, ``sil/`` and ``examples/``
+    folders are mapped into the package at build time as ``dobgen/_data/<folder>`` (setuptools
     ``package-dir``, see pyproject.toml).  A wheel install finds them there through
     :mod:`importlib.resources`; an editable install (``pip install -e``) has no copy and
     finds the checkout through its PEP 610 ``direct_url.json``.
@@ -32,13 +32,14 @@ __all__ = [
     "templates_dir",
     "firmware_dir",
     "sil_dir",
+    "examples_dir",
     "checkout_root",
     "cache_dir",
     "unity_src",
     "guest_dir",
 ]
 
-DATA_FOLDERS = ("templates", "firmware", "sil")
+DATA_FOLDERS = ("templates", "firmware", "sil", "examples")
 CACHE_ENV = "DOBGEN_CACHE_DIR"
 
 
@@ -68,7 +69,7 @@ def _editable_checkout() -> Path | None:
 
 @cache
 def data_dir(folder: str) -> Path:
-    """The directory of one shipped folder: ``templates``, ``firmware`` or ``sil``.
+    """The directory of one shipped folder: ``templates``, ``firmware``, ``sil`` or ``examples``.
 
     Parameters
     ----------
@@ -111,6 +112,11 @@ def firmware_dir() -> Path:
 def sil_dir() -> Path:
     """The SIL's C and guest files: Linux node, SocketCAN driver, VM init script, DBC template."""
     return data_dir("sil")
+
+
+def examples_dir() -> Path:
+    """The shipped examples: specs, measured data, the quickstart notebook."""
+    return data_dir("examples")
 
 
 def checkout_root() -> Path | None:

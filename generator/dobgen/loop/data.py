@@ -126,7 +126,7 @@ def evaluate_on_data(d, frd: Frd | None = None) -> dict:
     frd = frd or load_frd(d.spec.plant_frd.path)
     w = frd.w
     C = d.outer.C
-    K = d.synthesis.K if not d.synthesis.K.dt else None
+    K = d.do.K if not d.do.K.dt else None
     out = {
         "points": int(w.size),
         "band_hz": [float(w[0] / 2 / np.pi), float(w[-1] / 2 / np.pi)],

@@ -37,10 +37,21 @@ import numpy as np
 
 from dobgen.errors import SpecError
 from dobgen.lti import StateSpace, siso
+from dobgen.spec.reader import MAX_DATA_BYTES, read_regular
 
-__all__ = ["ITERATIONS", "Frd", "FrdFit", "load_frd", "vector_fit", "fit_order", "fitted_plant"]
+__all__ = [
+    "ITERATIONS",
+    "W_RANGE",
+    "Frd",
+    "FrdFit",
+    "load_frd",
+    "vector_fit",
+    "fit_order",
+    "fitted_plant",
+]
 
 ITERATIONS = 20
+W_RANGE = (1e-6, 1e12)  # rad/s: measured frequencies outside it are not a motion-control plant
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +137,12 @@ def _from_columns(cols: dict, where: str) -> Frd:
         raise SpecError(
             "plant.frd", f"{where}: frequencies must be positive and strictly increasing"
         )
+    if np.any(w < W_RANGE[0]) or np.any(w > W_RANGE[1]):
+        raise SpecError(
+            "plant.frd",
+            f"{where}: frequencies must lie in {W_RANGE[0]:g}..{W_RANGE[1]:g} rad/s "
+            f"(got {np.min(w):.3g}..{np.max(w):.3g})",
+        )
     if np.any(np.abs(H) == 0):
         raise SpecError("plant.frd", f"{where}: a zero response (relative fit errors need |H| > 0)")
     return Frd(w, H, where)
@@ -144,15 +161,15 @@ def load_frd(path: str | Path) -> Frd:
     """
     p = Path(path)
     suffix = p.suffix.lower()
+    raw = read_regular(p, "plant.frd", MAX_DATA_BYTES)  # no FIFO, device or huge file
     try:
         if suffix == ".csv":
             # utf-8-sig: spreadsheet exports start with a byte-order mark; ';' or tab separated
-            # files
-            # (a spreadsheet in a locale with a decimal comma uses ';') are read when the header
-            # shows it
+            # files (a spreadsheet in a locale with a decimal comma uses ';') are read when the
+            # header shows it
             lines = [
                 ln
-                for ln in p.read_text(encoding="utf-8-sig").splitlines()
+                for ln in raw.decode("utf-8-sig").splitlines()
                 if ln.strip() and not ln.lstrip().startswith("#")
             ]
             sep = next((d for d in (",", ";", "\t") if lines and d in lines[0]), ",")
@@ -175,17 +192,17 @@ def load_frd(path: str | Path) -> Frd:
         if suffix == ".npz":
             import zipfile
 
-            if p.is_file() and not zipfile.is_zipfile(p):  # np.load would try it as a pickle
+            if not zipfile.is_zipfile(io.BytesIO(raw)):  # np.load would try it as a pickle
                 raise SpecError(
                     "plant.frd",
                     f"{p}: cannot be read: not an .npz archive (numpy.savez writes one)",
                 )
-            with np.load(p) as z:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
                 return _from_columns({k: z[k] for k in z.files}, str(p))
         if suffix == ".mat":
             from scipy.io import loadmat
 
-            m = loadmat(p)
+            m = loadmat(io.BytesIO(raw))
             return _from_columns({k: v for k, v in m.items() if not k.startswith("__")}, str(p))
     except OSError as e:
         raise SpecError("plant.frd", f"cannot read {p}: {e}") from None

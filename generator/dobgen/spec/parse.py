@@ -27,10 +27,12 @@ from dobgen.spec.population import (
     parse_population_tables,
     resolve_population_frd,
 )
-from dobgen.spec.reader import Table
+from dobgen.spec.reader import MAX_DATA_BYTES, MAX_SPEC_BYTES, Table, read_regular
 from dobgen.spec.schema import (
     CODEGEN_FORMATS,
     CODEGEN_REALIZATIONS,
+    FS_MAX_HZ,
+    FS_MIN_HZ,
     CodegenSpec,
     ConvexSpec,
     DisturbanceSetSpec,
@@ -101,27 +103,46 @@ def parse_spec(data: dict, sha256: str = "") -> Spec:
     Raises
     ------
     dobgen.errors.SpecError
-        Naming the key path of the first problem found.
+        Naming the key path of every problem found in the tables (``errors``; ``path`` and
+        ``message`` are the first); checks across tables run once every table is valid.
     """
     t = Table(data, "")
-    name = check_name(t.string("name"))
-    desc = t.string("description", "")
-    fs = t.number("sample_rate_hz", positive=True)
-    plant = parse_plant(t.get("plant"))
-    outer = parse_outer_loop(t.get("outer_loop"), plant.nominal_order)
-    weight = parse_weight(t.get("weight"))
-    synth = parse_synthesis(t.get("synthesis", {}))
-    impl = parse_implementation(t.get("implementation", {}))
-    dist = parse_disturbance(t.get("disturbance", {}))
-    base = parse_baselines(t.get("baselines", {}))
-    can = parse_can(t.get("can", {}))
-    notes = t.string("notes", "")
-    names = tuple(x.name for x in plant.sections)
-    pop = parse_population(t.get("population"), names) if t.has("population") else None
-    dset = parse_disturbance_set(t.get("disturbance_set")) if t.has("disturbance_set") else None
-    cvx = parse_convex(t.get("convex", {}))
-    cgen = parse_codegen_table(t.get("codegen", {}))
-    t.finish()
+    found: list[SpecError] = []
+
+    def attempt(parse, *args):
+        try:
+            return parse(*args)
+        except SpecError as e:  # keep going: every table is checked in this one pass
+            found.append(e)
+            return None
+
+    name = attempt(lambda: check_name(t.string("name")))
+    desc = attempt(t.string, "description", "")
+    fs = attempt(lambda: t.number("sample_rate_hz", positive=True, lo=FS_MIN_HZ, hi=FS_MAX_HZ))
+    plant = attempt(lambda: parse_plant(t.get("plant")))
+    order = plant.nominal_order if plant is not None else None
+    outer = attempt(lambda: parse_outer_loop(t.get("outer_loop"), order))
+    weight = attempt(lambda: parse_weight(t.get("weight")))
+    synth = attempt(lambda: parse_synthesis(t.get("synthesis", {})))
+    impl = attempt(lambda: parse_implementation(t.get("implementation", {})))
+    dist = attempt(lambda: parse_disturbance(t.get("disturbance", {})))
+    base = attempt(lambda: parse_baselines(t.get("baselines", {})))
+    can = attempt(lambda: parse_can(t.get("can", {})))
+    notes = attempt(t.string, "notes", "")
+    names = tuple(x.name for x in plant.sections) if plant is not None else None
+    pop = attempt(
+        lambda: parse_population(t.get("population"), names) if t.has("population") else None
+    )
+    dset = attempt(
+        lambda: (
+            parse_disturbance_set(t.get("disturbance_set")) if t.has("disturbance_set") else None
+        )
+    )
+    cvx = attempt(lambda: parse_convex(t.get("convex", {})))
+    cgen = attempt(lambda: parse_codegen_table(t.get("codegen", {})))
+    attempt(t.finish)
+    if found:
+        raise SpecError.joined(found)
     sp = Spec(
         name, desc, fs, plant.sections, plant.nominal, plant.plant_ss, plant.nominal_ss,
         outer, weight, synth, plant.input_full_scale, impl, dist, base, can, notes, sha256,
@@ -140,11 +161,7 @@ def resolve_frd(spec: Spec, base: Path) -> Spec:
     if spec.plant_frd is None:
         return spec
     f = (base / spec.plant_frd.path).resolve()
-    try:
-        raw = f.read_bytes()
-    except OSError as e:
-        raise SpecError("plant.frd", f"cannot read {f}: {e.strerror}") from None
-    h = hashlib.sha256(raw).hexdigest()
+    h = hashlib.sha256(read_regular(f, "plant.frd", MAX_DATA_BYTES)).hexdigest()
     frd = dataclasses.replace(spec.plant_frd, path=str(f), sha256=h)
     digest = hashlib.sha256((spec.sha256 + h).encode()).hexdigest()
     return dataclasses.replace(spec, plant_frd=frd, sha256=digest)
@@ -163,13 +180,16 @@ def load_spec(path: str | Path) -> Spec:
     dobgen.spec.schema.Spec
     """
     path = Path(path)
+    raw = read_regular(path, "<file>", MAX_SPEC_BYTES)
     try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise SpecError("<file>", f"cannot read {path}: {e.strerror}") from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SpecError("<file>", f"{path} is not a UTF-8 text file (TOML is UTF-8): {e}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        data = tomllib.loads(text)
+    except RecursionError:
+        raise SpecError("<file>", f"{path} is nested too deeply to be a dobgen spec") from None
+    except tomllib.TOMLDecodeError as e:
         raise SpecError("<file>", f"{path} is not valid TOML: {e}") from None
     spec = parse_spec(data, hashlib.sha256(raw).hexdigest())
     return resolve_population_frd(resolve_frd(spec, path.parent), path.parent)

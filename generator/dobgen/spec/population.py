@@ -10,7 +10,15 @@ from pathlib import Path
 from typing import Any
 
 from dobgen.errors import SpecError
-from dobgen.spec.reader import Table, read_bool, read_int, read_range, read_tables
+from dobgen.spec.reader import (
+    MAX_DATA_BYTES,
+    Table,
+    read_bool,
+    read_int,
+    read_range,
+    read_regular,
+    read_tables,
+)
 from dobgen.spec.schema import (
     DisturbanceSetSpec,
     FlutterSpec,
@@ -29,29 +37,8 @@ __all__ = [
 ]
 
 
-def parse_population(v: Any, section_names: tuple[str, ...]) -> PopulationSpec:
-    t = Table(v, "population")
-    secs = []
-    for s in read_tables(t, "sections"):
-        name = s.string("name")
-        if name not in section_names:
-            have = (
-                ", ".join(section_names) if section_names else "none (the plant is a state space)"
-            )
-            raise SpecError(s.key("name"), f"no plant section named {name!r}; sections: {have}")
-        secs.append(
-            SectionVariation(
-                name,
-                read_range(s, "frequency", -1.0),
-                read_range(s, "damping", -1.0),
-                read_range(s, "gain", -1.0),
-                read_bool(s, "sign_flip", False),
-            )
-        )
-        s.finish()
-    names = [s.name for s in secs]
-    if len(set(names)) != len(names):
-        raise SpecError("population.sections", "a section is listed twice")
+def _variants(t: Table) -> list[PlantVariant]:
+    """``[[population.variants]]``: explicit plants (sections, a state space or measured data)."""
     variants = []
     for vt in read_tables(t, "variants"):
         name = vt.string("name")
@@ -89,6 +76,34 @@ def parse_population(v: Any, section_names: tuple[str, ...]) -> PopulationSpec:
                 )
             )
         vt.finish()
+    return variants
+
+
+def parse_population(v: Any, section_names: tuple[str, ...] | None) -> PopulationSpec:
+    """Validate ``[population]`` (``section_names`` None: not known, not checked)."""
+    t = Table(v, "population")
+    secs = []
+    for s in read_tables(t, "sections"):
+        name = s.string("name")
+        if section_names is not None and name not in section_names:
+            have = (
+                ", ".join(section_names) if section_names else "none (the plant is a state space)"
+            )
+            raise SpecError(s.key("name"), f"no plant section named {name!r}; sections: {have}")
+        secs.append(
+            SectionVariation(
+                name,
+                read_range(s, "frequency", -1.0),
+                read_range(s, "damping", -1.0),
+                read_range(s, "gain", -1.0),
+                read_bool(s, "sign_flip", False),
+            )
+        )
+        s.finish()
+    names = [s.name for s in secs]
+    if len(set(names)) != len(names):
+        raise SpecError("population.sections", "a section is listed twice")
+    variants = _variants(t)
     vn = [x.name for x in variants]
     if len(set(vn)) != len(vn):
         raise SpecError("population.variants", "duplicate variant name")
@@ -111,6 +126,33 @@ def parse_population(v: Any, section_names: tuple[str, ...]) -> PopulationSpec:
     return out
 
 
+def _harmonics(r: Table, sectors: int) -> list[tuple[int, float, float]]:
+    """``disturbance_set.runout.harmonics``: [harmonic, amplitude, phase_deg] rows, all finite."""
+    hr = r.get("harmonics", [])
+    if not isinstance(hr, list):
+        raise SpecError(r.key("harmonics"), "expected an array of [harmonic, amplitude, phase_deg]")
+    harm = []
+    for i, h in enumerate(hr):
+        ok = (
+            isinstance(h, list)
+            and len(h) in (2, 3)
+            and isinstance(h[0], int)
+            and not isinstance(h[0], bool)
+            and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                for x in h
+            )
+        )
+        if not ok or not 1 <= h[0] <= sectors // 2 or h[1] < 0:
+            raise SpecError(
+                f"{r.key('harmonics')}[{i}]",
+                f"expected [harmonic 1..{sectors // 2}, amplitude >= 0, phase_deg], all finite, "
+                f"got {h!r}",
+            )
+        harm.append((int(h[0]), float(h[1]), float(h[2]) if len(h) == 3 else 0.0))
+    return harm
+
+
 def parse_disturbance_set(v: Any) -> DisturbanceSetSpec:
     t = Table(v, "disturbance_set")
     fl = []
@@ -131,25 +173,7 @@ def parse_disturbance_set(v: Any) -> DisturbanceSetSpec:
             raise SpecError(
                 "disturbance_set.sectors_per_rev", "repeatable runout needs sectors_per_rev >= 2"
             )
-        hr = r.get("harmonics", [])
-        if not isinstance(hr, list):
-            raise SpecError(
-                r.key("harmonics"), "expected an array of [harmonic, amplitude, phase_deg]"
-            )
-        for i, h in enumerate(hr):
-            ok = (
-                isinstance(h, list)
-                and len(h) in (2, 3)
-                and isinstance(h[0], int)
-                and not isinstance(h[0], bool)
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in h)
-            )
-            if not ok or not 1 <= h[0] <= sectors // 2 or h[1] < 0:
-                raise SpecError(
-                    f"{r.key('harmonics')}[{i}]",
-                    f"expected [harmonic 1..{sectors // 2}, amplitude >= 0, phase_deg], got {h!r}",
-                )
-            harm.append((int(h[0]), float(h[1]), float(h[2]) if len(h) == 3 else 0.0))
+        harm = _harmonics(r, sectors)
         sq = r.get("sequence", [])
         if sq:
             ok = (
@@ -191,14 +215,8 @@ def resolve_population_frd(spec: Spec, base: Path) -> Spec:
     for i, v in enumerate(pop.variants):
         if v.frd:
             f = (base / v.frd).resolve()
-            try:
-                h = hashlib.sha256(
-                    (h + hashlib.sha256(f.read_bytes()).hexdigest()).encode()
-                ).hexdigest()
-            except OSError as e:
-                raise SpecError(
-                    f"population.variants[{i}].frd", f"cannot read {f}: {e.strerror}"
-                ) from None
+            raw = read_regular(f, f"population.variants[{i}].frd", MAX_DATA_BYTES)
+            h = hashlib.sha256((h + hashlib.sha256(raw).hexdigest()).encode()).hexdigest()
             v = replace(v, frd=str(f))
         out.append(v)
     return replace(spec, population=replace(pop, variants=tuple(out)), sha256=h)

@@ -7,6 +7,9 @@ error).  Every reader raises :class:`dobgen.errors.SpecError` with the full key 
 from __future__ import annotations
 
 import math
+import os
+import stat
+from pathlib import Path
 from typing import Any
 
 from dobgen.errors import SpecError
@@ -20,6 +23,49 @@ __all__ = [
     "read_bool",
     "read_tables",
 ]
+
+MAX_SPEC_BYTES = 4 << 20  # a spec is a few kB; 4 MiB leaves room for long state spaces
+MAX_DATA_BYTES = 256 << 20  # a measured frequency response (.csv, .npz, .mat)
+
+
+def read_regular(path: str | os.PathLike, where: str, limit: int) -> bytes:
+    """The bytes of ``path``, refused unless it is a regular file of at most ``limit`` bytes.
+
+    A FIFO, a device or a directory is refused at once (the file is opened non-blocking and
+    checked before any read), and so is a file larger than ``limit``.
+
+    Parameters
+    ----------
+    path : str or path-like
+    where : str
+        The key path the error names (``<file>``, ``plant.frd``).
+    limit : int
+        The largest size read, in bytes.
+
+    Returns
+    -------
+    bytes
+    """
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as e:
+        raise SpecError(where, f"cannot read {p}: {e.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise SpecError(where, f"{p} is not a regular file (a directory, FIFO or device)")
+        if st.st_size > limit:
+            raise SpecError(where, f"{p} is {st.st_size} bytes; dobgen reads at most {limit}")
+        with os.fdopen(os.dup(fd), "rb") as f:
+            raw = f.read(limit + 1)
+    except OSError as e:
+        raise SpecError(where, f"cannot read {p}: {e.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(raw) > limit:
+        raise SpecError(where, f"{p} is larger than {limit} bytes, the most dobgen reads")
+    return raw
 
 
 class Table:

@@ -33,6 +33,8 @@ __all__ = [
     "FrdSpec",
     "UnitsSpec",
     "CodegenSpec",
+    "FS_MIN_HZ",
+    "FS_MAX_HZ",
     "SOLVERS",
     "DOMAINS",
     "SECTION_KINDS",
@@ -200,6 +202,8 @@ class Spec:
     codegen: CodegenSpec = field(default_factory=lambda: CodegenSpec())
 
 
+FS_MIN_HZ = 0.1  # below: not a sampled motion-control loop
+FS_MAX_HZ = 1e8  # above: no controller the generated C can run
 SOLVERS = ("CLARABEL", "SCS")
 DOMAINS = ("discrete", "continuous")
 SECTION_KINDS = ("gain", "mass_spring_damper", "poles2", "zeros2", "zeros_poles2", "tf")

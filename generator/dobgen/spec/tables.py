@@ -47,8 +47,11 @@ POLE_FORMS = (
 )
 
 
-def _poles(v: Any, path: str, count: int) -> tuple[PolePair | RealPole, ...]:
-    """Pole pairs and real poles whose orders add up to the nominal order ``count``."""
+def _poles(v: Any, path: str, count: int | None) -> tuple[PolePair | RealPole, ...]:
+    """Pole pairs and real poles whose orders add up to the nominal order ``count``.
+
+    ``count`` None: the order is not known (the plant table has an error of its own).
+    """
     if not isinstance(v, list) or len(v) == 0:
         raise SpecError(path, f"expected an array of tables: {POLE_FORMS}")
     out: list[PolePair | RealPole] = []
@@ -72,7 +75,7 @@ def _poles(v: Any, path: str, count: int) -> tuple[PolePair | RealPole, ...]:
             out.append(RealPole(t.freq("freq")))
         t.finish()
     got = sum(p.order for p in out)
-    if got != count:
+    if count is not None and got != count:
         raise SpecError(
             path,
             f"the nominal model has order {count}, these poles add up to order {got}: give "
@@ -81,7 +84,7 @@ def _poles(v: Any, path: str, count: int) -> tuple[PolePair | RealPole, ...]:
     return tuple(out)
 
 
-def parse_outer_loop(v: Any, nominal_order: int) -> OuterLoopSpec:
+def parse_outer_loop(v: Any, nominal_order: int | None) -> OuterLoopSpec:
     t = Table(v, "outer_loop")
     method = t.string("method", choices=("poles", "targets"))
     if method == "poles":

@@ -1,8 +1,6 @@
-"""Command line: ``dobgen design|codegen|test|pil|sil|setup|verify|tradeoff|sweep``.
+"""``dobgen test``, ``pil``, ``sil``, ``verify``, ``sweep`` and ``setup``: checks of designs and C.
 
-Each command body runs through :func:`dobgen.app.command.run`: options are checked before any
-work, progress is shown, threads are pinned, warnings are summarized and every error maps to one
-exit code (:mod:`dobgen.errors`).  Modules load inside the commands, for start-up time.
+Modules load inside the commands, for start-up time.
 """
 
 from __future__ import annotations
@@ -12,235 +10,11 @@ from pathlib import Path
 
 import click
 
-from dobgen._version import __version__
 from dobgen.app.command import common_options, echo, force_option, run
-from dobgen.errors import MissingExtra, UsageError
+from dobgen.cli.group import main
+from dobgen.errors import UsageError
 
-__all__ = ["main"]
-
-
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, "-V", "--version", prog_name="dobgen")
-@common_options
-@click.pass_context
-def main(ctx):
-    """dobgen: optimal disturbance observer design, embedded C and verification.
-
-    Exit codes: 0 ok, 1 internal error, 2 usage, 3 design, 4 codegen, 5 verification failed,
-    6/7 SIL injected faults detected/undetected, 8 spec error, 9 output directory refused.
-    """
-    if ctx.obj is None:
-        ctx.obj = {}
-
-
-@main.command()
-@click.argument("spec", type=click.Path(dir_okay=False))
-@click.option(
-    "--out", "out", type=click.Path(file_okay=False), help="write design.json, report.md, plots"
-)
-@force_option()
-@click.option("--json", "as_json", is_flag=True, help="print the metrics object")
-@click.option(
-    "--compare",
-    is_flag=True,
-    help="add the baselines table (no DO, conventional DO, "
-    "continuous DO with Tustin/ZOH, discrete DO)",
-)
-@common_options
-def design(spec, out, force, as_json, compare):
-    """Design the DO for SPEC (TOML) in the spec's domain (synthesis.domain)."""
-
-    def body():
-        from dobgen.app import progress
-        from dobgen.app.outdir import prepare_output
-        from dobgen.spec.parse import load_spec, sampling_notes
-
-        od = prepare_output(out, "design", force) if out else None
-        progress.stage("reading the spec")
-        sp = load_spec(spec)
-        from dobgen.pipeline.design import design as run_design
-        from dobgen.pipeline.design_json import _clean, write_json
-
-        for n in sampling_notes(sp):
-            echo(f"dobgen: note: {n}", err=True)
-        d = run_design(sp)
-        rows = None
-        if compare:
-            from dobgen.pipeline.design import compare_baselines
-
-            progress.stage("baselines")
-            rows = compare_baselines(sp, d)
-        if od is not None:
-            from dobgen.report.design import render_report
-            from dobgen.report.plots import make_plots
-
-            progress.stage("writing the report and plots")
-            with od.staging() as tmp:
-                write_json(d, tmp / "design.json", rows)
-                (tmp / "report.md").write_text(render_report(d, rows))
-                try:
-                    make_plots(d, tmp)
-                    if d.population is not None:  # Ms / PES per member, |S| envelope
-                        from dobgen.verify.population import make_plots as population_plots
-
-                        population_plots(d.population, tmp)
-                except MissingExtra as e:  # the design and report stand without the figures
-                    echo(f"dobgen: note: plots skipped: {e}", err=True)
-        if as_json:
-            m = d.metrics()
-            if rows is not None:
-                m["baselines"] = rows
-            echo(json.dumps(_clean(m), indent=1, sort_keys=True))
-        elif od is not None:
-            m = d.metrics()
-            echo(
-                f"dobgen: {d.spec.name}: {d.domain} design, gamma {m['gamma']:.4f} (opt "
-                f"{m['gamma_opt']:.4f}), "
-                + (
-                    f"PES variance {-m['pes_improvement_pct']:+.1f} %"
-                    if m["pes_improvement_pct"] == m["pes_improvement_pct"]
-                    else "PES variance not established (two computations disagree)"
-                )
-                + f" in the loop that runs (delay {d.sampled.delay})"
-                + (
-                    f"; idealized continuous loop {-d.continuous_pes_improvement_pct:+.1f} %"
-                    if d.continuous_pes_improvement_pct is not None
-                    else ""
-                )
-                + f", wrote {out}/"
-            )
-            c = d.certificate
-            if d.convex is not None:
-                from dobgen.convex.convex import cli_summary
-
-                echo(cli_summary(d))
-            else:
-                echo(
-                    f"dobgen: LMI solve {c.solve_time_s:.2f} s (both stages, {c.solver}); "
-                    f"Riccati cross-check {c.riccati_time_s:.2f} s: {c.riccati_note}"
-                )
-        else:
-            from dobgen.report.design import render_report
-
-            echo(render_report(d, rows))
-
-    run(body)
-
-
-@main.command()
-@click.argument("design_json", type=click.Path(dir_okay=False))
-@click.option(
-    "--format",
-    "fmt",
-    type=click.Choice(["float32", "q31", "q15"]),
-    default=None,
-    help="number format (default: the spec's [codegen] format; required if the spec has none)",
-)
-@click.option(
-    "--order",
-    type=click.IntRange(min=1),
-    default=None,
-    help="balanced truncation of the DO to this order",
-)
-@click.option(
-    "--discretization",
-    type=click.Choice(["zoh", "tustin"]),
-    default=None,
-    help="re-discretize a continuous DO (default: the discrete DO the design evaluated)",
-)
-@click.option("--out", "out", type=click.Path(file_okay=False), required=True)
-@force_option()
-@click.option(
-    "--realization",
-    type=click.Choice(["auto", "dense", "modal", "sos"]),
-    default=None,
-    help="controller structure; auto: the cheapest within the error budget (default: the spec's "
-    "[codegen] realization, else auto)",
-)
-@click.option(
-    "--error-budget",
-    type=float,
-    default=None,
-    help="worst-case output error allowed for auto (LSB; float32: output units); default: the "
-    "spec's "
-    "[codegen] error_budget_factor (else 4) x the dense bound",
-)
-@click.option(
-    "--do-ramp",
-    type=int,
-    default=None,
-    help="samples (power of two) over which u_DO is ramped when the DO is switched (default: the "
-    "spec's [codegen] do_ramp_samples, else 16)",
-)
-@click.option(
-    "--max-ms-loss",
-    type=float,
-    default=None,
-    help="with --order: refuse when the reduced loop's Ms exceeds the full loop's by more (dB; "
-    "default: the spec's [codegen] max_ms_loss_db, else 0.5)",
-)
-@click.option(
-    "--max-pes-loss",
-    type=float,
-    default=None,
-    help="with --order: refuse when the reduced loop loses more percentage points of PES-variance "
-    "improvement than this (full loop's 100(1 - var_with/var_without) minus the reduced loop's; "
-    "default: the spec's [codegen] max_pes_loss_pct, else 2)",
-)
-@common_options
-def codegen(
-    design_json,
-    fmt,
-    order,
-    discretization,
-    out,
-    force,
-    realization,
-    error_budget,
-    do_ramp,
-    max_ms_loss,
-    max_pes_loss,
-):
-    """Generate C for DESIGN_JSON in the given number format."""
-
-    def body():
-        from dobgen.app import progress
-        from dobgen.app.outdir import prepare_output
-        from dobgen.codegen.generate import generate
-
-        od = prepare_output(out, "codegen", force)
-        progress.stage(
-            f"generating {fmt} C" if fmt else "generating C in the spec's [codegen] format"
-        )
-        g = generate(
-            design_json,
-            fmt,
-            od,
-            order,
-            discretization,
-            realization,
-            error_budget,
-            do_ramp,
-            max_ms_loss,
-            given_as="cli",
-            max_pes_loss_pct=max_pes_loss,
-        )
-        f = g.figures
-        s = f["sampled_float64"]["pes_improvement_pct"]
-        echo(
-            f"dobgen: wrote {g.prefix} ({g.fmt}, {f['realization']}, C order {f['order_C']}, DO "
-            "order "
-            f"{f['order_DO']}) to {out}/; sampled-loop PES with DO {-s:+.2f} %"
-        )
-        from_spec = [
-            f"{k} {v['value']}" for k, v in f.get("settings", {}).items() if v["source"] == "spec"
-        ]
-        if from_spec:
-            echo(f"dobgen: from the spec's [codegen]: {', '.join(from_spec)}")
-        if f.get("order_note"):
-            echo(f"dobgen: --order: {f['order_note']}")
-
-    run(body)
+__all__ = ["test_cmd", "pil_cmd", "sil_cmd", "setup_cmd", "verify_cmd", "sweep_cmd"]
 
 
 @main.command("test")
@@ -291,14 +65,16 @@ def pil_cmd(cdir, targets, core_mhz):
 
     def body():
         from dobgen.app import progress
+        from dobgen.app.folders import write_file
         from dobgen.errors import EXIT_VERIFICATION
+        from dobgen.pipeline.schema import load_model_json
         from dobgen.verify.pil import render, run_pil
 
         progress.stage("processor-in-the-loop on emulated Cortex-M cores")
         res = run_pil(cdir, targets or ("m4f", "m0"))
-        model = json.loads((Path(cdir) / "model.json").read_text())
+        model = load_model_json(Path(cdir) / "model.json")
         text = render(model["prefix"], res, model["fs"], core_mhz * 1e6)
-        (Path(cdir) / "pil_report.md").write_text(text)
+        write_file(cdir, "pil_report.md", text)  # atomic, never through a link
         echo(text)
         p = sum(1 for r in res if r.passed)
         echo(f"{p} passed, {len(res) - p} failed")
@@ -459,7 +235,8 @@ def verify_cmd(target, spec_path, population, samples, limit, no_sim, out, force
         from dobgen.app.outdir import prepare_output
         from dobgen.errors import EXIT_VERIFICATION
         from dobgen.pipeline.design_json import _clean
-        from dobgen.verify.population import headline, render, run_verify, write_outputs
+        from dobgen.report.population import headline, render, write_outputs
+        from dobgen.verify.population import run_verify
 
         od = prepare_output(out, "verify", force) if out else None
         rep = run_verify(target, spec_path, population, samples, limit, not no_sim)
@@ -471,37 +248,6 @@ def verify_cmd(target, spec_path, population, samples, limit, no_sim, out, force
         )
         echo(headline(rep), err=True)
         return 0 if rep.summary()["all_stable_with_do"] else EXIT_VERIFICATION
-
-    run(body)
-
-
-@main.command("tradeoff")
-@click.argument("spec", type=click.Path(dir_okay=False))
-@click.option(
-    "--out",
-    "out",
-    type=click.Path(file_okay=False),
-    default=None,
-    help="write tradeoff.md, tradeoff.json and tradeoff.png",
-)
-@force_option()
-@click.option("--json", "as_json", is_flag=True, help="print the curves as JSON")
-@common_options
-def tradeoff_cmd(spec, out, force, as_json):
-    """Limit of performance of SPEC's loop: convex-optimal PES vs Ms allowance and noise cap."""
-
-    def body():
-        from dobgen.app.outdir import prepare_output
-        from dobgen.convex.tradeoff import render, tradeoff, write_outputs
-        from dobgen.pipeline.design_json import _clean
-        from dobgen.spec.parse import load_spec
-
-        od = prepare_output(out, "tradeoff", force) if out else None
-        t = tradeoff(load_spec(spec))
-        if od is not None:
-            with od.staging() as tmp:
-                write_outputs(t, tmp)
-        echo(json.dumps(_clean(t.as_dict()), indent=1, sort_keys=True) if as_json else render(t))
 
     run(body)
 
@@ -576,7 +322,3 @@ def sweep_cmd(spec, grid, population, workers, scheduler, chunk, batch, sim, out
         )
 
     run(body)
-
-
-if __name__ == "__main__":
-    main()

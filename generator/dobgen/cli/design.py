@@ -1,0 +1,299 @@
+"""``dobgen design``, ``codegen``, ``tradeoff``, ``example`` and ``schema``: specs to designs to C.
+
+Modules load inside the commands, for start-up time.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from dobgen.app.command import common_options, echo, force_option, run
+from dobgen.cli.group import main
+from dobgen.errors import EXIT_STRICT
+
+__all__ = ["design", "codegen", "tradeoff_cmd", "example_cmd"]
+
+
+def _verdict_lines(d) -> tuple[list[str], list[str]]:
+    """The certificate's verdict counts and the targets missed on the loop that runs, and the
+    reasons ``--strict`` fails on (empty: every check passed and every target is met)."""
+    checks = tuple(getattr(d.do, "checks", ()) or ())
+    count = {v: sum(c.verdict == v for c in checks) for v in ("yes", "no", "not established")}
+    line = "dobgen: certificate: " + ", ".join(f"{n} {v}" for v, n in count.items())
+    doubtful = []
+    for v in ("no", "not established"):
+        names = [c.name for c in checks if c.verdict == v]
+        if names:
+            line += f"; {v}: " + ", ".join(names)
+            doubtful.append(f"{len(names)} certificate check(s) {v}")
+    lines = [line]
+    ot = (getattr(d.sampled, "checks", None) or {}).get("outer_targets")
+    if ot:
+        fmt = {"fc_hz": ("fc", "%.1f Hz"), "gm_db": ("GM", "%.2f dB"), "pm_deg": ("PM", "%.1f deg")}
+        fmt["ms_db"] = ("Ms", "%.2f dB")
+        missed = [
+            f"{fmt[k][0]} {fmt[k][1] % ot['sampled'][k]} (target {fmt[k][1] % ot['targets'][k]})"
+            for k in ot["missed"]
+        ]
+        if missed:
+            lines.append(
+                "dobgen: outer-loop targets missed on the loop that runs: " + ", ".join(missed)
+            )
+            doubtful.append(f"{len(missed)} outer-loop target(s) missed on the loop that runs")
+        else:
+            lines.append("dobgen: outer-loop targets met on the loop that runs")
+    return lines, doubtful
+
+
+@main.command()
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option(
+    "--out", "out", type=click.Path(file_okay=False), help="write design.json, report.md, plots"
+)
+@force_option()
+@click.option("--json", "as_json", is_flag=True, help="print the metrics object")
+@click.option(
+    "--compare",
+    is_flag=True,
+    help="add the baselines table (no DO, conventional DO, "
+    "continuous DO with Tustin/ZOH, discrete DO)",
+)
+@click.option(
+    "--strict",
+    is_flag=True,
+    help=f"exit {EXIT_STRICT} when a certificate check failed or is not established, or an "
+    "outer-loop target is missed on the loop that runs (the outputs are written all the same)",
+)
+@common_options
+def design(spec, out, force, as_json, compare, strict):
+    """Design the DO for SPEC (TOML) in the spec's domain (synthesis.domain)."""
+
+    def body():
+        from dobgen.app import progress
+        from dobgen.app.outdir import prepare_output
+        from dobgen.spec.parse import load_spec, sampling_notes
+
+        od = prepare_output(out, "design", force) if out else None
+        progress.stage("reading the spec")
+        sp = load_spec(spec)
+        from dobgen.pipeline.design import design as run_design
+        from dobgen.pipeline.design_json import _clean
+
+        for n in sampling_notes(sp):
+            echo(f"dobgen: note: {n}", err=True)
+        d = run_design(sp)
+        rows = None
+        if compare:
+            from dobgen.pipeline.design import compare_baselines
+
+            progress.stage("baselines")
+            rows = compare_baselines(sp, d)
+        if od is not None:
+            from dobgen.report.outputs import write_outputs
+
+            progress.stage("writing the report and plots")
+            with od.staging() as tmp:
+                for note in write_outputs(d, tmp, rows):
+                    echo(f"dobgen: note: {note}", err=True)
+        if as_json:
+            m = d.metrics()
+            if rows is not None:
+                m["baselines"] = rows
+            echo(json.dumps(_clean(m), indent=1, sort_keys=True))
+        elif od is not None:
+            from dobgen.report.outputs import summary_lines
+
+            for line in summary_lines(d, out):
+                echo(line)
+        else:
+            from dobgen.report.design import render_report
+
+            echo(render_report(d, rows))
+        lines, doubtful = _verdict_lines(d)
+        for line in lines:
+            echo(line, err=bool(as_json))
+        if strict and doubtful:
+            echo(f"dobgen: --strict: {'; '.join(doubtful)} (exit {EXIT_STRICT})", err=True)
+            return EXIT_STRICT
+        return 0
+
+    run(body)
+
+
+@main.command()
+@click.argument("design_json", type=click.Path(dir_okay=False))
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["float32", "q31", "q15"]),
+    default=None,
+    help="number format (default: the spec's [codegen] format; required if the spec has none)",
+)
+@click.option(
+    "--order",
+    type=click.IntRange(min=1),
+    default=None,
+    help="balanced truncation of the DO to this order",
+)
+@click.option(
+    "--discretization",
+    type=click.Choice(["zoh", "tustin"]),
+    default=None,
+    help="re-discretize a continuous DO (default: the discrete DO the design evaluated)",
+)
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True)
+@force_option()
+@click.option(
+    "--realization",
+    type=click.Choice(["auto", "dense", "modal", "sos"]),
+    default=None,
+    help="controller structure; auto: the cheapest within the error budget (default: the spec's "
+    "[codegen] realization, else auto)",
+)
+@click.option(
+    "--error-budget",
+    type=float,
+    default=None,
+    help="worst-case output error allowed for auto (LSB; float32: output units); default: the "
+    "spec's "
+    "[codegen] error_budget_factor (else 4) x the dense bound",
+)
+@click.option(
+    "--do-ramp",
+    type=int,
+    default=None,
+    help="samples (power of two) over which u_DO is ramped when the DO is switched (default: the "
+    "spec's [codegen] do_ramp_samples, else 16)",
+)
+@click.option(
+    "--max-ms-loss",
+    type=float,
+    default=None,
+    help="with --order: refuse when the reduced loop's Ms exceeds the full loop's by more (dB; "
+    "default: the spec's [codegen] max_ms_loss_db, else 0.5)",
+)
+@click.option(
+    "--max-pes-loss",
+    type=float,
+    default=None,
+    help="with --order: refuse when the reduced loop loses more percentage points of PES-variance "
+    "improvement than this (full loop's 100(1 - var_with/var_without) minus the reduced loop's; "
+    "default: the spec's [codegen] max_pes_loss_pct, else 2)",
+)
+@common_options
+def codegen(
+    design_json,
+    fmt,
+    order,
+    discretization,
+    out,
+    force,
+    realization,
+    error_budget,
+    do_ramp,
+    max_ms_loss,
+    max_pes_loss,
+):
+    """Generate C for DESIGN_JSON in the given number format."""
+
+    def body():
+        from dobgen.app import progress
+        from dobgen.app.outdir import prepare_output
+        from dobgen.codegen.generate import generate
+
+        od = prepare_output(out, "codegen", force)
+        progress.stage(
+            f"generating {fmt} C" if fmt else "generating C in the spec's [codegen] format"
+        )
+        g = generate(
+            design_json,
+            fmt,
+            od,
+            order,
+            discretization,
+            realization,
+            error_budget,
+            do_ramp,
+            max_ms_loss,
+            given_as="cli",
+            max_pes_loss_pct=max_pes_loss,
+        )
+        f = g.figures
+        s = f["sampled_float64"]["pes_improvement_pct"]
+        echo(
+            f"dobgen: wrote {g.prefix} ({g.fmt}, {f['realization']}, C order {f['order_C']}, DO "
+            "order "
+            f"{f['order_DO']}) to {out}/; sampled-loop PES with DO {-s:+.2f} %"
+        )
+        from_spec = [
+            f"{k} {v['value']}" for k, v in f.get("settings", {}).items() if v["source"] == "spec"
+        ]
+        if from_spec:
+            echo(f"dobgen: from the spec's [codegen]: {', '.join(from_spec)}")
+        if f.get("order_note"):
+            echo(f"dobgen: --order: {f['order_note']}")
+
+    run(body)
+
+
+@main.command("tradeoff")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="write tradeoff.md, tradeoff.json and tradeoff.png",
+)
+@force_option()
+@click.option("--json", "as_json", is_flag=True, help="print the curves as JSON")
+@common_options
+def tradeoff_cmd(spec, out, force, as_json):
+    """Limit of performance of SPEC's loop: convex-optimal PES vs Ms allowance and noise cap."""
+
+    def body():
+        from dobgen.app.outdir import prepare_output
+        from dobgen.convex.tradeoff import tradeoff
+        from dobgen.pipeline.design_json import _clean
+        from dobgen.report.tradeoff import render, write_outputs
+        from dobgen.spec.parse import load_spec
+
+        od = prepare_output(out, "tradeoff", force) if out else None
+        t = tradeoff(load_spec(spec))
+        if od is not None:
+            with od.staging() as tmp:
+                write_outputs(t, tmp)
+        echo(json.dumps(_clean(t.as_dict()), indent=1, sort_keys=True) if as_json else render(t))
+
+    run(body)
+
+
+@main.command("example")
+@click.argument("name", required=False)
+@click.option(
+    "--out", "out", type=click.Path(file_okay=False), default=None, help="folder (default: ./NAME)"
+)
+@force_option()
+@common_options
+def example_cmd(name, out, force):
+    """Copy the shipped example NAME (a spec with its data, or the notebook) into a folder.
+
+    Without NAME: list the examples.
+    """
+
+    def body():
+        from dobgen.app.examples import describe, example_names, write_example
+
+        if name is None:
+            for n in example_names():
+                echo(f"{n:22s} {describe(n)}")
+            return 0
+        files = write_example(name, out, force)
+        echo(f"dobgen: wrote {', '.join(str(f) for f in files)}")
+        if files[0].suffix == ".toml":
+            echo(f"dobgen: next: dobgen design {files[0]} --out {files[0].parent / 'design'}")
+        return 0
+
+    run(body)
