@@ -1,4 +1,4 @@
-"""Convex DO (issue 9) on hdd_convex: the issue's targets and the synthesis time.
+"""Convex DO on hdd_convex: the issue's targets and the synthesis time.
 
 Prints (does not assert):
 * synthesis time (problem build + cvxpy/Clarabel solve with grid refinement and the
@@ -61,7 +61,8 @@ def main():
     t_hinf, _ = best_of(lambda: _synth(G, hd), 1)
     print(
         f"synthesis (hdd_convex, {len(vs)} population members): {t_syn:.2f} s "
-        f"(problem build {t_build:.2f} s, then {sol.setup_time_s + sol.solve_time_s:.2f} s cvxpy + Clarabel, "
+        f"(problem build {t_build:.2f} s, then {sol.setup_time_s + sol.solve_time_s:.2f} s cvxpy "
+        "+ Clarabel, "
         f"{sol.rounds} round(s), "
         f"{sol.grid_points} grid points); H-inf LMI synthesis of the same loop {t_hinf:.2f} s; "
         f"ratio convex / H-inf {t_syn / t_hinf:.2f}"
@@ -71,8 +72,10 @@ def main():
     r1, _ = synthesize_convex(loop, c1, vs, sh, (), "CLARABEL", names)
     c = r1.certificate
     print(
-        f"target 1 (Ms <= baseline + 0.0 dB, noise <= +2 %, goal PES <= -20.9 %): PES {c['pes_change_pct']:+.2f} %, "
-        f"noise {c['noise_change_pct']:+.2f} %, Ms {c['ms_db'] - r1.baseline['ms_db']:+.3f} dB, order {r1.order}, "
+        "target 1 (Ms <= baseline + 0.0 dB, noise <= +2 %, goal PES <= -20.9 %): PES "
+        f"{c['pes_change_pct']:+.2f} %, "
+        f"noise {c['noise_change_pct']:+.2f} %, Ms {c['ms_db'] - r1.baseline['ms_db']:+.3f} dB, "
+        f"order {r1.order}, "
         f"certificate {'passed' if c['all_met'] else 'FAILED'}"
     )
 
@@ -83,22 +86,27 @@ def main():
     c = r.certificate
     worst = max(v["ms_db"] - m0 for v, m0 in zip(c["variants"], r.baseline["variant_ms_db"]))
     print(
-        f"target 2 (hdd_convex: cap +10 %, goal PES <= -35 %, members Ms <= own + 0.5 dB, order <= 10): "
+        "target 2 (hdd_convex: cap +10 %, goal PES <= -35 %, members Ms <= own + 0.5 dB, order "
+        "<= 10): "
         f"PES {c['pes_change_pct']:+.2f} %, noise {c['noise_change_pct']:+.2f} %, "
-        f"Ms {c['ms_db'] - r.baseline['ms_db']:+.3f} dB, worst member Ms over its own without DO {worst:+.3f} dB, "
-        f"order {r.order} (full {r.K_full.n}), certificate {'passed' if c['all_met'] else 'FAILED'}, "
+        f"Ms {c['ms_db'] - r.baseline['ms_db']:+.3f} dB, worst member Ms over its own without DO "
+        f"{worst:+.3f} dB, "
+        f"order {r.order} (full {r.K_full.n}), certificate "
+        f"{'passed' if c['all_met'] else 'FAILED'}, "
         f"design wall time {t_design:.1f} s"
     )
     for s in r.reduction:
         print(
             f"  order {s['order']:2d}: Ms {s['ms_db']:.3f} dB ({s['ms_loss_db']:+.3f}), PES loss "
-            f"{s['pes_loss_pct']:+.2f} %, {'accepted' if s['accepted'] else 'rejected'}: {s['reason']}"
+            f"{s['pes_loss_pct']:+.2f} %, {'accepted' if s['accepted'] else 'rejected'}: "
+            f"{s['reason']}"
         )
 
     dh = design(hd)
     lp = limit_of_performance(dh.sampled, dh.spec)
     print(
-        f"limit of performance, hdd_discrete (H-inf): shipped PES {lp['shipped_pes_change_pct']:+.2f} % at Ms "
+        "limit of performance, hdd_discrete (H-inf): shipped PES "
+        f"{lp['shipped_pes_change_pct']:+.2f} % at Ms "
         f"{lp['ms_change_db']:+.2f} dB and noise {lp['noise_change_pct']:+.1f} %; convex optimum "
         f"{lp['optimum_pes_change_pct']:+.2f} %; fraction {lp['fraction_pct']:.0f} %"
     )

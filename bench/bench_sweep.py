@@ -1,9 +1,11 @@
-"""Benchmark of `dobgen sweep` on Dask (issue 13, item 5) and the HDD population targets (item 6).
+"""Benchmark of `dobgen sweep` on Dask and the HDD population targets.
 
 Not a timed test: it prints measurements and ratios against a baseline run in the same process.
 
-    python bench/bench_sweep.py                 # throughput vs workers, overhead, scaling efficiency
-    python bench/bench_sweep.py --targets       # robust DO of examples/hdd_population.toml vs the targets
+    python bench/bench_sweep.py                 # throughput vs workers, overhead, scaling
+    efficiency
+    python bench/bench_sweep.py --targets       # robust DO of examples/hdd_population.toml vs the
+    targets
 
 Throughput: tasks per second for the same sweep (grid of weight bandwidths x population) on
 1, 2, ... workers up to the core count.  Scheduler overhead share: 1 - (compute time summed
@@ -42,17 +44,22 @@ def throughput(workers_list, grid, population, chunk, simulate):
         ref = ref or rows_csv(r)
         out.append((n, r, total, same))
         print(
-            f"workers {n}: {r.tasks} tasks, sweep wall {r.wall_s:.2f} s (with cluster start/stop {total:.2f} s), "
-            f"{r.tasks / r.wall_s:.2f} tasks/s, compute in tasks {r.task_s:.2f} s, scheduler+idle share "
-            f"{100 * r.overhead_share:.2f} %, failed {len(r.failed)}, results identical to 1 worker: {same}; "
+            f"workers {n}: {r.tasks} tasks, sweep wall {r.wall_s:.2f} s (with cluster start/stop "
+            f"{total:.2f} s), "
+            f"{r.tasks / r.wall_s:.2f} tasks/s, compute in tasks {r.task_s:.2f} s, scheduler+idle "
+            "share "
+            f"{100 * r.overhead_share:.2f} %, failed {len(r.failed)}, results identical to 1 "
+            f"worker: {same}; "
             f"load average before the run {load:.2f}",
             flush=True,
         )
     t1, c1 = out[0][1].wall_s, out[0][1].task_s
     for n, r, _, _ in out[1:]:
         print(
-            f"scaling efficiency at {n} workers: T1 / (n Tn) = {t1 / (n * r.wall_s):.3f}; the same work took "
-            f"{r.task_s / c1:.2f} x the compute time inside the tasks (1.00 on free cores: above that, the "
+            f"scaling efficiency at {n} workers: T1 / (n Tn) = {t1 / (n * r.wall_s):.3f}; the "
+            "same work took "
+            f"{r.task_s / c1:.2f} x the compute time inside the tasks (1.00 on free cores: above "
+            "that, the "
             f"workers shared the cores with other processes)"
         )
     return out
@@ -75,14 +82,17 @@ def targets():
     ok2 = s["worst_ms_increase_db"] <= 0.5
     ok3 = s["worst_pes_change_pct"] <= -20.0
     print(
-        f"  stable with the DO on {s['with']['stable']}/{n} members (target 100 %): {'met' if ok1 else 'NOT met'}"
+        f"  stable with the DO on {s['with']['stable']}/{n} members (target 100 %): "
+        f"{'met' if ok1 else 'NOT met'}"
     )
     print(
-        f"  worst-case Ms {s['with']['ms_db']['max']:.3f} dB vs outer loop alone {s['without']['ms_db']['max']:.3f} dB:"
+        f"  worst-case Ms {s['with']['ms_db']['max']:.3f} dB vs outer loop alone "
+        f"{s['without']['ms_db']['max']:.3f} dB:"
         f" {s['worst_ms_increase_db']:+.3f} dB (target <= +0.5 dB): {'met' if ok2 else 'NOT met'}"
     )
     print(
-        f"  worst-case PES variance {s['with']['pes_var']['max']:.4e} vs {s['without']['pes_var']['max']:.4e}: "
+        f"  worst-case PES variance {s['with']['pes_var']['max']:.4e} vs "
+        f"{s['without']['pes_var']['max']:.4e}: "
         f"{s['worst_pes_change_pct']:+.1f} % (target <= -20 %): {'met' if ok3 else 'NOT met'}"
     )
     print(

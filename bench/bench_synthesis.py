@@ -124,12 +124,15 @@ if __name__ == "__main__":
         + ")"
     )
     print(
-        f"ratio discrete synthesis (both stages) / continuous stage 1 in this process: {drows[0][1] / t_cont:.1f} "
-        "(load-independent; times this ratio the unloaded continuous stage-1 time estimates the unloaded figure)"
+        "ratio discrete synthesis (both stages) / continuous stage 1 in this process: "
+        f"{drows[0][1] / t_cont:.1f} "
+        "(load-independent; times this ratio the unloaded continuous stage-1 time estimates the "
+        "unloaded figure)"
     )
     print(
         f"ratio cross-check / hinfsyn baseline: {drows[2][1] / drows[3][1]:.2f}; "
         f"Riccati cross-check {drows[2][1] * 1000:.0f} ms (goal <= 300 ms: "
-        f"{'met' if drows[2][1] <= 0.3 else 'NOT met'}); one-off import of python-control + slycot (fresh interpreter) {t_imp * 1000:.0f} ms"
+        f"{'met' if drows[2][1] <= 0.3 else 'NOT met'}); one-off import of python-control + "
+        f"slycot (fresh interpreter) {t_imp * 1000:.0f} ms"
     )
     sys.exit(0)

@@ -1,4 +1,4 @@
-"""Issue 10 items 2, 4, 5, 6, 8: figures that are right on plants nobody tuned for, and a
+"""Figures that are right on plants nobody tuned for, and a
 certificate that cannot say yes when a check failed.  Specs in tests/specs/."""
 
 from pathlib import Path

@@ -7,7 +7,7 @@ from conftest import EXAMPLES
 
 def test_design_outputs_are_complete_and_deterministic(tmp_path):
     """Two runs into the same directory: the second replaces dobgen's files byte for byte
-    (deterministic) and leaves a user's file there untouched (issue 10 item 1)."""
+    (deterministic) and leaves a user's file there untouched."""
     out = tmp_path / "o"
     first = {}
     for k in (1, 2):
@@ -46,11 +46,24 @@ def test_design_outputs_are_complete_and_deterministic(tmp_path):
     for n in first:
         assert (out / n).read_bytes() == first[n], n
     assert (out / "my_notes.txt").read_text() == "mine"
+    # the library writes the same files as the CLI (one function for both)
+    from dobgen.pipeline.design import design
+    from dobgen.report.outputs import write_outputs
+    from dobgen.spec.parse import load_spec
+
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    assert write_outputs(design(load_spec(EXAMPLES / "hdd.toml")), lib) == []
+    assert sorted(p.name for p in lib.iterdir()) == sorted(
+        n for n in first if n != ".dobgen-output"
+    )
+    for n in ("design.json", "report.md"):
+        assert (lib / n).read_bytes() == first[n], n
     d = json.loads((out / "design.json").read_text())
     assert set(d["systems"]) == {"P", "Pn", "C", "W", "C_DO", "P_d", "C_d", "C_DO_d"}
     assert d["metrics"]["stable"] is True
     assert "Table 2" in (out / "report.md").read_text()
-    # the 8.5 and 13 kHz modes above the 5.34 kHz Nyquist frequency are stated (issue 10 item 7)
+    # the 8.5 and 13 kHz modes above the 5.34 kHz Nyquist frequency are stated
     assert (
         "Note: plant modes at 8500, 13000 Hz lie above the Nyquist frequency 5340 Hz"
         in (out / "report.md").read_text()

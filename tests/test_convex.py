@@ -65,7 +65,8 @@ def _solve(sp, loop, **kw):
 
 
 def test_convex_optimum_matches_the_independent_computation(hdd_loop):
-    """Issue 9's table (20-tap FIR Q, hdd_discrete loop): -70.8 % at Ms + 0.5 dB, -36.7 % with the
+    """The independent computation's table (20-tap FIR Q, hdd_discrete loop): -70.8 % at Ms + 0.5
+    dB, -36.7 % with the
     output noise capped at +10 % (Ms then 0.38 dB below the loop without DO), and the least
     output noise for PES <= -20.9 %."""
     from dobgen.convex.convex import db

@@ -69,7 +69,7 @@ def test_pole_method_places_the_poles(hdd_spec):
     assert np.allclose(got, np.sort_complex(np.roots([1, 2 * z * w, w * w])), rtol=1e-8)
 
 
-# --- any nominal order (issue 10 item 4) -----------------------------------------------------
+# --- any nominal order -----------------------------------------------------
 
 
 def _dcmotor():
@@ -154,7 +154,7 @@ def test_third_order_nominal_targets_search_puts_the_rest_at_multiples():
 
 
 def test_crossover_above_half_the_sample_rate_is_refused_before_synthesis():
-    """Poles that put the crossover above fs / 2 (issue 10 item 7): refused with the cause, no solve."""
+    """Poles that put the crossover above fs / 2: refused with the cause, no solve."""
     import tomllib
 
     import pytest

@@ -76,7 +76,8 @@ def test_variants_and_asymmetric_ranges():
     sp = _spec(
         "[population]\nloop_gain = [-0.2, 0.05]\ncorners = true\n"
         '[[population.variants]]\nname = "rigid"\n'
-        '[[population.variants.sections]]\nname = "a"\nkind = "tf"\nnum = [4.8e4]\nden = [1.0, 400.0, 0.0]\n'
+        '[[population.variants.sections]]\nname = "a"\nkind = "tf"\nnum = [4.8e4]\nden = [1.0, '
+        "400.0, 0.0]\n"
     )
     ms = members(sp)
     assert [m.name for m in ms] == ["nominal", "corner_1", "corner_2", "variant:rigid"]
@@ -124,7 +125,8 @@ def test_measured_drive_as_a_variant(tmp_path):
     spec = tmp_path / "s.toml"
     spec.write_text(
         (EXAMPLES / "hdd_discrete.toml").read_text()
-        + '[population]\n[[population.variants]]\nname = "drive"\nfrd = "drive.csv"\nmax_error = 0.02\n'
+        + '[population]\n[[population.variants]]\nname = "drive"\nfrd = "drive.csv"\nmax_error = '
+        "0.02\n"
     )
     sp = load_spec(spec)
     ms = members(sp)

@@ -1,4 +1,4 @@
-"""The disturbance set in convex synthesis through the spec (issue 13 item 3): objective
+"""The disturbance set in convex synthesis through the spec: objective
 ``convex.objective = "disturbance_set"`` and the PES 3-sigma cap, checked against the
 independent state-space figures of dobgen.loop.disturbances on the loop that runs."""
 
@@ -76,7 +76,8 @@ def test_disturbance_set_objective_beats_the_default_objective_under_the_same_bo
     import re
 
     m = re.search(
-        r"best disturbance-set PES variance .*? is \*\*([-+0-9.]+) %\*\*.*?the shipped DO gives ([-+0-9.]+) %",
+        r"best disturbance-set PES variance .*? is \*\*([-+0-9.]+) %\*\*.*?the shipped DO gives "
+        r"([-+0-9.]+) %",
         text,
     )
     assert m and float(m.group(2)) == pytest.approx(100 * ((p1 / none) ** 2 - 1), abs=0.05)

@@ -1,4 +1,5 @@
-"""Robust H-inf design over a population: the search's boundary is real and the exact check agrees."""
+"""Robust H-inf design over a population: the search's boundary is real and the exact check
+agrees."""
 
 import dataclasses
 
@@ -24,7 +25,8 @@ def test_robust_bandwidth_search_on_gain_corners():
     assert info["members"] == 3 and info["chosen_bandwidth_hz"] == pytest.approx(
         w / 2 / 3.141592653589793
     )
-    # the boundary is real: a wider trial was rejected for its worst-case Ms, the chosen one accepted
+    # the boundary is real: a wider trial was rejected for its worst-case Ms, the chosen one
+    # accepted
     assert any(
         t["bandwidth_hz"] > info["chosen_bandwidth_hz"]
         and not t["ok"]
@@ -69,7 +71,9 @@ def test_robust_design_with_a_peak_ships_the_do_its_search_verified():
     K = do_at_bandwidth(d.loop, sp, w)
     wf = 2 * np.pi * np.geomspace(1.0, 0.49 * sp.sample_rate_hz, 400)
     assert np.max(np.abs(siso(K, wf) / siso(d.sampled.K_d, wf) - 1)) < 1e-6
-    chosen = [t for t in info["trials"] if t.get("ok") and abs(t["bandwidth_hz"] - w / 2 / np.pi) < 1e-9]
+    chosen = [
+        t for t in info["trials"] if t.get("ok") and abs(t["bandwidth_hz"] - w / 2 / np.pi) < 1e-9
+    ]
     s = d.population.summary()
     assert s["all_stable_with_do"]
     assert s["with"]["ms_db"]["max"] == pytest.approx(chosen[0]["worst_ms_db"], abs=0.01)

@@ -1,4 +1,5 @@
-"""Dask sweeps: identical results for 1 and 2 workers, failed tasks reported, bad grids refused early."""
+"""Dask sweeps: identical results for 1 and 2 workers, failed tasks reported, bad grids refused
+early."""
 
 import subprocess
 import sys

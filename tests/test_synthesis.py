@@ -56,7 +56,7 @@ def test_do_improves_pes_and_shapes_low_frequency_sensitivity(hdd_design):
     d = hdd_design
     # the idealized continuous loop (the paper's Table 2 figure) ...
     assert d.continuous_pes_improvement_pct > 10.0
-    # ... while the headline is the loop that runs (issue 10 item 8: -22.1 % vs -8.9 %)
+    # ... while the headline is the loop that runs
     assert d.pes_improvement_pct == d.sampled.pes_improvement_pct
     assert 0.0 < d.pes_improvement_pct < d.continuous_pes_improvement_pct
     from dobgen.loop.analysis import controller_with_do

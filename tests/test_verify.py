@@ -183,7 +183,8 @@ def test_hdd_population_spec_has_at_least_30_members():
 
 def test_nrpe_exact_against_simulation(hdd_discrete):
     """Few revolutions (R = 4): the per-sector mean takes ~1/R of the variance, so the finite-R
-    formula and the stationary 3-sigma differ by ~13 %; the simulations (40 seeds) side with the former."""
+    formula and the stationary 3-sigma differ by ~13 %; the simulations (40 seeds) side with the
+    former."""
     from dobgen.loop.disturbances import _gain
 
     P_d, Cu = _loop(hdd_discrete)

@@ -1,4 +1,5 @@
-"""dobgen's state-space systems as python-control systems (an optional extra, ``dobgen[control]``)."""
+"""dobgen's state-space systems as python-control systems (an optional extra,
+``dobgen[control]``)."""
 
 from __future__ import annotations
 

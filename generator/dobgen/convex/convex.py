@@ -82,7 +82,6 @@ __all__ = [
     "build_problem",
     "certificate_checks",
     "certify_do",
-    "cli_summary",
     "convex_baseline",
     "db",
     "diagnose_infeasible",
@@ -103,10 +102,3 @@ __all__ = [
     "synthesize_convex",
     "uncertainty_weight",
 ]
-
-
-def cli_summary(d) -> str:
-    """See :func:`dobgen.report.convex.cli_summary` (this name stays until the CLI imports it there)."""
-    from dobgen.report import convex as r
-
-    return r.cli_summary(d)

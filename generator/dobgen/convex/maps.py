@@ -122,7 +122,8 @@ class H2Map:
 def impulse_matrix(
     loop: YoulaLoop, basis: Basis, i: int, j: int, shaping: StateSpace | None = None
 ):
-    """Impulse responses (steps x (m + 1)) of map (i, j) through each basis function, and without the DO."""
+    """Impulse responses (steps x (m + 1)) of map (i, j) through each basis function, and without
+    the DO."""
     t0 = loop.map(i, j)
     h = series(loop.map(YM, j), loop.map(i, V), basis.functions())
     if shaping is not None:
@@ -216,7 +217,8 @@ def nrpe_map(loop: YoulaLoop, basis: Basis, ds) -> H2Map:
 
 
 def disturbance_set_map(loop: YoulaLoop, basis: Basis, ds, nrpe: bool = False) -> DisturbanceSetMap:
-    """The :class:`DisturbanceSetMap` of ``ds`` (a :class:`dobgen.loop.disturbances.DisturbanceSet`);
+    """The :class:`DisturbanceSetMap` of ``ds`` (a
+    :class:`dobgen.loop.disturbances.DisturbanceSet`);
     ``nrpe``: with its NRPE quadratic (needs ``ds.sectors_per_rev``)."""
     nm = nrpe_map(loop, basis, ds) if nrpe else None
     maps = tuple(

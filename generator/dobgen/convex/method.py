@@ -34,7 +34,7 @@ from dobgen.loop.method import NO, YES, Check, DoResult, register
 from dobgen.loop.running import Loop
 from dobgen.loop.sampled import running_controller
 from dobgen.lti import StateSpace, hinf_norm, output_variance, series
-from dobgen.spec.parse import ConvexSpec, Spec
+from dobgen.spec.schema import ConvexSpec, Spec
 
 __all__ = [
     "ConvexCertificate",
@@ -146,7 +146,8 @@ class ConvexMethod:
         yl = youla_loop(loop)
         if yl.spectral_radius() >= 1:
             raise DesignError(
-                f"the sampled outer loop alone is unstable (spectral radius {yl.spectral_radius():.6f})"
+                "the sampled outer loop alone is unstable (spectral radius "
+                f"{yl.spectral_radius():.6f})"
             )
         vs, names = spec_variants(spec)
         res, K = synthesize_convex(
@@ -199,7 +200,8 @@ def shipped_noise(P_d, C_d, K, delay) -> float:
 def _bare(cs: ConvexSpec) -> ConvexSpec:
     """The spec's basis and grid with no bound other than Ms and the output noise."""
     return replace(
-        cs, margin_db=0.0, weight_pes=1.0, weight_noise=0.0, narrowband_weight=0.0, sensor_noise=0.0,
+        cs, margin_db=0.0, weight_pes=1.0, weight_noise=0.0, narrowband_weight=0.0,
+        sensor_noise=0.0,
         mt_max_db=None, noise_cap_pct=None, pes_cap_pct=None, effort_delta_db=None,
         effort_var_cap_pct=None, pes_3sigma_max=None, pes_3sigma_cap_pct=None, rro_pp_max=None,
         nrpe_3sigma_max=None, rejection=(), uncertainty=0.0, uncertainty_hf=None,

@@ -158,7 +158,8 @@ class Problem:
 
 @dataclass(frozen=True)
 class PesObjective:
-    """``convex.objective = "pes"``: weight_pes x PES (plant-input disturbance + convex.sensor_noise)
+    """``convex.objective = "pes"``: weight_pes x PES (plant-input disturbance +
+    convex.sensor_noise)
     + weight_noise x output noise + narrowband_weight x the weight's peaks, each against the
     loop without the DO."""
 
@@ -170,7 +171,8 @@ class PesObjective:
         sn2 = cs.sensor_noise**2
         J = 0
         if cs.weight_pes > 0 or sn2 > 0:
-            # the spec's disturbance model at the measured output: plant-input disturbance + sensor noise
+            # the spec's disturbance model at the measured output: plant-input disturbance + sensor
+            # noise
             base = pes.base + sn2 * noi.base
             J = (
                 J
@@ -181,7 +183,7 @@ class PesObjective:
         if cs.weight_noise > 0:
             J = J + cs.weight_noise * (cp.sum_squares(en) + noi.rest) / noi.base
         if cs.narrowband_weight > 0:
-            for wk, fm in prob.narrow:
+            for _wk, fm in prob.narrow:
                 a0 = abs(fm.a[0]) ** 2
                 J = J + cs.narrowband_weight * cp.sum_squares(socs(cp, fm, x, scale)) / a0
         return J
@@ -204,7 +206,8 @@ class PesObjective:
 @dataclass(frozen=True)
 class DisturbanceSetObjective:
     """``convex.objective = "disturbance_set"``: the exact PES variance of the spec's
-    ``[disturbance_set]`` (stochastic channels + repeatable runout), against the loop without the DO."""
+    ``[disturbance_set]`` (stochastic channels + repeatable runout), against the loop without the
+    DO."""
 
     name: str = "disturbance_set"
     figure: str = "dset_var"
@@ -216,21 +219,25 @@ class DisturbanceSetObjective:
         return prob.dset.value(theta) / prob.dset.base
 
     def describe(self, cs) -> str:
-        return "PES variance of the disturbance set ([disturbance_set]: force and sensor noise, flutter, runout)"
+        return (
+            "PES variance of the disturbance set ([disturbance_set]: force and sensor noise, "
+            "flutter, runout)"
+        )
 
 
 OBJECTIVES = {o.name: o for o in (PesObjective(), DisturbanceSetObjective())}
 
 
 def spec_disturbance_set(spec):
-    """The spec's ``[disturbance_set]`` as a :class:`dobgen.loop.disturbances.DisturbanceSet`, or None."""
+    """The spec's ``[disturbance_set]`` as a :class:`dobgen.loop.disturbances.DisturbanceSet`, or
+    None."""
     if getattr(spec, "disturbance_set", None) is None:
         return None
     return disturbance_set(spec)
 
 
 def spec_variants(spec):
-    """Plant variants from the spec's population (helper F's dobgen.plant.population), nominal excluded."""
+    """Plant variants from the spec's population (dobgen.plant.population), nominal excluded."""
     if getattr(spec, "population", None) is None:
         return (), ()
     ms = [m for m in members(spec) if m.name != "nominal"]

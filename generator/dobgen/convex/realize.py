@@ -94,9 +94,11 @@ def do_figures(
     """Stability, Ms, PES, output noise and every bound's worst excess on grid ``w`` for the
     DO ``K`` in the loop that runs, from the loop's own transfer functions (not from Q).
 
-    ``exact``: Ms of the nominal loop and of each variant by :func:`dobgen.loop.sampled.sampled_metrics`
+    ``exact``: Ms of the nominal loop and of each variant by
+    :func:`dobgen.loop.sampled.sampled_metrics`
     (refined peak search); otherwise the peak of |S| on ``w`` (a quick screen).  ``dset``: a
-    :class:`dobgen.loop.disturbances.DisturbanceSet` whose exact PES variance is added (``dset_var``)."""
+    :class:`dobgen.loop.disturbances.DisturbanceSet` whose exact PES variance is added
+    (``dset_var``)."""
     Cu = running_controller(C_d, K, delay)
     Tyw = disturbance_loop(P_d, Cu)
     rho = float(np.max(np.abs(Tyw.poles())))
@@ -248,7 +250,8 @@ def reduce_order(
     if max_order is not None and max_order < Kb.n:
         raise DesignError(
             f"no balanced truncation of the convex DO up to convex.max_order = {max_order} keeps "
-            f"the certified figures (full order {K_full.n}, minimal {Kb.n}); last: {steps[-1]['reason']}"
+            f"the certified figures (full order {K_full.n}, minimal {Kb.n}); last: "
+            f"{steps[-1]['reason']}"
         )
     return Kb, tuple(steps), figs(Kb, True)
 
@@ -281,7 +284,8 @@ def _check_names(n: int, with_set: bool, time_domain: bool) -> list[str]:
         ]
         + (
             [
-                "PES 3-sigma of the disturbance set with the realized DO (exact: Lyapunov + runout DFT)"
+                "PES 3-sigma of the disturbance set with the realized DO (exact: Lyapunov + "
+                "runout DFT)"
             ]
             if with_set
             else []

@@ -151,7 +151,8 @@ def _variance_constraints(cp, prob: Problem, b: Bounds, x, scale, ep, en):
 def solve_once(
     prob: Problem, cs, b: Bounds, ev: GridEval, refs, solver: str, vidx: np.ndarray | None = None
 ):
-    """One convex solve on the grid of ``ev``: (theta or None, status, setup s, solve s, iterations)."""
+    """One convex solve on the grid of ``ev``: (theta or None, status, setup s, solve s,
+    iterations)."""
     import cvxpy as cp
 
     t0 = time.perf_counter()
@@ -363,14 +364,19 @@ def diagnose_infeasible(prob: Problem, cs, b: Bounds, solver: str = "CLARABEL") 
                     lo = mid
             if key == "dset_var":
                 return (
-                    f"the {label} binds: the smallest feasible PES 3-sigma is {3 * np.sqrt(cur * k(hi)):.4g} "
+                    f"the {label} binds: the smallest feasible PES 3-sigma is "
+                    f"{3 * np.sqrt(cur * k(hi)):.4g} "
                     f"(asked for {3 * np.sqrt(cur):.4g}, solve margin included)"
                 )
             if power:
                 return (
-                    f"the {label} binds: the smallest feasible cap is {100 * (k(hi) - 1):+.2f} % above the "
+                    f"the {label} binds: the smallest feasible cap is {100 * (k(hi) - 1):+.2f} % "
+                    "above the "
                     f"one asked for"
                 )
-            return f"the {label} binds: the smallest feasible allowance is {hi:.3f} dB more than asked for"
+            return (
+                f"the {label} binds: the smallest feasible allowance is {hi:.3f} dB more than "
+                "asked for"
+            )
         return f"the {label} bind: the problem is feasible without them"
     return "no single bound explains it: several bounds conflict"

@@ -10,7 +10,6 @@ the limit of performance, not a shipped DO.  :mod:`dobgen.report.tradeoff` rende
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 from dobgen.app import progress
 from dobgen.convex.maps import db
@@ -29,9 +28,7 @@ __all__ = [
     "NOISE_CAPS_PCT",
     "Tradeoff",
     "TradeoffPoint",
-    "render",
     "tradeoff",
-    "write_outputs",
 ]
 
 MS_ALLOWANCES_DB = (0.0, 0.25, 0.5, 1.0)
@@ -125,20 +122,3 @@ def tradeoff(spec, ms_allowances=MS_ALLOWANCES_DB, noise_caps=NOISE_CAPS_PCT) ->
     return Tradeoff(
         spec.name, prob.basis.note, ms0, a, b, cs.noise_cap_pct, float(fixed_ms), len(vs)
     )
-
-
-# the renderers live in dobgen.report.tradeoff; these names stay until the CLI imports them there
-
-
-def render(t: Tradeoff) -> str:
-    """See :func:`dobgen.report.tradeoff.render`."""
-    from dobgen.report import tradeoff as r
-
-    return r.render(t)
-
-
-def write_outputs(t: Tradeoff, out: Path) -> list[str]:
-    """See :func:`dobgen.report.tradeoff.write_outputs`."""
-    from dobgen.report import tradeoff as r
-
-    return r.write_outputs(t, out)

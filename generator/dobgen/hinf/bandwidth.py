@@ -40,7 +40,7 @@ from dobgen.loop.running import Loop
 from dobgen.loop.sampled import running_controller, sampled_metrics
 from dobgen.lti import StateSpace, c2d, hinf_norm, output_variance, siso
 from dobgen.plant.population import members
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = [
     "bandwidth_search",
@@ -172,8 +172,10 @@ class _RobustTrials:
         bad = [m.name for m, b in zip(self.mem, base) if not b[0]]
         if bad:
             raise DesignError(
-                f"the outer loop alone is unstable on population member(s) {', '.join(bad[:5])}: the "
-                "robust search compares against the outer loop alone, which must hold on every member"
+                f"the outer loop alone is unstable on population member(s) {', '.join(bad[:5])}: "
+                "the "
+                "robust search compares against the outer loop alone, which must hold on every "
+                "member"
             )
         self.ms0 = max(b[1] for b in base)
         self.pes0 = max(b[2] for b in base)

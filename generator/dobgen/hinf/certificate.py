@@ -336,28 +336,23 @@ def _pole_summary(K: StateSpace) -> tuple[float, float | None, float | None]:
     return nat, float(np.max(np.abs(pk))), float(np.max(np.abs(np.angle(pk))) * fs / (2 * np.pi))
 
 
-def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
-    T = close_loop(G, syn.K)
-    poles = T.poles()
-    stable = T.is_stable()
-    checks: list[Check] = []
-    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
+def _stability_check(G: GeneralizedPlant, stable: bool, poles, rho: float) -> Check:
     if G.dt:
-        checks.append(
-            Check(
-                "closed-loop poles of T_zw inside the unit circle",
-                YES if stable else NO,
-                f"spectral radius {rho:.6f}",
-            )
+        return Check(
+            "closed-loop poles of T_zw inside the unit circle",
+            YES if stable else NO,
+            f"spectral radius {rho:.6f}",
         )
-    else:
-        checks.append(
-            Check(
-                "closed-loop poles of T_zw in the left half plane",
-                YES if stable else NO,
-                f"spectral abscissa {float(np.max(poles.real)):.4g} rad/s",
-            )
-        )
+    return Check(
+        "closed-loop poles of T_zw in the left half plane",
+        YES if stable else NO,
+        f"spectral abscissa {float(np.max(poles.real)):.4g} rad/s",
+    )
+
+
+def _norm_checks(T: StateSpace, syn: Synthesis, stable: bool):
+    """The closed loop's norm two ways, against the synthesis bound and the verified BRL bound."""
+    checks: list[Check] = []
     norm, wpk, sweep = float("inf"), float("nan"), float("inf")
     brl = BrlResult(None, 0, (), None, "closed loop unstable: not run")
     if stable:
@@ -396,6 +391,11 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
             detail,
         )
     )
+    return norm, wpk, sweep, brl, brl_v, checks
+
+
+def _solver_checks(syn: Synthesis) -> list[Check]:
+    """The LMI solver's status at every stage, and the positivity of X, Y."""
     used = [
         s
         for s in syn.stages
@@ -404,7 +404,8 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
     st_ok = (
         all(s["status"] == "optimal" for s in used) if used else syn.status.startswith("optimal")
     )
-    checks.append(
+    pos = syn.min_eig_X > 0 and syn.min_eig_Y > 0 and syn.min_eig_XIY > 0
+    return [
         Check(
             "LMI solver status optimal at every stage",
             YES if st_ok else UNKNOWN,
@@ -413,31 +414,33 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
                 f"{s['max_constraint_violation']:.2g}, {s['iterations']} iterations"
                 for s in syn.stages
             ),
-        )
-    )
-    pos = syn.min_eig_X > 0 and syn.min_eig_Y > 0 and syn.min_eig_XIY > 0
-    checks.append(
+        ),
         Check(
             "eigenvalues of X, Y, [[X, I], [I, Y]] positive",
             YES if pos else NO,
             f"{syn.min_eig_X:.3e}, {syn.min_eig_Y:.3e}, {syn.min_eig_XIY:.3e}",
-        )
-    )
+        ),
+    ]
+
+
+def _riccati_check(G: GeneralizedPlant, syn: Synthesis, noise: float):
     t0 = time.perf_counter()
     rg, note = riccati_crosscheck(G, noise, gamma_start=4.0 * syn.gamma_opt)
     rtime = time.perf_counter() - t0
     if rg is not None:
-        checks.append(
-            Check(
-                "Riccati cross-check (python-control hinfsyn, slycot): its gamma within 2 % of the "
-                "LMI optimum or below",
-                YES if rg <= syn.gamma_opt * 1.02 else NO,
-                note,
-            )
+        chk = Check(
+            "Riccati cross-check (python-control hinfsyn, slycot): its gamma within 2 % of the "
+            "LMI optimum or below",
+            YES if rg <= syn.gamma_opt * 1.02 else NO,
+            note,
         )
     else:
-        checks.append(Check("Riccati cross-check (python-control hinfsyn, slycot)", UNKNOWN, note))
-    extra = []
+        chk = Check("Riccati cross-check (python-control hinfsyn, slycot)", UNKNOWN, note)
+    return rg, note, rtime, chk
+
+
+def _extra_checks(G: GeneralizedPlant, syn: Synthesis) -> tuple[list[dict], list[Check]]:
+    extra, checks = [], []
     for k, ch in enumerate(G.extra):
         Tk = close_loop(G.channel(k), syn.K)
         nk = hinf_norm(Tk)[0] if Tk.is_stable() else float("inf")
@@ -450,6 +453,22 @@ def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
                 f"norm {nk:.6g}, bound {ch.bound:g}",
             )
         )
+    return extra, checks
+
+
+def certify(G: GeneralizedPlant, syn: Synthesis, noise: float) -> Certificate:
+    """Every check of the synthesized DO (see the module docstring), with its verdict."""
+    T = close_loop(G, syn.K)
+    poles = T.poles()
+    stable = T.is_stable()
+    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
+    checks = [_stability_check(G, stable, poles, rho)]
+    norm, wpk, sweep, brl, brl_v, nc = _norm_checks(T, syn, stable)
+    checks += nc + _solver_checks(syn)
+    rg, note, rtime, rc = _riccati_check(G, syn, noise)
+    checks.append(rc)
+    extra, ec = _extra_checks(G, syn)
+    checks += ec
     nat, krad, kang = _pole_summary(syn.K)
     return Certificate(
         solver=syn.solver,

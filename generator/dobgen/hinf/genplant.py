@@ -17,9 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dobgen.balance import balanced_truncation
 from dobgen.lti import StateSpace
 
 __all__ = [
+    "minimal_plant",
     "Channel",
     "GeneralizedPlant",
     "close_loop",
@@ -149,3 +151,33 @@ def close_loop(G: GeneralizedPlant, K: StateSpace) -> StateSpace:
     C = np.hstack([G.C1 + G.D12 @ K.D @ G.C2, G.D12 @ K.C])
     D = G.D11 + G.D12 @ K.D @ G.D21
     return StateSpace(A, B, C, D, G.dt)
+
+
+def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
+    """The generalized plant without its states that neither [w; u] reaches nor [z; y] sees
+    (square-root balanced truncation of [w; u] -> [z; y] at ``tol`` times the largest Hankel
+    singular value): the LMIs shrink with n^2 variables.  Unchanged when the plant carries extra
+    channels or is not stable (then its gramians are not defined)."""
+    if G.extra or not G.as_ss().is_stable():
+        return G
+    try:
+        g, _ = balanced_truncation(G.as_ss(), tol, min_keep=1)
+    except (np.linalg.LinAlgError, ValueError):
+        return G
+    if g.n >= G.n or not np.all(np.isfinite(g.A)) or not g.is_stable():
+        return G
+    nw, nz = G.B1.shape[1], G.C1.shape[0]
+    return GeneralizedPlant(
+        g.A,
+        g.B[:, :nw],
+        g.B[:, nw:],
+        g.C[:nz],
+        g.C[nz:],
+        g.D[:nz, :nw],
+        g.D[:nz, nw:],
+        g.D[nz:, :nw],
+        g.D[nz:, nw:],
+        G.dt,
+        (),
+        G.fixed_modes,
+    )

@@ -8,10 +8,14 @@ Lyapunov matrix P = [[Y, N], [N', *]], P^-1 = [[X, M], [M', *]], M N' = I - X Y:
 
 and ||T_zw||_inf < g holds iff (continuous time)
 
-    [ A X + X A' + B2 Ch + Ch' B2'   Ah' + A + B2 Dh C2          B1 + B2 Dh D21   (C1 X + D12 Ch)'      ]
-    [ *                              A' Y + Y A + Bh C2 + C2' Bh'  Y B1 + Bh D21   (C1 + D12 Dh C2)'     ] < 0
-    [ *                              *                            -g I             (D11 + D12 Dh D21)'   ]
-    [ *                              *                            *                -g I                  ]
+    [ A X + X A' + B2 Ch + Ch' B2'   Ah' + A + B2 Dh C2          B1 + B2 Dh D21   (C1 X + D12 Ch)'
+        ]
+    [ *                              A' Y + Y A + Bh C2 + C2' Bh'  Y B1 + Bh D21   (C1 + D12 Dh
+    C2)'     ] < 0
+    [ *                              *                            -g I             (D11 + D12 Dh
+    D21)'   ]
+    [ *                              *                            *                -g I
+         ]
 
 with [[X, I], [I, Y]] > 0.  The paper's printed (1,1) and (1,4) blocks carry
 typos (B2 L + L' B2', X C1' + L' D12'), and with -I / -g I on the diagonal
@@ -19,12 +23,18 @@ its bound is sqrt(g); here g multiplies both identities, so g is the norm bound.
 
 Discrete time (bounded-real lemma, same variables):
 
-    [ X               I               A X + B2 Ch        A + B2 Dh C2      B1 + B2 Dh D21    0               ]
-    [ *               Y               Ah                 Y A + Bh C2       Y B1 + Bh D21     0               ]
-    [ *               *               X                  I                 0                 (C1 X + D12 Ch)' ]
-    [ *               *               *                  Y                 0                 (C1 + D12 Dh C2)'] > 0
-    [ *               *               *                  *                 g I               (D11+D12 Dh D21)']
-    [ *               *               *                  *                 *                 g I             ]
+    [ X               I               A X + B2 Ch        A + B2 Dh C2      B1 + B2 Dh D21    0
+             ]
+    [ *               Y               Ah                 Y A + Bh C2       Y B1 + Bh D21     0
+             ]
+    [ *               *               X                  I                 0                 (C1 X
+    + D12 Ch)' ]
+    [ *               *               *                  Y                 0                 (C1 +
+    D12 Dh C2)'] > 0
+    [ *               *               *                  *                 g I
+    (D11+D12 Dh D21)']
+    [ *               *               *                  *                 *                 g I
+             ]
 """
 
 from __future__ import annotations
@@ -35,10 +45,10 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from dobgen.balance import balanced_truncation, well_conditioned
+from dobgen.balance import well_conditioned
 from dobgen.errors import DesignError
 from dobgen.hinf.conditioning import Scaling, scale_plant
-from dobgen.hinf.genplant import Channel, GeneralizedPlant, close_loop
+from dobgen.hinf.genplant import Channel, GeneralizedPlant, close_loop, minimal_plant
 from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
 
 __all__ = [
@@ -200,6 +210,31 @@ def _disk(Gs: GeneralizedPlant, X, Y, Ah, Bh, Ch, Dh, r: float):
     return _sym(M) << -EPS * np.eye(4 * n)
 
 
+def _solve(prob, X, solver: str, discrete: bool, allow_fallback: str) -> str:
+    """Solve ``prob``; on a numerical failure, the fallback solver (when allowed).  Returns the
+    solver that produced the point."""
+    used = solver
+    try:
+        prob.solve(solver=solver, **SOLVER_OPTS.get(solver, {}))
+        bad = prob.status not in ("optimal", "optimal_inaccurate") or X.value is None
+    except cp.error.SolverError:
+        bad = True
+    if bad and prob.status not in ("infeasible", "unbounded", "infeasible_inaccurate"):
+        if allow_fallback == "none" or (discrete and allow_fallback == "bilinear"):
+            raise SolverFailure(f"LMI solver {solver} failed numerically (status '{prob.status}')")
+        if solver in FALLBACK:
+            used = FALLBACK[solver]
+            try:
+                prob.solve(solver=used, **SOLVER_OPTS.get(used, {}))
+            except cp.error.SolverError as e:
+                raise SolverFailure(f"LMI solvers {solver} and {used} failed: {e}") from None
+        else:
+            raise SolverFailure(
+                f'LMI solver {solver} failed numerically; try synthesis.solver = "CLARABEL"'
+            )
+    return used
+
+
 def solve_lmi(
     Gs: GeneralizedPlant,
     solver: str = "CLARABEL",
@@ -243,25 +278,7 @@ def solve_lmi(
         obj = cp.Minimize(t)
     prob = cp.Problem(obj, cons)
     t0 = time.perf_counter()
-    used = solver
-    try:
-        prob.solve(solver=solver, **SOLVER_OPTS.get(solver, {}))
-        bad = prob.status not in ("optimal", "optimal_inaccurate") or X.value is None
-    except cp.error.SolverError:
-        bad = True
-    if bad and prob.status not in ("infeasible", "unbounded", "infeasible_inaccurate"):
-        if allow_fallback == "none" or (Gs.dt and allow_fallback == "bilinear"):
-            raise SolverFailure(f"LMI solver {solver} failed numerically (status '{prob.status}')")
-        if solver in FALLBACK:
-            used = FALLBACK[solver]
-            try:
-                prob.solve(solver=used, **SOLVER_OPTS.get(used, {}))
-            except cp.error.SolverError as e:
-                raise SolverFailure(f"LMI solvers {solver} and {used} failed: {e}") from None
-        else:
-            raise SolverFailure(
-                f'LMI solver {solver} failed numerically; try synthesis.solver = "CLARABEL"'
-            )
+    used = _solve(prob, X, solver, bool(Gs.dt), allow_fallback)
     dt = time.perf_counter() - t0
     if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
         raise DesignError(
@@ -272,22 +289,13 @@ def solve_lmi(
         status += f" ({solver} failed numerically; solved by {used})"
     resid = max([0.0] + [float(np.max(c.violation())) for c in cons])
     iters = int(getattr(prob.solver_stats, "num_iters", 0) or 0)
-    return LmiSolution(
-        X.value,
-        Y.value,
-        Ah.value,
-        Bh.value,
-        Ch.value,
-        Dh.value,
-        float(g.value),
-        status,
-        dt,
-        resid,
-        iters,
+    stage = (
         "stage 1 (minimize gamma)"
         if gamma_max is None
-        else "stage 2 (regularize: gamma <= (1 + delta) gamma_opt, bounded X, Y)",
+        else "stage 2 (regularize: gamma <= (1 + delta) gamma_opt, bounded X, Y)"
     )
+    v = (X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value)
+    return LmiSolution(*v, float(g.value), status, dt, resid, iters, stage)
 
 
 def reconstruct(Gs: GeneralizedPlant, s: LmiSolution) -> StateSpace:
@@ -433,8 +441,10 @@ def synthesize(
         fixed = max((abs(z) for z in G.fixed_modes), default=0.0)
         if pole_radius <= fixed:
             raise DesignError(
-                f"synthesis.pole_radius {pole_radius:g} is infeasible: the weight's pole |z| = {fixed:.6f} is a "
-                "fixed mode of the generalized plant (unobservable from y), so no DO can move it inside the disk"
+                f"synthesis.pole_radius {pole_radius:g} is infeasible: the weight's pole |z| = "
+                f"{fixed:.6f} is a "
+                "fixed mode of the generalized plant (unobservable from y), so no DO can move it "
+                "inside the disk"
             )
     if G.dt and pole_radius is None and extra is None:
         return _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin)
@@ -443,40 +453,71 @@ def synthesize(
     )
 
 
-def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
-    """The generalized plant without its states that neither [w; u] reaches nor [z; y] sees
-    (square-root balanced truncation of [w; u] -> [z; y] at ``tol`` times the largest Hankel
-    singular value): the LMIs shrink with n^2 variables.  Unchanged when the plant carries extra
-    channels or is not stable (then its gramians are not defined)."""
-    if G.extra or not G.as_ss().is_stable():
-        return G
-    try:
-        g, _ = balanced_truncation(G.as_ss(), tol, min_keep=1)
-    except (np.linalg.LinAlgError, ValueError):
-        return G
-    if g.n >= G.n or not np.all(np.isfinite(g.A)) or not g.is_stable():
-        return G
-    nw, nz = G.B1.shape[1], G.C1.shape[0]
-    return GeneralizedPlant(
-        g.A,
-        g.B[:, :nw],
-        g.B[:, nw:],
-        g.C[:nz],
-        g.C[nz:],
-        g.D[:nz, :nw],
-        g.D[:nz, nw:],
-        g.D[nz:, :nw],
-        g.D[nz:, nw:],
-        G.dt,
-        (),
-        G.fixed_modes,
+def _stage2(Gs, solver, gamma1, gamma_relax, xy_margin, pole_radius, extra, stages):
+    """Stage 2 with [[X, I], [I, Y]] >= margin I, the margin relaxed while the problem cannot give
+    it; appends every attempt to ``stages``.  Returns (solution or None, margin, time spent)."""
+    spent = 0.0
+    margin = xy_margin
+    for attempt in range(4):
+        t0 = time.perf_counter()
+        try:
+            s2 = solve_lmi(
+                Gs,
+                solver,
+                gamma_max=(1 + gamma_relax) * gamma1,
+                xy_margin=margin,
+                pole_radius=pole_radius,
+                extra=extra,
+                allow_fallback="none",
+            )
+        except DesignError as e:
+            stages.append(
+                {
+                    "stage": f"stage 2 attempt with xy_margin {margin:g}",
+                    "status": f"failed: {e}",
+                    "gamma": float("nan"),
+                    "max_constraint_violation": float("nan"),
+                    "iterations": 0,
+                    "time_s": time.perf_counter() - t0,
+                }
+            )
+            spent += time.perf_counter() - t0
+            s2 = None
+        else:
+            spent += s2.solve_time_s
+            stages.append(dict(s2.record(), time_s=s2.solve_time_s, xy_margin=margin))
+            if s2.residual <= 1e-4:
+                break
+            stages[-1]["status"] += " (rejected: constraint violation above 1e-4)"
+            s2 = None
+        margin = margin / 10 if attempt < 2 else 0.0
+    return s2, margin, spent
+
+
+def _unstable_reconstruction(G, Kf, cond: dict) -> DesignError:
+    rho = (
+        np.max(np.abs(close_loop(G, Kf).poles()))
+        if G.dt
+        else np.max(close_loop(G, Kf).poles().real)
+    )
+    what = (
+        f"closed-loop spectral radius {rho:.6f}"
+        if G.dt
+        else f"closed-loop spectral abscissa {rho:.3g} rad/s"
+    )
+    return DesignError(
+        "the reconstructed DO does not stabilize the generalized plant "
+        f"({what}; reconstruction: cond(I - X Y) = {cond['cond_I_minus_XY']:.3g}, "
+        f"cond X = {cond['cond_X']:.3g}, cond Y = {cond['cond_Y']:.3g}); "
+        "the LMI solution is numerically unreliable"
     )
 
 
 def _two_stage(
     G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, route
 ) -> Synthesis:
-    """Both LMI stages on ``Gw`` (G itself, or its bilinear image), controllers mapped to G by ``back``."""
+    """Both LMI stages on ``Gw`` (G itself, or its bilinear image), controllers mapped to G by
+    ``back``."""
     n_full = Gw.n
     Gw = minimal_plant(Gw)
     Gs, sc = scale_plant(Gw)
@@ -495,40 +536,10 @@ def _two_stage(
     if regularize:
         # stage 2 asks [[X, I], [I, Y]] >= margin I; a margin the problem cannot give (the solver
         # fails or returns a point that violates its constraints) is relaxed, never silently kept
-        margin = xy_margin
-        for attempt in range(4):
-            t0 = time.perf_counter()
-            try:
-                s2 = solve_lmi(
-                    Gs,
-                    solver,
-                    gamma_max=(1 + gamma_relax) * s1.gamma,
-                    xy_margin=margin,
-                    pole_radius=pole_radius,
-                    extra=extra,
-                    allow_fallback="none",
-                )
-            except DesignError as e:
-                stages.append(
-                    {
-                        "stage": f"stage 2 attempt with xy_margin {margin:g}",
-                        "status": f"failed: {e}",
-                        "gamma": float("nan"),
-                        "max_constraint_violation": float("nan"),
-                        "iterations": 0,
-                        "time_s": time.perf_counter() - t0,
-                    }
-                )
-                total += time.perf_counter() - t0
-                s2 = None
-            else:
-                total += s2.solve_time_s
-                stages.append(dict(s2.record(), time_s=s2.solve_time_s, xy_margin=margin))
-                if s2.residual <= 1e-4:
-                    break
-                stages[-1]["status"] += " (rejected: constraint violation above 1e-4)"
-                s2 = None
-            margin = margin / 10 if attempt < 2 else 0.0
+        s2, margin, spent = _stage2(
+            Gs, solver, s1.gamma, gamma_relax, xy_margin, pole_radius, extra, stages
+        )
+        total += spent
         if s2 is not None:
             final, xy_margin = s2, margin
         else:
@@ -539,22 +550,7 @@ def _two_stage(
     cond.update({"plant_states": n_full, "plant_states_in_lmi": Gw.n})
     ok, _ = _verify(G, Kf)
     if not ok:
-        rho = (
-            np.max(np.abs(close_loop(G, Kf).poles()))
-            if G.dt
-            else np.max(close_loop(G, Kf).poles().real)
-        )
-        what = (
-            f"closed-loop spectral radius {rho:.6f}"
-            if G.dt
-            else f"closed-loop spectral abscissa {rho:.3g} rad/s"
-        )
-        raise DesignError(
-            "the reconstructed DO does not stabilize the generalized plant "
-            f"({what}; reconstruction: cond(I - X Y) = {cond['cond_I_minus_XY']:.3g}, "
-            f"cond X = {cond['cond_X']:.3g}, cond Y = {cond['cond_Y']:.3g}); "
-            "the LMI solution is numerically unreliable"
-        )
+        raise _unstable_reconstruction(G, Kf, cond)
     n = Gs.n
     XIY = np.block([[final.X, np.eye(n)], [np.eye(n), final.Y]])
     kept = [

@@ -24,7 +24,7 @@ from dobgen.loop.analysis import analyse
 from dobgen.loop.method import ContinuousFigures, DoResult, register
 from dobgen.loop.running import Loop
 from dobgen.lti import c2d
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = ["HinfDetail", "HinfMethod", "search_bandwidth"]
 

@@ -17,7 +17,7 @@ from dobgen.hinf.lmi import Synthesis, synthesize
 from dobgen.hinf.weights import build_weight, discrete_weight
 from dobgen.loop.running import Loop
 from dobgen.lti import StateSpace
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = ["generalized_plant_of", "ms_limit", "synth", "weights", "with_bandwidth"]
 

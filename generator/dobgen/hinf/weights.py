@@ -6,7 +6,7 @@ import numpy as np
 
 from dobgen.errors import DesignError
 from dobgen.lti import StateSpace, c2d, series, tf2ss
-from dobgen.spec.parse import PeakSpec, WeightSpec
+from dobgen.spec.schema import PeakSpec, WeightSpec
 
 __all__ = [
     "build_weight",

@@ -1,4 +1,4 @@
-"""Disturbances of the loop that runs and the HDD figures of merit (issue 13, item 3).
+"""Disturbances of the loop that runs and the HDD figures of merit.
 
 Signals (discrete, at the spec's sample rate; ``Cu`` is the running controller y_m -> u
 of :func:`dobgen.loop.sampled.running_controller`, which carries the delay and the DO):
@@ -35,7 +35,7 @@ import numpy as np
 
 from dobgen.loop.running import disturbance_shaping
 from dobgen.lti import StateSpace, c2d, output_variance, series, siso, tf2ss
-from dobgen.spec.parse import DisturbanceSetSpec, Spec
+from dobgen.spec.schema import DisturbanceSetSpec, Spec
 
 __all__ = [
     "Channel",

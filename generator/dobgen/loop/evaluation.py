@@ -27,7 +27,7 @@ from dobgen.loop.sampled import (
     time_domain_check,
 )
 from dobgen.lti import StateSpace, siso
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = ["Sampled", "evaluate", "narrowband_checks"]
 
@@ -130,7 +130,8 @@ def narrowband_checks(
         amp = float(20 * np.log10(np.std(y1) / np.std(y0)))
         row = {"freq_hz": f, "weight_depth_db": p.depth_db, "s_ratio_db": r, "time_domain_db": amp}
         if gamma is not None and W_d is not None:
-            # what the H-inf bound promises at the spec's frequency: |S_with / S_without| <= gamma / |W|
+            # what the H-inf bound promises at the spec's frequency: |S_with / S_without| <= gamma /
+            # |W|
             Wf = abs(siso(W_d, np.array([p.w_rad_s]))[0])
             row["target_db"] = float(20 * np.log10(gamma / Wf))
             row["met"] = bool(r <= row["target_db"] + 0.05)

@@ -128,7 +128,8 @@ def ms_two_ways(
         "verdict": "yes" if ok else "not established",
         "hamiltonian_db": d_ham,
         "sweep_db": d_sweep,
-        "detail": f"Hamiltonian H-inf norm of S {d_ham:.3f} dB at {wh / 2 / np.pi:.1f} Hz; refined sweep "
+        "detail": f"Hamiltonian H-inf norm of S {d_ham:.3f} dB at {wh / 2 / np.pi:.1f} Hz; "
+        "refined sweep "
         f"({how}) {d_sweep:.3f} dB at {wsw / 2 / np.pi:.1f} Hz",
     }
     return (d_ham if ok else float("nan")), wh / (2 * np.pi), chk

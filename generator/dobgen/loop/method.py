@@ -27,7 +27,7 @@ from dobgen.errors import DesignError
 from dobgen.loop.analysis import LoopMetrics
 from dobgen.loop.running import Loop
 from dobgen.lti import StateSpace
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = [
     "NO",

@@ -17,7 +17,7 @@ from dobgen.app import progress
 from dobgen.errors import DesignError
 from dobgen.loop.figures import LoopFigures, loop_figures
 from dobgen.lti import StateSpace, c2d, series
-from dobgen.spec.parse import OuterLoopSpec, PolePair, RealPole
+from dobgen.spec.schema import OuterLoopSpec, PolePair, RealPole
 
 __all__ = [
     "OuterLoop",
@@ -36,7 +36,8 @@ __all__ = [
 
 # Tolerances the targets search must meet (fc relative, GM dB, PM deg, Ms dB).
 TARGET_TOL = {"fc_rel": 0.01, "gm_db": 0.3, "pm_deg": 1.0, "ms_db": 0.1}
-# The poles beyond the dominant ones sit at these multiples of the dominant frequency (targets search).
+# The poles beyond the dominant ones sit at these multiples of the dominant frequency (targets
+# search).
 REST_MULTIPLES = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0)
 REST_ZETA = 0.7
 
@@ -126,7 +127,8 @@ def design_outer_loop(P: StateSpace, Pn: StateSpace, spec: OuterLoopSpec) -> Out
 
 
 def check_crossover(ol: OuterLoop, fs: float) -> None:
-    """The loop that runs must cross over below half the sample rate (checked before any synthesis)."""
+    """The loop that runs must cross over below half the sample rate (checked before any
+    synthesis)."""
     fc = ol.figures.fc_hz
     if np.isfinite(fc) and fc >= fs / 2:
         raise DesignError(
@@ -157,15 +159,54 @@ def dominant_poles(w: float, zeta: float | None, n: int) -> tuple[Pole, ...]:
     return tuple(out)
 
 
+def _starts(pair: bool):
+    """Starting points and bounds of the search (log frequency ratios, damping ratios)."""
+    if pair:
+        starts = (
+            [np.log(0.6), 0.7, np.log(2.5), 0.7],
+            [np.log(0.8), 0.5, np.log(4.0), 0.5],
+            [np.log(0.5), 0.9, np.log(1.5), 0.9],
+            [np.log(1.0), 0.6, np.log(3.0), 1.0],
+        )
+        bounds = ([np.log(0.05), 0.05, np.log(0.2), 0.05], [np.log(5.0), 2.0, np.log(20.0), 3.0])
+    else:
+        starts = (
+            [np.log(0.6), np.log(2.5)],
+            [np.log(1.0), np.log(4.0)],
+            [np.log(0.3), np.log(1.5)],
+            [np.log(2.0), np.log(8.0)],
+        )
+        bounds = ([np.log(0.01), np.log(0.05)], [np.log(20.0), np.log(50.0)])
+    return starts, bounds
+
+
+def _unreachable(ol: OuterLoop, want, got, used) -> DesignError:
+    names = ("fc", "GM", "PM", "Ms")
+    units = (" Hz", " dB", " deg", " dB")
+    fmt = lambda v, i: f"{names[i]} {v:.4g}{units[i]}"  # noqa: E731
+    wanted = ", ".join(fmt(want[i], i) for i in range(4) if used[i])
+    reached = ", ".join(fmt(got[i], i) for i in range(4))
+    return DesignError(
+        "outer-loop targets not reachable with estimator-based state feedback on this plant: "
+        f"wanted {wanted}; best found {reached}"
+        f"{'' if ol.figures.stable else ' (the loop is unstable)'} with controller poles "
+        f"{describe_poles(ol.controller_poles)} and estimator poles "
+        f"{describe_poles(ol.estimator_poles)} "
+        "(tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB); relax the targets, or give "
+        "outer_loop.method = "
+        f'"poles" (for example these poles, adjusted)'
+    )
+
+
 def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
-    """Search the dominant controller and estimator poles for the crossover, PM (and GM, Ms) targets.
+    """Search the dominant controller and estimator poles for the crossover, PM (and GM, Ms)
+    targets.
 
     Any nominal order: the dominant pair of each (a real pole for a first-order nominal model)
     is searched, the other poles sit at fixed multiples of its frequency (:func:`dominant_poles`).
     """
     n = Pn.n
     wc = spec.crossover_rad_s
-    names = ("fc", "GM", "PM", "Ms")
     want = np.array(
         [
             wc / (2 * np.pi),
@@ -209,22 +250,7 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
             return np.full(len(tgt), 1e3)
         return (v - tgt) / scale
 
-    if pair:
-        starts = (
-            [np.log(0.6), 0.7, np.log(2.5), 0.7],
-            [np.log(0.8), 0.5, np.log(4.0), 0.5],
-            [np.log(0.5), 0.9, np.log(1.5), 0.9],
-            [np.log(1.0), 0.6, np.log(3.0), 1.0],
-        )
-        bounds = ([np.log(0.05), 0.05, np.log(0.2), 0.05], [np.log(5.0), 2.0, np.log(20.0), 3.0])
-    else:
-        starts = (
-            [np.log(0.6), np.log(2.5)],
-            [np.log(1.0), np.log(4.0)],
-            [np.log(0.3), np.log(1.5)],
-            [np.log(2.0), np.log(8.0)],
-        )
-        bounds = ([np.log(0.01), np.log(0.05)], [np.log(20.0), np.log(50.0)])
+    starts, bounds = _starts(pair)
     best, costs = None, []
     with progress.bar("outer-loop target search", total=len(starts)) as advance:
         for x0 in starts:
@@ -236,7 +262,8 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
                 best = r
             if np.all(np.abs(r.fun) <= 1.0):
                 break
-            # two starts ending in the same minimum, short of the targets: the targets are out of reach
+            # two starts ending in the same minimum, short of the targets: the targets are out of
+            # reach
             if any(abs(c - r.cost) <= 1e-3 * max(c, 1e-12) for c in costs):
                 break
             costs.append(r.cost)
@@ -249,18 +276,7 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
         ) from None
     got = figures(ol)
     if not ol.figures.stable or not np.all(np.abs((got[used] - tgt) / scale) <= 1.0):
-        units = (" Hz", " dB", " deg", " dB")
-        fmt = lambda v, i: f"{names[i]} {v:.4g}{units[i]}"  # noqa: E731
-        wanted = ", ".join(fmt(want[i], i) for i in range(4) if used[i])
-        reached = ", ".join(fmt(got[i], i) for i in range(4))
-        raise DesignError(
-            "outer-loop targets not reachable with estimator-based state feedback on this plant: "
-            f"wanted {wanted}; best found {reached}"
-            f"{'' if ol.figures.stable else ' (the loop is unstable)'} with controller poles "
-            f"{describe_poles(ol.controller_poles)} and estimator poles {describe_poles(ol.estimator_poles)} "
-            f"(tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB); relax the targets, or give outer_loop.method = "
-            f'"poles" (for example these poles, adjusted)'
-        )
+        raise _unreachable(ol, want, got, used)
     return ol
 
 
@@ -272,7 +288,8 @@ def discrete_outer_loop(
     * ``current``: estimator-based state feedback redesigned on the ZOH nominal model
       with the continuous poles mapped by z = exp(s T); current estimator
       x_bar = x_hat + Lc (y - H x_hat), u = -K x_bar, x_hat+ = Phi x_bar + Gamma u.
-    * ``prediction``: the same with the prediction estimator x_hat+ = Phi x_hat + Gamma u + Lp (y - H x_hat).
+    * ``prediction``: the same with the prediction estimator x_hat+ = Phi x_hat + Gamma u + Lp (y -
+    H x_hat).
     * ``tustin``: the continuous C discretized with the bilinear map.
 
     With ``delay`` = 1 the estimator forms are designed on the nominal model augmented

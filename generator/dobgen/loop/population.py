@@ -25,7 +25,7 @@ from dobgen.loop.outer import loop_gain
 from dobgen.loop.sampled import SampledMetrics, running_controller, sampled_metrics
 from dobgen.lti import StateSpace, siso
 from dobgen.plant.population import Member
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = [
     "Envelope",
@@ -97,7 +97,8 @@ class Envelope:
 
 @dataclass(frozen=True, eq=False)
 class PopulationReport:
-    """Every member's result, the |S| envelope and the uncertainty check; ``summary()`` for the figures."""
+    """Every member's result, the |S| envelope and the uncertainty check; ``summary()`` for the
+    figures."""
 
     results: tuple[MemberResult, ...]
     channels: tuple[str, ...]

@@ -25,7 +25,7 @@ from dobgen.loop.outer import OuterLoop, check_crossover, design_outer_loop, dis
 from dobgen.loop.sampled import SampledMetrics, running_controller, sampled_metrics
 from dobgen.lti import StateSpace, c2d, tf2ss
 from dobgen.plant.build import PlantModels, build_plant
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = ["Loop", "build_loop", "disturbance_shaping"]
 

@@ -174,7 +174,8 @@ def pes_two_ways(without: SampledMetrics, with_do: SampledMetrics, td: dict) -> 
         "verdict": "yes" if ok else "not established",
         "error_without_pct": 100 * e0,
         "error_with_pct": 100 * e1,
-        "detail": f"impulse-response energy vs time-domain simulation: {100 * e0:+.2f} % without the DO, "
+        "detail": f"impulse-response energy vs time-domain simulation: {100 * e0:+.2f} % without "
+        "the DO, "
         f"{100 * e1:+.2f} % with it (limit {100 * PES_AGREE:g} %)",
     }
 
@@ -320,7 +321,8 @@ def loop_warnings(s0: SampledMetrics, s1: SampledMetrics, checks: dict) -> tuple
     out = []
     if s1.pes_var > s0.pes_var:
         out.append(
-            f"the DO makes the loop that runs worse: PES variance {100 * (s1.pes_var / s0.pes_var - 1):+.2f} % "
+            "the DO makes the loop that runs worse: PES variance "
+            f"{100 * (s1.pes_var / s0.pes_var - 1):+.2f} % "
             "with the DO"
         )
     for key, label in (("ms_without", "without the DO"), ("ms_with", "with the DO")):

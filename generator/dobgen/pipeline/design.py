@@ -34,7 +34,7 @@ from dobgen.loop.running import Loop, build_loop, disturbance_shaping
 from dobgen.lti import StateSpace, c2d
 from dobgen.plant.build import PlantModels
 from dobgen.plant.population import members
-from dobgen.spec.parse import Spec
+from dobgen.spec.schema import Spec
 
 __all__ = [
     "FORMAT_VERSION",
@@ -152,7 +152,8 @@ class Design:
     # -- python-control views ------------------------------------------------------------
 
     def do_ss(self, sampled: bool = False):
-        """The DO as a :class:`control.StateSpace` (plant output y -> u_DO; the plant input is u_C - u_DO).
+        """The DO as a :class:`control.StateSpace` (plant output y -> u_DO; the plant input is u_C
+        - u_DO).
 
         Parameters
         ----------
@@ -182,7 +183,8 @@ class Design:
         cont = self.continuous_pes_improvement_pct
         idealized = "" if cont is None else f", idealized continuous loop {-cont:+.1f} %"
         return (
-            f"<Design {self.spec.name}: {self.domain}, gamma {self.do.figures['gamma']:.4f}, DO order "
+            f"<Design {self.spec.name}: {self.domain}, gamma {self.do.figures['gamma']:.4f}, DO "
+            "order "
             f"{self.do.K.n}, PES variance {-self.pes_improvement_pct:+.1f} % in the loop that runs"
             f"{idealized}>"
         )
@@ -191,7 +193,8 @@ class Design:
 
     @property
     def pes_improvement_pct(self) -> float:
-        """The headline PES change: always the loop that runs (plant ZOH, discrete controllers, delay)."""
+        """The headline PES change: always the loop that runs (plant ZOH, discrete controllers,
+        delay)."""
         return self.sampled.pes_improvement_pct
 
     @property
@@ -247,7 +250,8 @@ def _design(spec: Spec) -> Design:
 
 
 def design(spec: Spec, population_check: bool = True) -> Design:
-    """The design; with a ``[population]`` (and ``population_check``) also verified on every member."""
+    """The design; with a ``[population]`` (and ``population_check``) also verified on every
+    member."""
     with limited_threads():  # BLAS/OpenMP pinned for the solves (DOBGEN_THREADS; 1 by default)
         d = _design(spec)
     if spec.plant_frd is not None:

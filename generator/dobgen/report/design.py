@@ -13,7 +13,7 @@ from dobgen.report.convex import report_lines as convex_lines
 from dobgen.report.population import render as population_section
 from dobgen.report.robust import ms_limit_lines
 from dobgen.report.robust import report_lines as robust_lines
-from dobgen.spec.parse import sampling_notes
+from dobgen.spec.checks import sampling_notes
 
 __all__ = ["METHOD_SECTIONS", "PAPER_TABLE2", "checks_lines", "register_section", "render_report"]
 
@@ -55,7 +55,8 @@ def _table2(d: Design) -> list[str]:
         + (
             "."
             if opt or not getattr(d.synthesis, "regularized", False)
-            else " (not shown here: its reconstruction does not stabilize the loop, as near the optimum "
+            else " (not shown here: its reconstruction does not stabilize the loop, as near the "
+            "optimum "
             "I - X Y is nearly singular)."
         ),
         "",
@@ -67,7 +68,8 @@ def _table2(d: Design) -> list[str]:
         sep += "---:|---:|"
     out += [hdr + " definition |", sep + "---|"]
     for key, label, defin, fmt in ROWS:
-        row = f"| {label} | {_f(fmt, m0[key])} | {_f(fmt, m1[key])} | {_f(fmt, opt[key]) if opt else '-'} |"
+        o = _f(fmt, opt[key]) if opt else "-"
+        row = f"| {label} | {_f(fmt, m0[key])} | {_f(fmt, m1[key])} | {o} |"
         if is_hdd:
             row += f" {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |"
         out.append(row + f" {defin} |")
@@ -88,9 +90,12 @@ def _table2(d: Design) -> list[str]:
     ]
     if is_hdd:
         out += [
-            "The paper's *with C_DO* column (fc 1377 Hz, PM 65 deg, Ms 1.67 dB) does not follow from the "
-            "stated problem: the optimal DO shapes S like 1/W at low frequency and leaves the crossover "
-            "nearly alone. Its M_T values are in units the paper does not state; ours are in the model's "
+            "The paper's *with C_DO* column (fc 1377 Hz, PM 65 deg, Ms 1.67 dB) does not follow "
+            "from the "
+            "stated problem: the optimal DO shapes S like 1/W at low frequency and leaves the "
+            "crossover "
+            "nearly alone. Its M_T values are in units the paper does not state; ours are in the "
+            "model's "
             "units. Nothing here is tuned to the paper's numbers.",
             "",
         ]
@@ -112,7 +117,8 @@ SAMPLED_ROWS = (
 
 
 def _form(s: dict, impl) -> str:
-    """The outer-loop form by what runs (a delayed current estimator is the prediction estimator)."""
+    """The outer-loop form by what runs (a delayed current estimator is the prediction
+    estimator)."""
     f = s.get("checks", {}).get("outer_loop_form")
     if f and f["running"] != f["requested"]:
         return f"`{f['running']}` (spec: `{f['requested']}`; {f['detail']})"
@@ -126,7 +132,8 @@ def _sampled(d: Design) -> list[str]:
     dtxt = (
         "unit white noise"
         if dist.kind == "white"
-        else f"unit white noise through a {dist.order}-pole low-pass at {dist.corner_rad_s / 2 / 3.141592653589793:g} Hz"
+        else f"unit white noise through a {dist.order}-pole low-pass at "
+        f"{dist.corner_rad_s / 2 / 3.141592653589793:g} Hz"
     )
     how = (
         "the DO designed in discrete time"
@@ -136,8 +143,10 @@ def _sampled(d: Design) -> list[str]:
     out = [
         "## The loop that runs (sampled data)",
         "",
-        f"Plant ZOH at {d.spec.sample_rate_hz:g} Hz, outer loop {_form(s, impl)} in discrete time, {how}, "
-        f"computation delay {s['delay_samples']} sample(s); disturbance at the plant input: {dtxt}.",
+        f"Plant ZOH at {d.spec.sample_rate_hz:g} Hz, outer loop {_form(s, impl)} in discrete "
+        f"time, {how}, "
+        f"computation delay {s['delay_samples']} sample(s); disturbance at the plant input: "
+        f"{dtxt}.",
         "",
         "| figure | without DO | with DO |",
         "|---|---:|---:|",
@@ -169,10 +178,13 @@ def _sampled(d: Design) -> list[str]:
         + ", ".join(f"{k} Hz: {v:+.2f} dB" for k, v in s["s_ratio_db"].items())
         + ".",
         "",
-        f"Time-domain check: a sample-by-sample simulation of the loop, {td['samples']} samples of a "
-        f"random-phase multisine (flat spectrum, period {td['period']}; variance over the last period) "
+        f"Time-domain check: a sample-by-sample simulation of the loop, {td['samples']} samples "
+        "of a "
+        f"random-phase multisine (flat spectrum, period {td['period']}; variance over the last "
+        "period) "
         "gives a PES variance ratio "
-        f"{td['ratio']:.4f} against {d.sampled.with_do.pes_var / d.sampled.without.pes_var:.4f} from the closed "
+        f"{td['ratio']:.4f} against {d.sampled.with_do.pes_var / d.sampled.without.pes_var:.4f} "
+        "from the closed "
         f"loop's impulse-response energy ({s['time_vs_frequency_ratio_error_pct']:+.2f} %).",
         "",
     ]
@@ -203,7 +215,8 @@ def _baselines(rows) -> list[str]:
     ]
     for r in rows:
         out.append(
-            f"| {r['label']} | {r['stable']} | {r['gm_db']:.2f} | {r['pm_deg']:.2f} | {r['ms_db']:.2f} | "
+            f"| {r['label']} | {r['stable']} | {r['gm_db']:.2f} | {r['pm_deg']:.2f} | "
+            f"{r['ms_db']:.2f} | "
             f"{r['pes_var']:.4e} | {r['pes_change_pct']:+.2f} % | {r['note']} |"
         )
     return out + [""]

@@ -55,7 +55,8 @@ def summary_lines(d: Design, out: str | Path) -> list[str]:
     pes = m["pes_improvement_pct"]
     cont = d.continuous_pes_improvement_pct
     head = (
-        f"dobgen: {d.spec.name}: {d.domain} design, gamma {m['gamma']:.4f} (opt {m['gamma_opt']:.4f}), "
+        f"dobgen: {d.spec.name}: {d.domain} design, gamma {m['gamma']:.4f} (opt "
+        f"{m['gamma_opt']:.4f}), "
         + (
             f"PES variance {-pes:+.1f} %"
             if pes == pes

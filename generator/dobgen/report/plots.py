@@ -97,6 +97,29 @@ def figures(d: Design) -> dict:
         a.grid(True, which="both", alpha=0.3)
     figs["open_loops.png"] = fig
 
+    figs["nyquist.png"] = _nyquist(d, L0, L1)
+
+    for name, y0, y1, title in (
+        ("sensitivity.png", 1 / (1 + L0), 1 / (1 + L1), "Sensitivity (Fig. 7)"),
+        ("torque.png", Pw / (1 + L0), Pw / (1 + L1), "Torque function P/(1+L) (Fig. 8)"),
+    ):
+        fig, ax = _figure(figsize=(7, 4))
+        ax.semilogx(f, _db(y0), "m--", label="without DO")
+        ax.semilogx(f, _db(y1), "r", label="with DO")
+        ax.set(xlabel="frequency (Hz)", ylabel="dB", title=title)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        figs[name] = fig
+
+    figs["pes.png"] = _pes(d)
+    if d.frd_check:
+        figs["plant_fit.png"] = _plant_fit(d)
+    return figs
+
+
+def _nyquist(d: Design, L0, L1):
+    """Nyquist of the outer and the combined loop with their Ms circles (Fig. 6)."""
+    sd = d.sampled
     fig, ax = _figure(figsize=(6, 6))
     ms = (
         (d.without.figures.ms_db, d.with_do.figures.ms_db)
@@ -112,20 +135,12 @@ def figures(d: Design) -> dict:
     ax.set(xlim=(-3, 1), ylim=(-2, 2), aspect="equal", title="Nyquist with Ms circles (Fig. 6)")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    figs["nyquist.png"] = fig
+    return fig
 
-    for name, y0, y1, title in (
-        ("sensitivity.png", 1 / (1 + L0), 1 / (1 + L1), "Sensitivity (Fig. 7)"),
-        ("torque.png", Pw / (1 + L0), Pw / (1 + L1), "Torque function P/(1+L) (Fig. 8)"),
-    ):
-        fig, ax = _figure(figsize=(7, 4))
-        ax.semilogx(f, _db(y0), "m--", label="without DO")
-        ax.semilogx(f, _db(y1), "r", label="with DO")
-        ax.set(xlabel="frequency (Hz)", ylabel="dB", title=title)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-        figs[name] = fig
 
+def _pes(d: Design):
+    """PSD and accumulated variance of the PES of the loop that runs (Fig. 9)."""
+    sd = d.sampled
     fs = d.spec.sample_rate_hz
     fd = np.linspace(fs / 2 / 2000, fs / 2, 2000)
     fig, (a1, a2) = _figure(2, 1, figsize=(7, 6), sharex=True)
@@ -145,14 +160,12 @@ def figures(d: Design) -> dict:
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
         a.legend()
-    figs["pes.png"] = fig
-    if d.frd_check:
-        figs["plant_fit.png"] = _plant_fit(d)
-    return figs
+    return fig
 
 
 def _plant_fit(d: Design):
-    """Measured plant response against the fitted model, and the fit's relative error per frequency."""
+    """Measured plant response against the fitted model, and the fit's relative error per
+    frequency."""
     frd = load_frd(d.spec.plant_frd.path)
     Hm = siso(d.plant.P, frd.w)
     fig, (a1, a2, a3) = _figure(3, 1, figsize=(7, 8), sharex=True)

@@ -28,8 +28,10 @@ def _uncertainty_lines(u: dict | None) -> list[str]:
         f"(largest {u['max_delta']:.3g} at {u['max_delta_hz']:.0f} Hz), robust-stability test "
         f"max |delta T| < 1 on a {u['grid_points']}-point grid: with the DO "
         f"{u['with']['max_delta_T']:.3f} at {u['with']['at_hz']:.0f} Hz "
-        f"({verdict[u['with']['robustly_stable']]}), outer loop alone {u['without']['max_delta_T']:.3f} "
-        f"({verdict[u['without']['robustly_stable']]}). Where it holds, stability is guaranteed for every "
+        f"({verdict[u['with']['robustly_stable']]}), outer loop alone "
+        f"{u['without']['max_delta_T']:.3f} "
+        f"({verdict[u['without']['robustly_stable']]}). Where it holds, stability is guaranteed "
+        "for every "
         "plant inside that envelope (not only the members), on the grid"
         + (
             ""
@@ -49,11 +51,14 @@ def render(rep: PopulationReport) -> str:
     out = [
         "## Population verification (the loop that runs on every member)",
         "",
-        f"{n} plants (nominal first); the discrete outer loop and DO are the nominal design's, the plant of "
-        f"each member is its ZOH model; disturbances: {chans}. Figures are evaluated on these members only "
+        f"{n} plants (nominal first); the discrete outer loop and DO are the nominal design's, "
+        "the plant of "
+        f"each member is its ZOH model; disturbances: {chans}. Figures are evaluated on these "
+        "members only "
         "(sampled, not guaranteed between them).",
         "",
-        f"Stable: **{w1['stable']} / {n}** with the DO, {w0['stable']} / {n} with the outer loop alone.",
+        f"Stable: **{w1['stable']} / {n}** with the DO, {w0['stable']} / {n} with the outer loop "
+        "alone.",
     ]
     if w1["unstable_members"]:
         out.append(f"Unstable with the DO: {', '.join(w1['unstable_members'])}.")
@@ -91,9 +96,11 @@ def render(rep: PopulationReport) -> str:
     out += _uncertainty_lines(rep.uncertainty)
     out += [
         "",
-        f"Worst-case Ms with the DO minus worst-case Ms without: **{_g(s['worst_ms_increase_db'], '{:+.2f}')} dB**"
+        "Worst-case Ms with the DO minus worst-case Ms without: "
+        f"**{_g(s['worst_ms_increase_db'], '{:+.2f}')} dB**"
         f" (worst members: {w1['worst_ms_member']} with, {w0['worst_ms_member']} without). "
-        f"Worst-case PES variance change: **{_g(s['worst_pes_change_pct'], '{:+.1f}')} %**; per member: "
+        f"Worst-case PES variance change: **{_g(s['worst_pes_change_pct'], '{:+.1f}')} %**; per "
+        "member: "
         f"mean {_g(s['per_member_pes_change_pct'].get('mean'), '{:+.1f}')} %, worst "
         f"{_g(s['per_member_pes_change_pct'].get('max'), '{:+.1f}')} %.",
         "",
@@ -102,13 +109,15 @@ def render(rep: PopulationReport) -> str:
     ]
     for r in rep.results:
         out.append(
-            f"| {r.name} | {r.without.stable} / {r.with_do.stable} | {_g(r.without.ms_db, '{:.2f}')} | "
+            f"| {r.name} | {r.without.stable} / {r.with_do.stable} | "
+            f"{_g(r.without.ms_db, '{:.2f}')} | "
             f"{_g(r.with_do.ms_db, '{:.2f}')} | {_g(r.pes_change_pct, '{:+.1f}')} | "
             f"{', '.join(f'{k} {v:.4g}' for k, v in r.params) or '-'} |"
         )
     out += [
         "",
-        "Plots (with --out): population_members.png (Ms and PES per member), population_sensitivity.png "
+        "Plots (with --out): population_members.png (Ms and PES per member), "
+        "population_sensitivity.png "
         "(envelope of |S| with and without the DO).",
     ]
     return "\n".join(out) + "\n"
@@ -119,11 +128,13 @@ def headline(rep: PopulationReport) -> str:
     s = rep.summary()
     n = s["members"]
     head = (
-        f"dobgen: population of {n}: stable with the DO {s['with']['stable']}/{n} (outer loop alone "
+        f"dobgen: population of {n}: stable with the DO {s['with']['stable']}/{n} (outer loop "
+        "alone "
         f"{s['without']['stable']}/{n})"
     )
     if not s["all_stable_with_do"] or s["without"]["stable"] != n:
-        # no worst case over the population: Ms of an unstable loop is unbounded (the report's tables
+        # no worst case over the population: Ms of an unstable loop is unbounded (the report's
+        # tables
         # give the figures over the stable members, labelled as such)
         bad = s["with"]["unstable_members"]
         return (
@@ -137,13 +148,15 @@ def headline(rep: PopulationReport) -> str:
         )
     return (
         head + f"; worst-case Ms {_g(s['with']['ms_db'].get('max'), '{:.2f}')} dB vs "
-        f"{_g(s['without']['ms_db'].get('max'), '{:.2f}')} dB alone ({_g(s['worst_ms_increase_db'], '{:+.2f}')} dB); "
+        f"{_g(s['without']['ms_db'].get('max'), '{:.2f}')} dB alone "
+        f"({_g(s['worst_ms_increase_db'], '{:+.2f}')} dB); "
         f"worst-case PES variance {_g(s['worst_pes_change_pct'], '{:+.1f}')} %"
     )
 
 
 def figure(rows: int = 1, cols: int = 1, **kw):
-    """A matplotlib Figure and its axes (no pyplot, no backend switch), or None without matplotlib."""
+    """A matplotlib Figure and its axes (no pyplot, no backend switch), or None without
+    matplotlib."""
     try:
         from matplotlib.figure import Figure
     except ImportError:

@@ -16,10 +16,13 @@ def report_lines(search: dict) -> list[str]:
     out = [
         "## Robust weight-bandwidth search (population)",
         "",
-        f"W_base's bandwidth was searched (bisection on log wB) from the spec's {search['spec_bandwidth_hz']:.1f} Hz "
+        "W_base's bandwidth was searched (bisection on log wB) from the spec's "
+        f"{search['spec_bandwidth_hz']:.1f} Hz "
         f"and set to **{search['chosen_bandwidth_hz']:.1f} Hz**: {goal} whose DO is stable on all "
-        f"{search['members']} members with worst-case Ms <= {search['limit_db']:.2f} dB (outer loop alone "
-        f"{search['outer_alone_worst_ms_db']:.2f} dB + {search['ms_allowance_db']:g} dB). Guaranteed: "
+        f"{search['members']} members with worst-case Ms <= {search['limit_db']:.2f} dB (outer "
+        "loop alone "
+        f"{search['outer_alone_worst_ms_db']:.2f} dB + {search['ms_allowance_db']:g} dB). "
+        "Guaranteed: "
         f"{search['guaranteed']}; sampled: {search['sampled']}.",
         "",
         "| bandwidth (Hz) | stable members | worst Ms (dB) | worst-case PES change % |"
@@ -56,7 +59,8 @@ def ms_limit_lines(ms: dict) -> list[str]:
         "",
         f"Ms limit {ms['limit_db']:.4f} dB on the loop that runs"
         + (
-            f" (the exact Ms without the DO, {ms['baseline_ms_db']:.4f} dB, + {ms['over_baseline_db']:g} dB)"
+            f" (the exact Ms without the DO, {ms['baseline_ms_db']:.4f} dB, + "
+            f"{ms['over_baseline_db']:g} dB)"
             if "baseline_ms_db" in ms
             else ""
         )

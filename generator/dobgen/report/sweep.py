@@ -52,7 +52,8 @@ def render(res: SweepResult) -> str:
         "# Sweep",
         "",
         f"{len(res.points)} grid point(s) x {res.members} population member(s); the design is "
-        "made at each grid point on the nominal plant and verified on every member (the loop that runs).",
+        "made at each grid point on the nominal plant and verified on every member (the loop that "
+        "runs).",
         "",
         "| "
         + " | ".join(
@@ -90,7 +91,8 @@ def render(res: SweepResult) -> str:
         for r in bad[:50]:
             p = res.points[r["point"]]
             out.append(
-                f"- {', '.join(f'{k}={p[k]}' for k in keys)} member {r['member_index']}: {r['error']}"
+                f"- {', '.join(f'{k}={p[k]}' for k in keys)} member {r['member_index']}: "
+                f"{r['error']}"
             )
     return "\n".join(out) + "\n"
 

@@ -24,15 +24,18 @@ def render(t: Tradeoff) -> str:
     out = [
         f"# Trade-off: {t.name}",
         "",
-        f"PES variance (plant-input disturbance) at the convex optimum of the spec's objective over all "
-        f"stable Youla parameters in the basis {t.basis}, in the loop that runs; Ms without the DO {t.ms_without_db:.2f} dB"
+        "PES variance (plant-input disturbance) at the convex optimum of the spec's objective "
+        "over all "
+        f"stable Youla parameters in the basis {t.basis}, in the loop that runs; Ms without the "
+        f"DO {t.ms_without_db:.2f} dB"
         + (f"; Ms bounds on {t.variants} population members as the spec asks" if t.variants else "")
         + ".",
         "",
         f"## PES vs Ms allowance (output-noise cap {cap}"
         + (", then none)" if t.fixed_noise_cap_pct is not None else ")"),
         "",
-        "| Ms allowance (dB) | Ms bound (dB) | output-noise cap | PES change | output-noise change | DO stable |",
+        "| Ms allowance (dB) | Ms bound (dB) | output-noise cap | PES change | output-noise "
+        "change | DO stable |",
         "|---:|---:|---:|---:|---:|---|",
     ]
     for p in t.vs_ms:
@@ -51,13 +54,16 @@ def render(t: Tradeoff) -> str:
     for p in t.vs_noise:
         c = "none" if p.noise_cap_pct is None else f"{p.noise_cap_pct:+g} %"
         out.append(
-            f"| {c} | {_f(p.pes_change_pct, '{:+.2f} %')} | {_f(p.noise_change_pct, '{:+.2f} %')} | "
+            f"| {c} | {_f(p.pes_change_pct, '{:+.2f} %')} | {_f(p.noise_change_pct, '{:+.2f} %')} "
+            "| "
             f"{_st(p)} |"
         )
     out += [
         "",
-        "Full-order optima of the basis (no solve margin, no order reduction). Every stabilizing DO is "
-        "a candidate, also those that are unstable themselves (DO stable: no); a shipped DO must be stable "
+        "Full-order optima of the basis (no solve margin, no order reduction). Every stabilizing "
+        "DO is "
+        "a candidate, also those that are unstable themselves (DO stable: no); a shipped DO must "
+        "be stable "
         "(convex.do_stability).",
     ]
     return "\n".join(out) + "\n"

@@ -66,7 +66,8 @@ def parse_grid(items) -> tuple[Axis, ...]:
 
 
 def points(axes) -> list[dict]:
-    """Every grid point (the product of the axes) as ``{key: value}``; one empty point without axes."""
+    """Every grid point (the product of the axes) as ``{key: value}``; one empty point without
+    axes."""
     if not axes:
         return [{}]
     return [

@@ -29,14 +29,10 @@ from dobgen.pipeline.design import Design, design
 from dobgen.pipeline.design_json import load_design_json, system
 from dobgen.plant.build import build_plant
 from dobgen.plant.population import members
-from dobgen.spec.parse import (
-    PopulationSpec,
-    Spec,
-    _resolve_population_frd,
-    check_variations,
-    load_spec,
-    parse_population_tables,
-)
+from dobgen.spec.checks import check_variations
+from dobgen.spec.parse import load_spec
+from dobgen.spec.population import parse_population_tables, resolve_population_frd
+from dobgen.spec.schema import PopulationSpec, Spec
 
 __all__ = [
     "Envelope",
@@ -46,8 +42,6 @@ __all__ = [
     "evaluate_member",
     "headline",
     "is_design_json",
-    "make_plots",
-    "render",
     "run_verify",
     "s_envelope",
     "summarize",
@@ -57,7 +51,6 @@ __all__ = [
     "verify_population",
     "with_population_file",
     "with_samples",
-    "write_outputs",
 ]
 
 
@@ -91,7 +84,8 @@ def verify_design(
 
 
 def with_population_file(spec: Spec, path: str | Path) -> Spec:
-    """``spec`` with the ``[population]`` / ``[disturbance_set]`` tables of the TOML file ``path``."""
+    """``spec`` with the ``[population]`` / ``[disturbance_set]`` tables of the TOML file
+    ``path``."""
     import tomllib
 
     try:
@@ -101,7 +95,7 @@ def with_population_file(spec: Spec, path: str | Path) -> Spec:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise SpecError("<population file>", f"{path} is not valid TOML: {e}") from None
     # measured variants (frd = "drive17.csv") are found next to the population file, like a spec's
-    out = _resolve_population_frd(parse_population_tables(data, spec), Path(path).resolve().parent)
+    out = resolve_population_frd(parse_population_tables(data, spec), Path(path).resolve().parent)
     check_variations(out)
     return out
 
@@ -147,7 +141,8 @@ def controllers_from_json(
 def verify_json(
     path: str | Path, spec: Spec, limit: int | None = None, simulate: bool = True
 ) -> PopulationReport:
-    """Verify the controllers of a design.json on the population of ``spec`` (the spec it was designed from)."""
+    """Verify the controllers of a design.json on the population of ``spec`` (the spec it was
+    designed from)."""
     data = load_design_json(path)
     C_d, K_d, delay, sh = controllers_from_json(data, spec)
     return verify_population(members(spec, limit), C_d, K_d, delay, spec, sh, simulate)
@@ -215,29 +210,8 @@ def run_verify(
 
 
 # ---------------------------------------------------------------------------
-# the renderers now live in dobgen.report.population; these names stay until the CLI imports
-# them from there
-
-
-def render(rep: PopulationReport) -> str:
-    """See :func:`dobgen.report.population.render`."""
-    from dobgen.report import population as r
-
-    return r.render(rep)
-
-
-def make_plots(rep: PopulationReport, outdir: Path) -> list[Path]:
-    """See :func:`dobgen.report.population.make_plots`."""
-    from dobgen.report import population as r
-
-    return r.make_plots(rep, outdir)
-
-
-def write_outputs(rep: PopulationReport, outdir: Path) -> None:
-    """See :func:`dobgen.report.population.write_outputs`."""
-    from dobgen.report import population as r
-
-    r.write_outputs(rep, outdir)
+# the one-line summary lives in dobgen.report.population; this name stays until its last
+# caller imports it from there
 
 
 def headline(rep: PopulationReport) -> str:

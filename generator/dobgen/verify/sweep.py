@@ -1,4 +1,4 @@
-"""Parameter sweeps x plant populations on Dask distributed (issue 13, item 5).
+"""Parameter sweeps x plant populations on Dask distributed.
 
 ``dobgen sweep SPEC --grid key=v1,v2 ... --population N`` designs the DO at every grid point
 (the spec with the dotted ``key`` set to each value, e.g. ``weight.base.bandwidth_hz``) and
@@ -154,7 +154,8 @@ def member_task(
     seed: int,
     simulate: bool,
 ) -> tuple[list[dict], float]:
-    """Rows for members ``indices`` of one grid point's design (``des``: the design task's result)."""
+    """Rows for members ``indices`` of one grid point's design (``des``: the design task's
+    result)."""
     des = des[0]
     _pin()
     t0 = time.perf_counter()
@@ -262,7 +263,8 @@ def _connect(Client, scheduler: str, timeout_s: float = SCHEDULER_TIMEOUT_S):
         raise UsageError(
             "--scheduler",
             f"the Dask scheduler at {scheduler} accepted the connection but did not "
-            f"answer within {timeout_s:g} s: is it a Dask scheduler (tcp://host:port, default port 8786)?",
+            f"answer within {timeout_s:g} s: is it a Dask scheduler (tcp://host:port, default "
+            "port 8786)?",
         )
     e = box.get("error")
     if e is not None:
@@ -367,6 +369,18 @@ def _design_result(fut) -> tuple[dict, float, int]:
     return keep, d["seconds"], nw_
 
 
+def _members_and_seed(base: dict, pts, population_n, seed) -> tuple[int, int]:
+    """Every point's spec validated before any work; the (fixed) member count and the seed."""
+    specs = [point_spec(base, p, population_n) for p in pts]
+    n_mem = member_count(specs[0])
+    if any(member_count(s) != n_mem for s in specs):
+        raise SpecError(
+            "--grid", "the grid changes the number of population members; keep it fixed"
+        )
+    seed = seed if seed is not None else (specs[0].population.seed if specs[0].population else 1)
+    return n_mem, seed
+
+
 def run_sweep(
     spec_path: str | Path,
     grid=(),
@@ -379,19 +393,10 @@ def run_sweep(
     seed: int | None = None,
 ) -> SweepResult:
     """Design and verify every grid point on the population, on Dask."""
-
     base = _read_base(Path(spec_path))
     axes = parse_grid(grid) if grid and isinstance(grid[0], str) else tuple(grid)
     pts = points(axes)
-    specs = [
-        point_spec(base, p, population_n) for p in pts
-    ]  # every point validated before any work
-    n_mem = member_count(specs[0])
-    if any(member_count(s) != n_mem for s in specs):
-        raise SpecError(
-            "--grid", "the grid changes the number of population members; keep it fixed"
-        )
-    seed = seed if seed is not None else (specs[0].population.seed if specs[0].population else 1)
+    n_mem, seed = _members_and_seed(base, pts, population_n, seed)
     chunks = [tuple(range(i, min(i + chunk, n_mem))) for i in range(0, n_mem, chunk)]
     client, cluster = _client(workers, scheduler)
     try:
@@ -409,7 +414,8 @@ def run_sweep(
         ac = as_completed()
         meta = {}
 
-        # the designs first (they gate their members), then the member tasks, at most `window` in flight
+        # the designs first (they gate their members), then the member tasks, at most `window` in
+        # flight
         for pi in range(len(pts)):
             dfut[pi] = client.submit(design_task, base, pts[pi], population_n, pure=False)
 
@@ -445,18 +451,9 @@ def run_sweep(
         if cluster is not None:
             cluster.close()
     ordered = tuple(rows[k] for k in sorted(rows))
-    return SweepResult(
-        axes,
-        tuple(pts),
-        tuple(designs[i] for i in range(len(pts))),
-        ordered,
-        n_mem,
-        nw,
-        len(chunks) * len(pts) + len(pts),
-        wall,
-        task_s,
-        n_warn,
-    )
+    tasks = len(chunks) * len(pts) + len(pts)
+    designs_t = tuple(designs[i] for i in range(len(pts)))
+    return SweepResult(axes, tuple(pts), designs_t, ordered, n_mem, nw, tasks, wall, task_s, n_warn)
 
 
 # ---------------------------------------------------------------------------
