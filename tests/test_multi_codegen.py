@@ -206,7 +206,7 @@ def test_bad_input(tmp_path, change, msg):
 def test_bad_do_and_format(tmp_path):
     with pytest.raises(CodegenError, match="unknown format"):
         generate_multi(_problem(2), "q15", tmp_path / "o")
-    with pytest.raises(CodegenError, match="3 inputs"):
+    with pytest.raises(CodegenError, match="got 1 inputs, 3 outputs"):
         generate_multi(_problem(2), "q31", tmp_path / "o", do=_do(3, TS))
     with pytest.raises(CodegenError, match="sample time"):
         generate_multi(_problem(2), "q31", tmp_path / "o", do=_do(2, TS / 3))
@@ -234,3 +234,48 @@ def test_model_from_json_matches(tmp_path, fmt):
     assert ua.shape == (300, 2, 2)
     assert np.array_equal(ua, ub)
     assert np.any(ua != 0)
+
+
+def _residual_do(n: int) -> StateSpace:
+    """A stable DO reading [e, v (n)] with a weak loop through v (no feedthrough from v)."""
+    A = np.diag([0.9, 0.6, -0.4, 0.75])
+    B = np.zeros((4, n + 1))
+    B[:, 0] = [1.0, 0.5, 0.2, -0.3]
+    B[:, 1:] = 0.01 * np.arange(1, 4 * n + 1).reshape(4, n) / (4 * n)
+    C = 0.05 * np.vstack([[1.0, -0.5, 0.3, 0.2], [0.2, 0.1, -0.4, 0.3], [0.1, 0.1, 0.1, 0.1]])[:n]
+    D = np.zeros((n, n + 1))
+    D[:, 0] = 0.01
+    return _ss(A, B, C, D, TS)
+
+
+@pytest.mark.parametrize("fmt", ["q31", "float32"])
+def test_residual_do(tmp_path, fmt):
+    """The DO in residual form runs as one MIMO block: C bit-exact against the model, and the
+    model near float64 on the scenarios where the commands stay inside full scale."""
+    g = generate_multi(
+        _problem(2),
+        fmt,
+        tmp_path / "o",
+        do=_residual_do(2),
+        realization="sos",
+        name="res",
+        do_order=3,
+    )
+    assert g.figures["do"] == "res" and g.figures["residual_do"]["N"] == 3
+    chk = g.figures["model_vs_float64"]
+    # far above rounding (an integrator accumulates it over 1000 samples), far below a wrong row
+    us = g.figures["u_full_scale"]
+    tol = [1e-6 * 2**31] * 2 if fmt == "q31" else [1e-5 * u for u in us]
+    assert all(0 < e < t for e, t in zip(chk["max_err"], tol)), chk
+    r = _make(g.out, "test")
+    assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
+    import json
+
+    from dobgen.codegen.multi_generate import scenarios
+    from dobgen.codegen.multi_model import MultiModel
+
+    a = MultiModel.from_compiled(g.compiled, 4)
+    b = MultiModel.from_json(json.loads((g.out / "multi.json").read_text()))
+    s = scenarios(31, 200, np.random.default_rng(2))[0]
+    e = s["e"] if fmt == "q31" else (s["e"] / 2.0**31).astype(np.float32)
+    assert np.array_equal(a.run(e, s["en"]), b.run(e, s["en"]))

@@ -52,6 +52,7 @@ class MultiSpec:
     filters: tuple
     do: StateSpace | None
     e_full_scale: float
+    do_res: StateSpace | None = None
 
     def __post_init__(self):
         validate(self)
@@ -124,6 +125,15 @@ def validate(s: MultiSpec) -> None:
         _siso_at(g, s.ts, f"outer controller {c}")
         if f is not None:
             _siso_at(f, s.ts / s.m, f"multirate filter {c}")
+    if s.do is not None and s.do_res is not None:
+        raise CodegenError("give the DO in one form only (from e, or in residual form)")
+    if s.do_res is not None:
+        d = s.do_res
+        if d.shape != (n, n + 1) or not _same(d.dt, s.ts):
+            raise CodegenError(
+                f"a DO in residual form maps [e, v (n)] to n injections at ts "
+                f"(got {d.shape[1]} inputs, {d.shape[0]} outputs, dt {d.dt:.6g} s)"
+            )
     if s.do is not None:
         d = s.do
         if d.shape != (n, 1):
@@ -192,14 +202,24 @@ def do_channel(do: StateSpace, j: int) -> StateSpace:
     return StateSpace(do.A, do.B, do.C[j : j + 1], do.D[j : j + 1], do.dt)
 
 
-def _as_do(do, outer, n: int):
+def _as_do(do, outer, n: int, form: str) -> dict:
+    """``{"do": SIMO from e or None, "do_res": residual form or None}``."""
     if do is None:
-        return None
+        return {"do": None, "do_res": None}
     if not isinstance(do, StateSpace):
         raise CodegenError("the DO must be a discrete StateSpace")
+    if form not in ("residual", "e"):
+        raise CodegenError(f"unknown DO form {form!r}; valid: residual, e")
     if do.shape == (n, 1):
-        return do
-    return do_from_e(do, outer)
+        return {"do": do, "do_res": None}
+    if do.shape != (n, n + 1):
+        raise CodegenError(
+            f"the DO must map e (1 input) or [e, v (n)] ({n + 1} inputs) to the {n} "
+            f"command channels; got {do.shape[1]} inputs, {do.shape[0]} outputs"
+        )
+    if form == "residual":
+        return {"do": None, "do_res": do}
+    return {"do": do_from_e(do, outer), "do_res": None}
 
 
 def spec_from_problem(
@@ -207,9 +227,11 @@ def spec_from_problem(
     do=None,
     name: str = "multi",
     e_full_scale: float | None = None,
+    do_form: str = "residual",
 ) -> MultiSpec:
     """A :class:`MultiSpec` from a ``dobgen.multi`` Problem (its outer controllers, filters,
-    periods and actuator names) and a DO (SIMO from e, or with inputs ``[e, v (n)]``).
+    periods and actuator names) and a DO (SIMO from e, or with inputs ``[e, v (n)]``: run in
+    that residual form, or with ``do_form="e"`` converted by :func:`do_from_e`).
     ``e_full_scale`` defaults to one track pitch (the error input is clamped there)."""
     outer = list(problem.controllers)
     efs = float(problem.track_pitch) if e_full_scale is None else float(e_full_scale)
@@ -220,13 +242,17 @@ def spec_from_problem(
         tuple(problem.names),
         tuple(outer),
         tuple(problem.filters),
-        _as_do(do, outer, problem.n),
-        efs,
+        e_full_scale=efs,
+        **_as_do(do, outer, problem.n, do_form),
     )
 
 
 def spec_from_dict(
-    d: dict, do=None, name: str | None = None, e_full_scale: float | None = None
+    d: dict,
+    do=None,
+    name: str | None = None,
+    e_full_scale: float | None = None,
+    do_form: str = "residual",
 ) -> MultiSpec:
     """A :class:`MultiSpec` from a dict: ``ts``, ``m``, ``channels`` (names), ``outer`` and
     ``filters`` (lists of StateSpace or ``to_dict()`` dicts; a filter may be None), optional
@@ -262,6 +288,6 @@ def spec_from_dict(
         chans,
         tuple(outer),
         tuple(filt),
-        _as_do(dd, outer, len(chans)),
-        float(efs),
+        e_full_scale=float(efs),
+        **_as_do(dd, outer, len(chans), do_form),
     )

@@ -25,6 +25,7 @@ import scipy.linalg as sla
 
 from dobgen.codegen.multi_blocks import MultiSpec, do_channel
 from dobgen.codegen.multi_marginal import node_bounds_split, slot_l1_split
+from dobgen.codegen.multi_mimo import V_HEADROOM, MimoDO, prepare_mimo, reduce_do
 from dobgen.codegen.numformat import EPS32, NODE_MARGIN_ITER, PartRun
 from dobgen.codegen.program import (
     ScaledProgram,
@@ -96,6 +97,7 @@ class Compiled:
     u_scale: tuple
     u_bound: tuple  # per channel: worst-case |u - u_exact| (LSB / physical)
     bounded: bool
+    mimo: MimoDO | None = None  # the DO in residual form (one MIMO block)
 
     def by_role(self, role: str) -> dict:
         return {b.channel: b for b in self.blocks if b.role == role}
@@ -284,10 +286,14 @@ def compile_spec(
     efs, m = spec.e_full_scale, spec.m
     fast = spec.do_fast
     vs, us, blocks = [], [], []
+    red = reduce_do(spec.do_res, do_order)[0] if spec.do_res is not None else None
     for j in range(spec.n):
         lc = _fs_l1(R[("outer", j)])
         ld = _fs_l1(R[("do", j)]) if spec.do is not None else 0.0
         sv = (lc + (0.0 if fast else ld)) * efs * (1 + UFS_MARGIN)
+        if red is not None:  # the residual DO: open-loop bound of c + d(e), with headroom
+            de = l1_matrix(red.A, red.B[:, :1], red.C[j : j + 1], red.D[j : j + 1, :1]).value[0, 0]
+            sv = (lc + de) * efs * V_HEADROOM
         lf = _fs_l1(R[("filter", j)]) if ("filter", j) in R else 1.0
         su = (lf * sv + (ld * efs if fast else 0.0)) * (1 + UFS_MARGIN)
         vs.append(sv)
@@ -312,7 +318,8 @@ def compile_spec(
             blocks.append(
                 compile_block(fmt, name, role, j, steps, g, nu, hsv, si, so, want, factor)
             )
-    comp = Compiled(spec, fmt, tuple(blocks), tuple(vs), tuple(us), (), True)
+    mimo = None if red is None else prepare_mimo(spec.do_res, fmt, do_order, efs, vs)
+    comp = Compiled(spec, fmt, tuple(blocks), tuple(vs), tuple(us), (), True, mimo)
     return _with_bounds(comp)
 
 
@@ -341,8 +348,10 @@ def _with_bounds(c: Compiled) -> Compiled:
         if fmt.fixed and j in do:
             eu += 0.5  # the DO ramp's product while it ramps
         out.append(eu)
-    bounded = all(b.bounded for b in c.blocks)
-    return Compiled(c.spec, c.fmt, c.blocks, c.v_scale, c.u_scale, tuple(out), bounded)
+    bounded = all(b.bounded for b in c.blocks) and c.mimo is None
+    if c.mimo is not None:  # the loop through v has no open-loop bound
+        out = [float("inf")] * c.spec.n
+    return Compiled(c.spec, c.fmt, c.blocks, c.v_scale, c.u_scale, tuple(out), bounded, c.mimo)
 
 
 def _prog_ss(p) -> StateSpace:

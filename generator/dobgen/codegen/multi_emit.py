@@ -21,7 +21,7 @@ from dobgen.codegen.multi_compile import BlockRun
 from dobgen.codegen.multi_marginal import node_bounds_split
 from dobgen.codegen.numformat import node_bounds
 
-__all__ = ["c_block", "c_list", "fast_rows", "FAST_MARGIN"]
+__all__ = ["c_block", "c_list", "c_residual", "fast_rows", "FAST_MARGIN"]
 
 #: a row rounds without saturation when its bound is at most 1 - FAST_MARGIN of full scale
 #: (one LSB: the largest Q31 value, the same test numformat applies to every node)
@@ -117,4 +117,56 @@ def c_block(
         "steps": b.steps,
         "channel": b.channel,
         "fast_rows": sum(fast),
+    }
+
+
+def c_residual(b, fmt, prefix: str, clamp: list[str] | None) -> dict:
+    """Table and body of the residual DO (multi_mimo.MimoDO): output rows, the commands
+    ``v_j = add(v_j, ramped(d_j))`` (float32: clamped at ``clamp[j]``), then the state rows."""
+    table = f"{prefix}_do_k"
+    N, n = b.N, b.n
+
+    def name(s: int) -> str:
+        return f"x{s}" if s < N else ("e" if s == N else f"v[{s - N - 1}]")
+
+    tab, body, base = [], [], 0
+    for i in range(N):
+        body.append(f"const {fmt.ctype} x{i} = c->x_do[{i}];")
+    res = [f"d{j}" for j in range(n)] + [f"n{i}" for i in range(N)]
+    for k, (src, cs) in enumerate(b.rows):
+        what = f"d{k} (injection {k})" if k < n else f"n{k - n} (state {k - n} next)"
+        note = f"in Q{b.rshift[k]}, result >> {b.rshift[k]}" if fmt.fixed else "physical units"
+        tab.append(f"    /* row {k}: {what} <- [{', '.join(name(s) for s in src)}] ({note}) */")
+        tab.append("    " + (", ".join(fmt.literal(c) for c in cs) or "0") + ",")
+        if not src:
+            body.append(f"const {fmt.ctype} {res[k]} = 0;")
+        for j, s in enumerate(src):
+            body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", name(s)))
+        if src:
+            rnd = f"{fmt.round_fn}(acc, {b.rshift[k]}u)" if fmt.fixed else "acc"
+            body.append(f"const {fmt.ctype} {res[k]} = {rnd};")
+        base += len(src)
+        if k == n - 1:
+            for j in range(n):
+                body.append(f"v[{j}] = {prefix}_add(v[{j}], {prefix}_ramped(c, d{j}));")
+                if clamp is not None:
+                    body.append(
+                        f"v[{j}] = (v[{j}] > {clamp[j]}) ? {clamp[j]} : "
+                        f"((v[{j}] < -{clamp[j]}) ? -{clamp[j]} : v[{j}]);"
+                    )
+    for i in range(N):
+        body.append(f"c->x_do[{i}] = n{i};")
+    return {
+        "name": "do",
+        "table": table,
+        "len": max(base, 1),
+        "rows": "\n".join(tab),
+        "body": body,
+        "nx": max(N, 1),
+        "n": N,
+        "macs": b.macs,
+        "nrows": len(b.rows),
+        "structure": "dense (residual form)",
+        "role": "do",
+        "steps": 1,
     }

@@ -23,7 +23,7 @@ from dobgen.app.resources import firmware_dir, templates_dir
 from dobgen.codegen.cmodel import program_to_dict
 from dobgen.codegen.multi_blocks import MultiSpec, spec_from_dict, spec_from_problem
 from dobgen.codegen.multi_compile import Compiled, compile_spec
-from dobgen.codegen.multi_emit import c_block, c_list
+from dobgen.codegen.multi_emit import c_block, c_list, c_residual
 from dobgen.codegen.multi_model import MultiModel
 from dobgen.codegen.numformat import EPS32, get_format
 from dobgen.codegen.program import simulate_program
@@ -105,8 +105,9 @@ def float64_commands(comp: Compiled, e: np.ndarray, g: np.ndarray) -> np.ndarray
     outer, do, filt = comp.by_role("outer"), comp.by_role("do"), comp.by_role("filter")
     out = np.zeros((len(e), m, spec.n))
     ef, gf = np.repeat(e, m), np.repeat(g, m)
+    vres = _residual_commands(comp, e, g) if comp.mimo is not None else None
     for j in range(spec.n):
-        v = simulate_program(outer[j].part.phys, e)
+        v = simulate_program(outer[j].part.phys, e) if vres is None else vres[:, j]
         if j in do and not spec.do_fast:
             v = v + g * simulate_program(do[j].part.phys, e)
         vf = np.repeat(v, m)
@@ -115,6 +116,20 @@ def float64_commands(comp: Compiled, e: np.ndarray, g: np.ndarray) -> np.ndarray
             u = u + gf * simulate_program(do[j].part.phys, ef)
         out[:, :, j] = u.reshape(len(e), m)
     return out
+
+
+def _residual_commands(comp: Compiled, e: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(N, n) held commands with the residual DO in float64 (v clamped at full scale)."""
+    sys, vs = comp.mimo.sys, np.asarray(comp.v_scale)
+    outer = comp.by_role("outer")
+    c = np.column_stack([simulate_program(outer[j].part.phys, e) for j in range(comp.spec.n)])
+    x = np.zeros(sys.n)
+    v = np.zeros_like(c)
+    for k in range(len(e)):
+        d = sys.C @ x + sys.D[:, 0] * e[k]
+        v[k] = np.clip(c[k] + g[k] * d, -vs, vs)
+        x = sys.A @ x + sys.B @ np.r_[e[k], v[k]]
+    return v
 
 
 def _check_model(comp: Compiled, scen: list, ramp_log2: int) -> dict:
@@ -182,6 +197,10 @@ def _context(comp: Compiled, prefix: str, ramp_log2: int, scen: list) -> dict:
         else:
             io = ([f"v[{j}]"] * b.steps, [f"c->u[{r}][{j}] = {{}};" for r in steps])
         blocks[b.name] = c_block(b, fmt, prefix, *io, rnd_fast=fast)
+    res = None
+    if comp.mimo is not None:
+        lim = None if fmt.fixed else [fmt.literal(x) for x in comp.v_scale]
+        res = c_residual(comp.mimo, fmt, prefix, lim)
     outer = [blocks[b.name] for b in comp.blocks if b.role == "outer"]
     do = [blocks[b.name] for b in comp.blocks if b.role == "do"]
     filt = {b.channel: blocks[b.name] for b in comp.blocks if b.role == "filter"}
@@ -209,12 +228,13 @@ def _context(comp: Compiled, prefix: str, ramp_log2: int, scen: list) -> dict:
         u_scale=list(comp.u_scale),
         u_bound=list(comp.u_bound),
         bounded=comp.bounded,
-        blocks=list(blocks.values()),
+        blocks=list(blocks.values()) + ([res] if res else []),
+        res=res,
         outer=outer,
         do=do,
         do_fast=spec.do_fast,
         filt=filt,
-        has_do=spec.do is not None,
+        has_do=spec.do is not None or res is not None,
         ramp=1 << ramp_log2,
         ramp_log2=ramp_log2,
         nvec=NVEC,
@@ -233,7 +253,9 @@ def _figures(comp: Compiled, check: dict, prefix: str) -> dict:
         "e_full_scale": spec.e_full_scale,
         "v_full_scale": list(comp.v_scale),
         "u_full_scale": list(comp.u_scale),
-        "do": None if spec.do is None else ("ts/m" if spec.do_fast else "ts"),
+        "do": "res"
+        if comp.mimo is not None
+        else (None if spec.do is None else ("ts/m" if spec.do_fast else "ts")),
         "bounded": comp.bounded,
         "model_vs_float64": check,
         "blocks": [
@@ -355,6 +377,19 @@ def generate_multi(
     ctx = _context(comp, prefix, ramp_log2, scen)
     fig = _figures(comp, check, prefix)
     fig["do_ramp_log2"] = ramp_log2
+    if comp.mimo is not None:
+        r = comp.mimo
+        fig["residual_do"] = {
+            "N": r.N,
+            "n": r.n,
+            "rshift": list(r.rshift),
+            "macs": r.macs,
+            "hankel_singular_values": list(r.hsv),
+            "rows": [
+                {"src": list(a), "coef": [int(c) if r.fixed else float(c) for c in b]}
+                for a, b in r.rows
+            ],
+        }
     progs = _programs(comp)
     for blk in fig["blocks"]:
         blk["program"] = progs[blk["name"]]

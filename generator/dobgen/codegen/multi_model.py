@@ -8,10 +8,13 @@ sub-steps every multirate filter and DO channel at ts / m.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from dobgen.codegen.cmodel import program_from_dict
 from dobgen.codegen.multi_compile import Compiled
+from dobgen.codegen.multi_mimo import MimoState
 from dobgen.codegen.numformat import get_format
 from dobgen.codegen.program import FixedState, Float32State
 
@@ -22,15 +25,27 @@ class MultiModel:
     """``step(e)`` returns the ``m x n`` command block; ``enabled`` switches the DO (ramped).
 
     ``parts`` maps every block name (``cd_<ch>``, ``do_<ch>``, ``fm_<ch>``) to its integer
-    program (QProgram, fixed formats) or its float32 program; ``do`` is None, ``"ts"`` or
-    ``"ts/m"``."""
+    program (QProgram, fixed formats) or its float32 program; ``do`` is None, ``"ts"``,
+    ``"ts/m"`` or ``"res"`` (the residual DO ``mimo``, see multi_mimo.py, whose commands are
+    clamped at ``v_scale``)."""
 
     def __init__(
-        self, fmt: str, channels, m: int, e_full_scale: float, do, parts: dict, ramp_log2: int
+        self,
+        fmt: str,
+        channels,
+        m: int,
+        e_full_scale: float,
+        do,
+        parts: dict,
+        ramp_log2: int,
+        mimo=None,
+        v_scale=None,
     ):
         self.fmt = get_format(fmt)
         self.channels, self.m, self.efs, self.do = tuple(channels), int(m), float(e_full_scale), do
         self.parts = parts
+        self.mimo = mimo
+        self.v_lim = None if v_scale is None else [np.float32(x) for x in v_scale]
         self.ramp_log2 = ramp_log2
         self.enabled = True
         self.ramp = 1 << ramp_log2
@@ -42,13 +57,37 @@ class MultiModel:
         parts = {b.name: (b.part.q if fixed else b.part.run) for b in comp.blocks}
         spec = comp.spec
         do = None if spec.do is None else ("ts/m" if spec.do_fast else "ts")
-        return cls(comp.fmt.name, spec.channels, spec.m, spec.e_full_scale, do, parts, ramp_log2)
+        if comp.mimo is not None:
+            do = "res"
+        return cls(
+            comp.fmt.name,
+            spec.channels,
+            spec.m,
+            spec.e_full_scale,
+            do,
+            parts,
+            ramp_log2,
+            comp.mimo,
+            comp.v_scale,
+        )
 
     @classmethod
     def from_json(cls, d: dict) -> MultiModel:
         """The model of a generated controller from its ``multi.json``."""
         frac = get_format(d["format"]).frac
         parts = {b["name"]: program_from_dict(b["program"], frac) for b in d["blocks"]}
+        r = d.get("residual_do")
+        mimo = (
+            None
+            if r is None
+            else SimpleNamespace(
+                N=r["N"],
+                n=r["n"],
+                fixed=frac is not None,
+                rshift=tuple(r["rshift"]),
+                rows=tuple((tuple(x["src"]), tuple(x["coef"])) for x in r["rows"]),
+            )
+        )
         return cls(
             d["format"],
             d["channels"],
@@ -57,6 +96,8 @@ class MultiModel:
             d["do"],
             parts,
             int(d["do_ramp_log2"]),
+            mimo,
+            d["v_full_scale"],
         )
 
     def reset(self):
@@ -64,6 +105,14 @@ class MultiModel:
         self.state = {
             k: (FixedState(p) if fixed else Float32State(p)) for k, p in self.parts.items()
         }
+        self.mstate = None if self.mimo is None else MimoState(self.mimo, self.fmt.frac)
+
+    def _clamp_v(self, j: int, v):
+        """The residual DO's commands: q31 saturates at full scale already; float32 clamps."""
+        if self.fmt.fixed:
+            return v
+        lim = self.v_lim[j]
+        return np.float32(min(max(v, -lim), lim))
 
     def _clamp(self, e):
         if self.fmt.fixed:
@@ -90,6 +139,10 @@ class MultiModel:
         v = [st[f"cd_{c}"].step(e) for c in ch]
         if self.do == "ts":
             v = [self._add(v[j], self._ramped(st[f"do_{c}"].step(e))) for j, c in enumerate(ch)]
+        elif self.do == "res":
+            d = self.mstate.outputs(e)
+            v = [self._clamp_v(j, self._add(v[j], self._ramped(d[j]))) for j in range(len(ch))]
+            self.mstate.update(e, v)
         u = []
         for _ in range(m):
             row = []
