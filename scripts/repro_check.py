@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Design examples under several BLAS kernels and thread counts; print what differs.
 
-    python scripts/repro_check.py [--examples hdd_discrete,ois] [--configs Haswell:1,Prescott:1,Haswell:2]
-                                  [--formats q31,q15,float32] [--jobs 2] [--keep DIR]
+    python scripts/repro_check.py [--examples hdd_discrete,ois]
+        [--configs Haswell:1,Prescott:1,Haswell:2] [--formats q31,q15,float32]
+        [--jobs 2] [--keep DIR] [--verbose]
 
 Each configuration ``KERNEL:THREADS`` runs ``dobgen design`` (and ``dobgen codegen`` in each
 format) in a subprocess with ``OPENBLAS_CORETYPE=KERNEL`` and ``DOBGEN_THREADS=THREADS``
@@ -20,6 +21,7 @@ format) in a subprocess with ``OPENBLAS_CORETYPE=KERNEL`` and ``DOBGEN_THREADS=T
 Prints one table row per example and configuration pair; exits 1 if a DO coefficient differs
 by more than 1e-9 relative, a printed figure differs or a generated file differs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,22 +35,40 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
 DO_REL_TOL = 1e-9
 # design.json keys that describe the solver's path rather than the design
-DIAGNOSTIC_KEYS = ("iterations", "max_constraint_violation", "newton_steps", "polish_steps",
-                   "newton_decrement", "hessian_cond", "phase1_margin", "t_star", "min_block_eigenvalue",
-                   "solver_iterations", "max_eig_lmi_at_bound")
-ZERO = 1e-12   # design.json numbers below this magnitude on both sides are roundoff, not figures
-# report / terminal lines that carry wall times or solver-path figures
-IGNORED_LINE = re.compile(r"\b\d+(\.\d+)? ?s\b.*(solve|cross-check)|iterations|constraint violation",
-                          re.IGNORECASE)
+DIAGNOSTIC_KEYS = (
+    "iterations",
+    "max_constraint_violation",
+    "newton_steps",
+    "polish_steps",
+    "newton_decrement",
+    "hessian_cond",
+    "phase1_margin",
+    "t_star",
+    "min_block_eigenvalue",
+    "solver_iterations",
+    "max_eig_lmi_at_bound",
+)
+ZERO = 1e-12  # design.json numbers below this magnitude on both sides are roundoff, not figures
+# report / terminal lines that carry solver-path figures (not compared), and wall times (masked)
+IGNORED_LINE = re.compile(r"iterations|constraint violation", re.IGNORECASE)
+WALL_TIME = re.compile(r"\b\d+(\.\d+)? s\b")
 
 
 def _env(kernel: str, threads: int) -> dict:
-    env = dict(os.environ, OPENBLAS_CORETYPE=kernel, DOBGEN_THREADS=str(threads),
-               OPENBLAS_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    env = dict(
+        os.environ,
+        OPENBLAS_CORETYPE=kernel,
+        DOBGEN_THREADS=str(threads),
+        OPENBLAS_NUM_THREADS=str(threads),
+        OMP_NUM_THREADS=str(threads),
+        MKL_NUM_THREADS=str(threads),
+    )
     return env
 
 
@@ -60,20 +80,39 @@ def run_config(name: str, kernel: str, threads: int, formats: tuple[str, ...], w
     """Design and generate one example under one configuration; the paths of what it wrote."""
     out = work / f"{name}-{kernel}-{threads}"
     env = _env(kernel, threads)
-    r = subprocess.run(_dobgen() + ["design", str(EXAMPLES / f"{name}.toml"), "--out", str(out / "design")],
-                       env=env, capture_output=True, text=True)
+    r = subprocess.run(
+        _dobgen() + ["design", str(EXAMPLES / f"{name}.toml"), "--out", str(out / "design")],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     res = {"rc": r.returncode, "terminal": r.stdout + r.stderr, "dir": out, "c": {}}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "terminal.txt").write_text(res["terminal"])
     if r.returncode != 0:
         return res
     for fmt in formats:
-        c = subprocess.run(_dobgen() + ["-q", "codegen", str(out / "design" / "design.json"), "--format", fmt,
-                                        "--out", str(out / f"c_{fmt}")], env=env, capture_output=True, text=True)
+        c = subprocess.run(
+            _dobgen()
+            + [
+                "-q",
+                "codegen",
+                str(out / "design" / "design.json"),
+                "--format",
+                fmt,
+                "--out",
+                str(out / f"c_{fmt}"),
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         res["c"][fmt] = c.returncode
     return res
 
 
-def _grid(g) -> "np.ndarray":
-    import numpy as np
+def _grid(g) -> np.ndarray:
+
     if g.dt:
         return np.pi / g.dt * np.logspace(-5, 0, 600)[:-1]
     p = np.abs(g.poles()) if g.n else np.array([1.0])
@@ -84,8 +123,9 @@ def _grid(g) -> "np.ndarray":
 def _response_rel(sa: dict, sb: dict) -> tuple[float, float]:
     """(transfer-function difference, realization-matrix difference), each relative to the
     largest magnitude: the first is what the system does, the second how it is written."""
-    import numpy as np
+
     from dobgen.lti import StateSpace, freqresp
+
     ga, gb = StateSpace.from_dict(sa), StateSpace.from_dict(sb)
     real = 0.0
     for m in "ABCD":
@@ -104,10 +144,15 @@ def _response_rel(sa: dict, sb: dict) -> tuple[float, float]:
 
 def _numbers(obj):
     """A list of numbers as one array, else None."""
-    if isinstance(obj, list) and obj and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                             or isinstance(v, list) for v in obj):
+    if (
+        isinstance(obj, list)
+        and obj
+        and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) or isinstance(v, list)
+            for v in obj
+        )
+    ):
         try:
-            import numpy as np
             a = np.asarray(obj, float)
             return a if a.dtype == float else None
         except (ValueError, TypeError):
@@ -130,7 +175,7 @@ def _leaves(obj, path=""):
 
 
 def _leaf_rel(a, b) -> float:
-    import numpy as np
+
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         a, b = np.asarray(a, float), np.asarray(b, float)
         if a.shape != b.shape:
@@ -142,8 +187,12 @@ def _leaf_rel(a, b) -> float:
         if scale < ZERO and float(np.nanmax(np.abs(b))) < ZERO:
             return 0.0
         return float(np.nanmax(np.where(same, 0.0, np.abs(a - b)))) / scale
-    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) \
-            or not isinstance(b, (int, float)):
+    if (
+        isinstance(a, bool)
+        or isinstance(b, bool)
+        or not isinstance(a, (int, float))
+        or not isinstance(b, (int, float))
+    ):
         return 0.0 if a == b or (isinstance(a, str) and isinstance(b, str)) else math.inf
     if a == b or (math.isnan(a) and math.isnan(b)) or max(abs(a), abs(b)) < ZERO:
         return 0.0
@@ -153,8 +202,14 @@ def _leaf_rel(a, b) -> float:
 def compare_json(ja: dict, jb: dict) -> dict:
     """Largest relative difference of the DO (transfer function), of the other systems and of
     every other number in design.json (strings are compared by the report instead)."""
-    out = {"do_rel": 0.0, "do_where": "", "systems_rel": 0.0, "realization_rel": 0.0,
-           "figure_rel": 0.0, "figure_where": ""}
+    out = {
+        "do_rel": 0.0,
+        "do_where": "",
+        "systems_rel": 0.0,
+        "realization_rel": 0.0,
+        "figure_rel": 0.0,
+        "figure_where": "",
+    }
     for sname, sa in (ja.get("systems") or {}).items():
         sb = (jb.get("systems") or {}).get(sname)
         if not isinstance(sa, dict) or not isinstance(sb, dict):
@@ -178,7 +233,9 @@ def compare_json(ja: dict, jb: dict) -> dict:
 
 
 def _lines(text: str) -> list[str]:
-    return [ln for ln in text.splitlines() if not IGNORED_LINE.search(ln)]
+    return [
+        WALL_TIME.sub("<time> s", ln) for ln in text.splitlines() if not IGNORED_LINE.search(ln)
+    ]
 
 
 def compare_text(a: str, b: str) -> list[tuple[str, str]]:
@@ -190,20 +247,40 @@ def compare_text(a: str, b: str) -> list[tuple[str, str]]:
 
 
 def _files(folder: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file() and p.suffix in (".c", ".h")}
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.suffix in (".c", ".h")
+    }
 
 
 def compare(ra: dict, rb: dict) -> dict:
     row = {"rc": (ra["rc"], rb["rc"])}
-    if ra["rc"] or rb["rc"]:
-        row["ok"] = ra["rc"] == rb["rc"]
+    if ra["rc"] or rb["rc"]:  # an example that does not design is a failure of the check
+        row["ok"] = False
+        row["error"] = next(
+            (
+                ln
+                for r in (ra, rb)
+                if r["rc"]
+                for ln in reversed(r["terminal"].splitlines())
+                if ln.strip()
+            ),
+            "",
+        )
         return row
     da, db = ra["dir"] / "design", rb["dir"] / "design"
-    row.update(compare_json(json.loads((da / "design.json").read_text()),
-                            json.loads((db / "design.json").read_text())))
+    row.update(
+        compare_json(
+            json.loads((da / "design.json").read_text()),
+            json.loads((db / "design.json").read_text()),
+        )
+    )
     row["report"] = compare_text((da / "report.md").read_text(), (db / "report.md").read_text())
-    row["terminal"] = compare_text(ra["terminal"], rb["terminal"])
+    row["terminal"] = compare_text(
+        ra["terminal"].replace(str(ra["dir"]), "<out>"),
+        rb["terminal"].replace(str(rb["dir"]), "<out>"),
+    )
     c_diff = []
     for fmt in ra["c"]:
         if ra["c"][fmt] != rb["c"].get(fmt):
@@ -212,7 +289,9 @@ def compare(ra: dict, rb: dict) -> dict:
         fa, fb = _files(ra["dir"] / f"c_{fmt}"), _files(rb["dir"] / f"c_{fmt}")
         c_diff += [f"{fmt}/{k}" for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
     row["c_diff"] = c_diff
-    row["ok"] = row["do_rel"] <= DO_REL_TOL and not row["report"] and not row["terminal"] and not c_diff
+    row["ok"] = (
+        row["do_rel"] <= DO_REL_TOL and not row["report"] and not row["terminal"] and not c_diff
+    )
     return row
 
 
@@ -225,17 +304,25 @@ def main() -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep the outputs in this folder")
     ap.add_argument("--verbose", action="store_true", help="print every differing line")
     a = ap.parse_args()
-    names = [n for n in a.examples.split(",") if n] or sorted(p.stem for p in EXAMPLES.glob("*.toml"))
+    names = [n for n in a.examples.split(",") if n] or sorted(
+        p.stem for p in EXAMPLES.glob("*.toml")
+    )
     configs = [(c.split(":")[0], int(c.split(":")[1])) for c in a.configs.split(",")]
     formats = tuple(f for f in a.formats.split(",") if f)
     work = a.keep or Path(tempfile.mkdtemp(prefix="dobgen-repro-"))
     work.mkdir(parents=True, exist_ok=True)
     with cf.ThreadPoolExecutor(max_workers=a.jobs) as pool:
-        futs = {(n, k, t): pool.submit(run_config, n, k, t, formats, work) for n in names for k, t in configs}
+        futs = {
+            (n, k, t): pool.submit(run_config, n, k, t, formats, work)
+            for n in names
+            for k, t in configs
+        }
         res = {key: f.result() for key, f in futs.items()}
     bad = 0
-    print(f"{'example':20s} {'pair':24s} {'DO tf':>8s} {'systems':>8s} {'matrices':>8s} {'figures':>8s}"
-          f"  report  terminal  C")
+    print(
+        f"{'example':20s} {'pair':24s} {'DO tf':>8s} {'systems':>8s} {'matrices':>8s} "
+        f"{'figures':>8s}  report  terminal  C"
+    )
     for n in names:
         k0, t0 = configs[0]
         for k, t in configs[1:]:
@@ -243,11 +330,13 @@ def main() -> int:
             bad += not row["ok"]
             pair = f"{k0}:{t0} vs {k}:{t}"
             if "do_rel" not in row:
-                print(f"{n:20s} {pair:24s} exit codes {row['rc']}")
+                print(f"{n:20s} {pair:24s} exit codes {row['rc']}: {row.get('error', '')[:100]}")
                 continue
-            print(f"{n:20s} {pair:24s} {row['do_rel']:8.1e} {row['systems_rel']:8.1e} "
-                  f"{row['realization_rel']:8.1e} {row['figure_rel']:8.1e}  {len(row['report']):6d}  "
-                  f"{len(row['terminal']):8d}  {'identical' if not row['c_diff'] else ', '.join(row['c_diff'])}")
+            print(
+                f"{n:20s} {pair:24s} {row['do_rel']:8.1e} {row['systems_rel']:8.1e} "
+                f"{row['realization_rel']:8.1e} {row['figure_rel']:8.1e}  {len(row['report']):6d}  "
+                f"{len(row['terminal']):8d}  {', '.join(row['c_diff']) or 'identical'}"
+            )
             if a.verbose:
                 print(f"    DO worst at {row['do_where']}; figure worst at {row['figure_where']}")
                 for x, y in row["report"] + row["terminal"]:

@@ -15,6 +15,7 @@ roundoff differs produce the same realization, the same list and the same factor
   whether a value is close enough to a grid boundary that another machine may round it the
   other way (then it is named in the report, not silently different).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,7 +24,7 @@ from dobgen.lti import StateSpace
 
 __all__ = ["canonical_signs", "sorted_poles", "pow2", "round_up", "near_boundary", "SIG_DIGITS"]
 
-SIG_DIGITS = 4   # significant digits of a quantized bound
+SIG_DIGITS = 4  # significant digits of a quantized bound
 
 
 def canonical_signs(g: StateSpace) -> StateSpace:
@@ -82,7 +83,7 @@ def round_up(v: float, digits: int = SIG_DIGITS) -> float:
     if not np.isfinite(v) or v == 0:
         return float(v)
     e = int(np.floor(np.log10(abs(v)))) - digits + 1
-    q = 10.0 ** e
+    q = 10.0**e
     r = np.ceil(v / q - 1e-12 * abs(v) / q) * q
     return float(f"{r:.{digits + 1}g}")
 

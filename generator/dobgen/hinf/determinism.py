@@ -27,6 +27,7 @@ the roundoff to 1e-8.  The whole problem is invariant under orthogonal changes o
 basis (checked: a 1e-3 rotation moves the DO by 2e-11); a non-orthogonal change of 1e-8 moves
 it by 5e-8, so the plant's balanced basis must be computed to that accuracy.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -39,13 +40,13 @@ from dobgen.canonical import round_up
 
 __all__ = ["CenterResult", "analytic_center", "center"]
 
-MAX_NEWTON = 200        # Newton steps (quadratic convergence: a few dozen in practice)
-DECREMENT_TOL = 1e-20   # lambda^2 / 2 (the Newton decrement) at the roundoff floor: stop
-FINAL_STEP = 1e-10      # below this decrement the iterates are in the quadratic-convergence region
-POLISH_MAX = 400        # steps with the frozen Hessian (cheap: one gradient each)
-STEP_TOL = 1e-15        # ... until the step is this small relative to the largest variable
-T_SLACK = 0.1           # the center's X, Y bound: (1 + T_SLACK) x the stage-2 optimum t*
-NORM_BOUND = 4.0        # ... and every controller variable's spectral norm <= NORM_BOUND x that bound
+MAX_NEWTON = 200  # Newton steps (quadratic convergence: a few dozen in practice)
+DECREMENT_TOL = 1e-20  # lambda^2 / 2 (the Newton decrement) at the roundoff floor: stop
+FINAL_STEP = 1e-10  # below this decrement the iterates are in the quadratic-convergence region
+POLISH_MAX = 400  # steps with the frozen Hessian (cheap: one gradient each)
+STEP_TOL = 1e-15  # ... until the step is this small relative to the largest variable
+T_SLACK = 0.1  # the center's X, Y bound: (1 + T_SLACK) x the stage-2 optimum t*
+NORM_BOUND = 4.0  # ... and every controller variable's spectral norm <= NORM_BOUND x that bound
 PHASE1_SOLVER = "CLARABEL"
 
 
@@ -53,12 +54,12 @@ PHASE1_SOLVER = "CLARABEL"
 class CenterResult:
     """The analytic center and how it was reached."""
 
-    values: tuple[np.ndarray, ...]   # the variables' values at the center, in the order given
+    values: tuple[np.ndarray, ...]  # the variables' values at the center, in the order given
     newton_steps: int
-    polish_steps: int                # frozen-Hessian steps after them
-    decrement: float                 # lambda^2 / 2 at the last step
-    min_margin: float                # smallest eigenvalue of any block at the center
-    hessian_cond: float              # condition number of the (Jacobi-scaled) Newton Hessian
+    polish_steps: int  # frozen-Hessian steps after them
+    decrement: float  # lambda^2 / 2 at the last step
+    min_margin: float  # smallest eigenvalue of any block at the center
+    hessian_cond: float  # condition number of the (Jacobi-scaled) Newton Hessian
 
 
 def _basis(var: cp.Variable) -> list[np.ndarray]:
@@ -118,7 +119,7 @@ def _unpack(x, bases, variables):
     for v, basis in zip(variables, bases):
         m = len(basis)
         if v.shape:
-            out.append(np.tensordot(x[k:k + m], np.stack(basis), axes=1))
+            out.append(np.tensordot(x[k : k + m], np.stack(basis), axes=1))
         else:
             out.append(float(x[k]))
         k += m
@@ -180,7 +181,7 @@ def _polish(x, F0, Fk, d, Lh):
     """Steps with the last Newton Hessian (frozen) until the step stops shrinking: in the
     flat directions of an ill-conditioned barrier the fixed point is reached linearly."""
     best, stall, k = np.inf, 0, 0
-    for k in range(1, POLISH_MAX + 1):
+    for k in range(1, POLISH_MAX + 1):  # noqa: B007 (k: the steps taken)
         g = _gradient(x, F0, Fk)
         dx = -d * sla.cho_solve((Lh, True), d * g)
         if _chols(F0, Fk, x + dx) is None:
@@ -228,7 +229,7 @@ def analytic_center(variables, constraints, start) -> CenterResult:
         raise ValueError("the starting point is not strictly feasible")
     f = _barrier(Ls)
     steps, dec = 0, np.inf
-    for steps in range(1, MAX_NEWTON + 1):
+    for steps in range(1, MAX_NEWTON + 1):  # noqa: B007 (steps: returned)
         g, H = _derivatives(Ls, Fk)
         d = 1 / np.sqrt(np.diag(H))
         Hs = H * d[:, None] * d[None, :]
@@ -238,11 +239,13 @@ def analytic_center(variables, constraints, start) -> CenterResult:
         if dec < DECREMENT_TOL:
             break
         alpha, moved = 1.0, False
-        for _ in range(60):   # backtracking: stay strictly feasible, Armijo decrease
+        for _ in range(60):  # backtracking: stay strictly feasible, Armijo decrease
             Ln = _chols(F0, Fk, x + alpha * dx)
             if Ln is not None:
                 fn = _barrier(Ln)
-                if fn <= f - 0.25 * alpha * 2 * dec or (dec < FINAL_STEP and fn <= f + 1e-12 * abs(f)):
+                if fn <= f - 0.25 * alpha * 2 * dec or (
+                    dec < FINAL_STEP and fn <= f + 1e-12 * abs(f)
+                ):
                     x, Ls, f, moved = x + alpha * dx, Ln, fn, True
                     break
             alpha /= 2
@@ -291,14 +294,27 @@ def center(n: int, ny: int, nu: int, constraints_fn, t_star: float, xy_margin: f
     # phase 1: a strictly interior point (the largest common margin of every block)
     s = cp.Variable()
     blocks = [_block_expr(c) for c in cons]
-    p1 = cp.Problem(cp.Maximize(s), [(e >> s * np.eye(e.shape[0])) if e.shape and len(e.shape) == 2
-                                     else e >= s for e in blocks] + [s <= 1.0])
+    p1 = cp.Problem(
+        cp.Maximize(s),
+        [(e >> s * np.eye(e.shape[0])) if e.shape and len(e.shape) == 2 else e >= s for e in blocks]
+        + [s <= 1.0],
+    )
     p1.solve(solver=PHASE1_SOLVER)
     if p1.status not in ("optimal", "optimal_inaccurate") or s.value is None or s.value <= 0:
-        raise ValueError(f"no strictly interior point for the analytic center (phase 1: {p1.status}, "
-                         f"margin {s.value})")
+        raise ValueError(
+            f"no strictly interior point for the analytic center (phase 1: {p1.status}, "
+            f"margin {s.value})"
+        )
     r = analytic_center(variables, cons, [v.value for v in variables])
-    info = {"t_star": float(t_star), "t_bound": t_c, "norm_bound": rho, "phase1_margin": float(s.value),
-            "newton_steps": r.newton_steps, "polish_steps": r.polish_steps, "newton_decrement": r.decrement,
-            "min_block_eigenvalue": r.min_margin, "hessian_cond": r.hessian_cond}
+    info = {
+        "t_star": float(t_star),
+        "t_bound": t_c,
+        "norm_bound": rho,
+        "phase1_margin": float(s.value),
+        "newton_steps": r.newton_steps,
+        "polish_steps": r.polish_steps,
+        "newton_decrement": r.decrement,
+        "min_block_eigenvalue": r.min_margin,
+        "hessian_cond": r.hessian_cond,
+    }
     return r.values, info
