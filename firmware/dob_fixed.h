@@ -46,7 +46,7 @@ DOB_INLINE int32_t dob_sat_q31(int64_t v)
     if (v > (int64_t)INT32_MAX) {
         r = INT32_MAX;
     } else if (v < (int64_t)INT32_MIN) {
-        r = INT32_MIN;
+        r = (int32_t)INT32_MIN;
     } else {
         r = (int32_t)v;
     }
@@ -77,18 +77,23 @@ DOB_INLINE int16_t dob_sat_q15(int32_t v)
  */
 DOB_INLINE int64_t dob_rshift_rnd_s64(int64_t v, uint32_t s)
 {
-    uint64_t t;
-    uint64_t bias;
-    if (s == 0u) {
-        return v;
+    int64_t r = v;
+    if (s != 0u) {
+        const uint32_t sb = 63u - s;
+        const uint32_t sh = s - 1u;
+        const uint64_t bias = (uint64_t)1u << sb;                   /* 2^63 / 2^s */
+        const uint64_t flipped = (uint64_t)v ^ ((uint64_t)1u << 63u);
+        const uint64_t t = (flipped + ((uint64_t)1u << sh)) >> s;
+        /* t - bias is the signed result; computed without converting a value >= 2^63 */
+        if (t >= bias) {
+            const uint64_t d = t - bias;
+            r = (int64_t)d;
+        } else {
+            const uint64_t d = bias - t;
+            r = -(int64_t)d;
+        }
     }
-    bias = (uint64_t)1u << (63u - s);                       /* 2^63 / 2^s */
-    t = (((uint64_t)v ^ ((uint64_t)1u << 63u)) + ((uint64_t)1u << (s - 1u))) >> s;
-    /* t - bias is the signed result; compute it without converting a value >= 2^63 */
-    if (t >= bias) {
-        return (int64_t)(t - bias);
-    }
-    return -(int64_t)(bias - t);
+    return r;
 }
 
 /*
@@ -96,17 +101,22 @@ DOB_INLINE int64_t dob_rshift_rnd_s64(int64_t v, uint32_t s)
  */
 DOB_INLINE int32_t dob_rshift_rnd_s32(int32_t v, uint32_t s)
 {
-    uint32_t t;
-    uint32_t bias;
-    if (s == 0u) {
-        return v;
+    int32_t r = v;
+    if (s != 0u) {
+        const uint32_t sb = 31u - s;
+        const uint32_t sh = s - 1u;
+        const uint32_t bias = (uint32_t)1u << sb;
+        const uint32_t flipped = (uint32_t)v ^ ((uint32_t)1u << 31u);
+        const uint32_t t = (flipped + ((uint32_t)1u << sh)) >> s;
+        if (t >= bias) {
+            const uint32_t d = t - bias;
+            r = (int32_t)d;
+        } else {
+            const uint32_t d = bias - t;
+            r = -(int32_t)d;
+        }
     }
-    bias = (uint32_t)1u << (31u - s);
-    t = (((uint32_t)v ^ ((uint32_t)1u << 31u)) + ((uint32_t)1u << (s - 1u))) >> s;
-    if (t >= bias) {
-        return (int32_t)(t - bias);
-    }
-    return -(int32_t)(bias - t);
+    return r;
 }
 
 /*
@@ -127,20 +137,28 @@ DOB_INLINE int32_t dob_rshift_rnd_s32(int32_t v, uint32_t s)
 DOB_INLINE int32_t dob_rnd_sat_q31(int64_t acc, uint32_t s)
 {
     int32_t r;
+    const uint32_t sh = s - 1u;
+    const uint64_t half = (uint64_t)1u << sh;                   /* 2^(s-1) */
+    const uint64_t ua = (uint64_t)acc;
     if (s <= 32u) {
-        const uint64_t u = (uint64_t)acc + ((uint64_t)1u << (s - 1u)) + ((uint64_t)1u << (s + 31u));
+        const uint32_t so = s + 31u;
+        const uint64_t u = ua + half + ((uint64_t)1u << so);
         const uint64_t w = u >> s;
-        const uint64_t sat = (uint64_t)2147483647u + ((uint64_t)acc >> 63u);   /* 2^31 - 1 or 2^31 */
+        const uint64_t sat = (uint64_t)2147483647u + (ua >> 63u);   /* 2^31 - 1 or 2^31 */
         const bool wrapped = (s == 32u) && (acc > (INT64_MAX - (int64_t)2147483648));
-        const bool over = wrapped || ((uint32_t)(w >> 32u) != 0u);
+        const uint32_t hi = (uint32_t)(w >> 32u);
+        const bool over = wrapped || (hi != 0u);
         const uint64_t v = over ? (sat ^ (uint64_t)0x80000000u) : w;
-        r = (int32_t)((int64_t)(v & (uint64_t)0xFFFFFFFFu) - (int64_t)2147483648);
+        const uint64_t lo = v & (uint64_t)0xFFFFFFFFu;
+        r = (int32_t)((int64_t)lo - (int64_t)2147483648);
     } else {
         /* |result| <= 2^(63-s) <= 2^30: no saturation; acc + 2^(s-1) wraps only for
          * acc > INT64_MAX - 2^(s-1), whose rounded value is 2^(63-s) */
-        const uint64_t bias = (uint64_t)1u << (63u - s);
-        const uint64_t t = (((uint64_t)acc ^ ((uint64_t)1u << 63u)) + ((uint64_t)1u << (s - 1u))) >> s;
-        const bool wrapped = acc > (INT64_MAX - (int64_t)((uint64_t)1u << (s - 1u)));
+        const uint32_t sb = 63u - s;
+        const uint64_t bias = (uint64_t)1u << sb;
+        const uint64_t flipped = ua ^ ((uint64_t)1u << 63u);
+        const uint64_t t = (flipped + half) >> s;
+        const bool wrapped = acc > (INT64_MAX - (int64_t)half);
         r = wrapped ? (int32_t)bias : (int32_t)((int64_t)t - (int64_t)bias);
     }
     return r;
@@ -189,18 +207,26 @@ DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 {
     int32_t r;
     const uint64_t neg = acc >> 63u;   /* the sign of the signed sum acc stands for */
+    const uint32_t sh = s - 1u;
+    const uint64_t half = (uint64_t)1u << sh;
     if (s <= 32u) {
-        const uint64_t u = acc + ((uint64_t)1u << (s - 1u)) + ((uint64_t)1u << (s + 31u));
+        const uint32_t so = s + 31u;
+        const uint64_t u = acc + half + ((uint64_t)1u << so);
         const uint64_t w = u >> s;
         const uint64_t sat = (uint64_t)2147483647u + neg;
-        const bool wrapped = (s == 32u) && (neg == 0u) && (acc >= (((uint64_t)1u << 63u) - 2147483648u));
-        const bool over = wrapped || ((uint32_t)(w >> 32u) != 0u);
+        const bool wrapped = (s == 32u) && (neg == 0u) && (acc >= (uint64_t)0x7FFFFFFF80000000u);
+        const uint32_t hi = (uint32_t)(w >> 32u);
+        const bool over = wrapped || (hi != 0u);
         const uint64_t v = over ? (sat ^ (uint64_t)0x80000000u) : w;
-        r = (int32_t)((int64_t)(v & (uint64_t)0xFFFFFFFFu) - (int64_t)2147483648);
+        const uint64_t lo = v & (uint64_t)0xFFFFFFFFu;
+        r = (int32_t)((int64_t)lo - (int64_t)2147483648);
     } else {
-        const uint64_t bias = (uint64_t)1u << (63u - s);
-        const uint64_t t = ((acc ^ ((uint64_t)1u << 63u)) + ((uint64_t)1u << (s - 1u))) >> s;
-        const bool wrapped = (neg == 0u) && (acc > (((uint64_t)1u << 63u) - 1u - ((uint64_t)1u << (s - 1u))));
+        const uint32_t sb = 63u - s;
+        const uint64_t bias = (uint64_t)1u << sb;
+        const uint64_t flipped = acc ^ ((uint64_t)1u << 63u);
+        const uint64_t t = (flipped + half) >> s;
+        const uint64_t edge = (uint64_t)0x7FFFFFFFFFFFFFFFu - half;
+        const bool wrapped = (neg == 0u) && (acc > edge);
         r = wrapped ? (int32_t)bias : (int32_t)((int64_t)t - (int64_t)bias);
     }
     return r;
@@ -236,19 +262,26 @@ DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 DOB_INLINE int16_t dob_rnd_sat_q15(int32_t acc, uint32_t s)
 {
     int16_t r;
+    const uint32_t sh = s - 1u;
+    const uint32_t half = (uint32_t)1u << sh;
+    const uint32_t ua = (uint32_t)acc;
     if (s <= 16u) {
-        const uint32_t u = (uint32_t)acc + ((uint32_t)1u << (s - 1u)) + ((uint32_t)1u << (s + 15u));
+        const uint32_t so = s + 15u;
+        const uint32_t u = ua + half + ((uint32_t)1u << so);
         const uint32_t w = u >> s;
         const bool wrapped = (s == 16u) && (acc > (INT32_MAX - (int32_t)32768));
         if (wrapped || ((w >> 16u) != 0u)) {
-            r = (acc < 0) ? INT16_MIN : INT16_MAX;
+            r = (acc < 0) ? (int16_t)INT16_MIN : (int16_t)INT16_MAX;
         } else {
-            r = (int16_t)((int32_t)(w & 0xFFFFu) - (int32_t)32768);
+            const uint32_t lo = w & 0xFFFFu;
+            r = (int16_t)((int32_t)lo - (int32_t)32768);
         }
     } else {
-        const uint32_t bias = (uint32_t)1u << (31u - s);
-        const uint32_t t = (((uint32_t)acc ^ ((uint32_t)1u << 31u)) + ((uint32_t)1u << (s - 1u))) >> s;
-        const bool wrapped = acc > (INT32_MAX - (int32_t)((uint32_t)1u << (s - 1u)));
+        const uint32_t sb = 31u - s;
+        const uint32_t bias = (uint32_t)1u << sb;
+        const uint32_t flipped = ua ^ ((uint32_t)1u << 31u);
+        const uint32_t t = (flipped + half) >> s;
+        const bool wrapped = acc > (INT32_MAX - (int32_t)half);
         r = wrapped ? (int16_t)bias : (int16_t)((int32_t)t - (int32_t)bias);
     }
     return r;

@@ -39,12 +39,10 @@ int dob_link_unpack(const uint8_t in[DOB_LINK_DLC], uint8_t *seq, uint8_t *flags
 
 int dob_link_seq_gap(uint8_t expected, uint8_t got)
 {
-    uint8_t d = (uint8_t)(got - expected);
-    if (d == 0u) {
-        return 0;
-    }
+    const uint8_t d = (uint8_t)(got - expected);
+    int r = -1;
     if (d < 128u) {
-        return (int)d;
+        r = (int)d;   /* 0: in sequence */
     }
-    return -1;
+    return r;
 }
