@@ -8,7 +8,8 @@ plus the outer controllers may be an unstable controller that only the plant sta
 
 Per PES sample: the n output rows ``d_j = C_j x + D_j0 e`` (they read the states and e), then
 the commands ``v_j = clamp(c_j + g d_j)``, then the state rows ``x+ = A x + B [e; v]``. The
-block is balanced (balanced truncation to ``order``) and run as dense rows.
+block is balanced (balanced truncation to ``order``), then put in real block-diagonal (modal)
+form, so a state row reads its own mode, e and the commands only.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ __all__ = ["MimoDO", "prepare_mimo", "MimoState", "V_HEADROOM"]
 
 #: the held commands' full scale over the open-loop bound of c + d(e) (v saturates beyond)
 V_HEADROOM = 4.0
+#: the states' scale over their l1 bound (room for the quantized coefficients and rounding)
+STATE_MARGIN = 1e-3
+MODAL_MAX_COND = 1e8
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,6 +47,7 @@ class MimoDO:
     rows: tuple  # ((sources, coefficients), ...)
     rshift: tuple  # fixed: per row
     fixed: bool
+    fast: tuple = ()  # fixed: per row, rounds without saturation (bounded below 1)
 
     @property
     def macs(self) -> int:
@@ -66,18 +71,56 @@ def _quantize(coefs: list[float], frac: int, what: str) -> tuple[list[int], int]
     return [int(np.clip(np.round(c * 2.0 ** (frac - sh)), -lim, lim)) for c in coefs], frac - sh
 
 
-def prepare_mimo(do: StateSpace, fmt, order, e_fs: float, v_scale) -> MimoDO:
-    """Reduce, scale (every state by its l1 bound from the bounded inputs) and quantize."""
+def modal_form(g: StateSpace) -> StateSpace | None:
+    """Real block-diagonal form (1x1 real poles, 2x2 rotation blocks), or None when the
+    eigenvectors are ill-conditioned."""
+    lam, V = np.linalg.eig(g.A)
+    cols, used = [], set()
+    for i in np.argsort(np.abs(np.angle(lam)) + 1e-9 * np.arange(len(lam))):
+        if i in used:
+            continue
+        used.add(i)
+        if abs(lam[i].imag) <= 1e-12 * max(1.0, abs(lam[i])):
+            cols.append(V[:, i].real[:, None])
+            continue
+        j = min(
+            (j for j in range(len(lam)) if j not in used),
+            key=lambda j: abs(lam[j] - np.conj(lam[i])),
+        )
+        used.add(j)
+        cols.append(np.column_stack([V[:, i].real, V[:, i].imag]))
+    T = np.hstack(cols)
+    if not np.linalg.cond(T) < MODAL_MAX_COND:
+        return None
+    Ti = np.linalg.inv(T)
+    A = Ti @ g.A @ T
+    A[np.abs(A) < 1e-13 * np.max(np.abs(A))] = 0.0  # the exact zeros of the block form
+    return StateSpace(A, Ti @ g.B, g.C @ T, g.D, g.dt)
+
+
+def _state_bounds(An, Bn, lsb: float) -> np.ndarray:
+    """|x_i| / full scale for normalized inputs |u| <= 1, rounding of every state row incl."""
+    N = An.shape[0]
+    lin = l1_matrix(An, Bn, np.eye(N), np.zeros((N, Bn.shape[1]))).value.sum(axis=1)
+    err = l1_matrix(An, np.eye(N), np.eye(N), np.eye(N)).value.sum(axis=1) * 0.5 * lsb
+    return lin + err
+
+
+def prepare_mimo(do: StateSpace, fmt, order, e_fs: float, v_scale, structure="modal") -> MimoDO:
+    """Reduce, scale (every state by its l1 bound from the bounded inputs) and quantize.
+    ``structure``: ``modal`` (block-diagonal A; dense when ill-conditioned) or ``dense``."""
     g, hsv = reduce_do(do, order)
+    if structure == "modal":
+        g = modal_form(g) or g
     N, n = g.n, g.shape[0]
     in_scale = np.r_[e_fs, np.asarray(v_scale, float)]
     l1x = l1_matrix(g.A, g.B, np.eye(N), np.zeros((N, n + 1))).value
-    sx = np.maximum(l1x @ in_scale, 1e-300)
+    sx = np.maximum(l1x @ in_scale, 1e-300) * (1 + STATE_MARGIN)
     scale = np.r_[sx, in_scale]
     out_scale = np.asarray(v_scale, float)
     M = np.vstack([np.hstack([g.C, g.D[:, :1], np.zeros((n, n))]), np.hstack([g.A, g.B])])
     row_scale = np.r_[out_scale, sx]
-    rows, shifts = [], []
+    rows, shifts, deq = [], [], np.zeros_like(M)
     for k in range(n + N):
         src = [s for s in range(N + 1 + n) if M[k, s] != 0.0]
         if not fmt.fixed:
@@ -87,6 +130,13 @@ def prepare_mimo(do: StateSpace, fmt, order, e_fs: float, v_scale) -> MimoDO:
         q, rs = _quantize(c, fmt.frac, f"DO row {k}")
         rows.append((tuple(src), tuple(q)))
         shifts.append(rs)
+        deq[k, src] = np.asarray(q, float) / 2.0**rs
+    fast = ()
+    if fmt.fixed:  # state rows whose bound (quantized, rounding incl.) stays below full scale
+        nb = _state_bounds(deq[n:, :N], deq[n:, N:], fmt.lsb)
+        fast = tuple(
+            [False] * n + [bool(b <= 1 - fmt.lsb and shifts[n + i] <= 32) for i, b in enumerate(nb)]
+        )
     return MimoDO(
         "do",
         N,
@@ -98,6 +148,7 @@ def prepare_mimo(do: StateSpace, fmt, order, e_fs: float, v_scale) -> MimoDO:
         tuple(rows),
         tuple(shifts),
         fmt.fixed,
+        fast,
     )
 
 
