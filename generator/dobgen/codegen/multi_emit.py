@@ -143,8 +143,10 @@ def c_residual(b, fmt, prefix: str, clamp: list[str] | None) -> dict:
         for j, s in enumerate(src):
             body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", name(s)))
         if src:
-            fn = f"{prefix}_rnd" if fmt.fixed and b.fast and b.fast[k] else fmt.round_fn
-            rnd = f"{fn}(acc, {b.rshift[k]}u)" if fmt.fixed else "acc"
+            rnd = "acc"
+            if fmt.fixed:
+                fn = f"{prefix}_rnd" if b.fast and b.fast[k] else fmt.round_fn
+                rnd = f"{fn}(acc, {b.rshift[k]}u)"
             body.append(f"const {fmt.ctype} {res[k]} = {rnd};")
         base += len(src)
         if k == n - 1:
