@@ -10,12 +10,14 @@ third channel: a copy of the PZT channel's controller and filter at 1/2 the gain
 that only shows that n is not hard-coded).
 
 The DO: ``--do synthetic`` (a 3-state SIMO DO from e, the default), ``--do design`` (the convex
-DO of ``dobgen.multi.design``: minutes) or ``--do FILE.npz`` (A, B, C, D, dt; inputs [e, v (n)]
-or e). ``--sigma`` (with a designed DO): worst-case 3 sigma over the nine cases of the loop with
-the float64 unreduced DO against the loop with what runs (DO reduced per channel to
-``--order``, every block's q31 coefficients), exact (Lyapunov + periodic RRO).
+DO of ``dobgen.multi.design``: minutes), ``--do FILE.pkl`` (a pickled ``dobgen.multi`` Design) or
+``--do FILE.npz`` (A, B, C, D, dt; inputs [e, v (n)], run in residual form, or e).
+``--sigma`` (with a designed DO): worst-case 3 sigma over the nine cases of the loop with the
+float64 unreduced DO against the loop with what runs (the DO reduced to ``--order``, every
+block's q31 coefficients), exact (Lyapunov + periodic RRO).
 
-    python bench/bench_multi_cstep.py [--do synthetic|design|FILE.npz] [--order 8] [--sigma]
+    python bench/bench_multi_cstep.py [--do synthetic|design|FILE.pkl|FILE.npz] [--order 8]
+        [--sigma]
 """
 
 from __future__ import annotations
@@ -110,7 +112,18 @@ def running_problem(p, comp):
 
 
 def running_do(comp, n: int) -> StateSpace:
-    """The DO channels as they run, stacked (SIMO from e), padded to inputs [e, v (n)]."""
+    """The DO as it runs (quantized coefficients, physical units), inputs [e, v (n)]."""
+    r = comp.mimo
+    if r is not None:  # the residual form: rows over [x, e, v]
+        N = r.N
+        M = np.zeros((n + N, N + 1 + n))
+        row_scale = np.r_[r.out_scale, r.scale[:N]]
+        for k, (src, cs) in enumerate(r.rows):
+            for s, c in zip(src, cs):
+                v = c / 2.0 ** r.rshift[k] if r.fixed else c
+                M[k, s] = v * row_scale[k] / r.scale[s] if r.fixed else v
+        C, D = M[:n, :N], np.hstack([M[:n, N : N + 1], np.zeros((n, n))])
+        return StateSpace(M[n:, :N], M[n:, N:], C, D, comp.spec.ts)
     do = comp.by_role("do")
     parts = [block_ss(do[j], comp.spec.ts) for j in range(n)]
     A = sla.block_diag(*[g.A for g in parts])
@@ -167,6 +180,12 @@ def main(argv=None):
         do = synthetic_do(p.ts, p.n)
     elif a.do == "design":
         do, des = designed_do(p)
+    elif a.do.endswith(".pkl"):  # a pickled dobgen.multi Design (its DO and figures)
+        import pickle
+
+        with open(a.do, "rb") as f:
+            des = pickle.load(f)
+        do = des.do
     else:
         do = load_do(a.do)
     spec = spec_from_problem(p, None, "hdd2")
@@ -185,7 +204,7 @@ def main(argv=None):
         sys.stdout.flush()
     if a.sigma:
         if des is None:
-            print("--sigma needs --do design (the unreduced design's figures)")
+            print("--sigma needs --do design or a Design pickle (the unreduced design's figures)")
         else:
             sigma(p, des, [a.order] if a.order else [4, 6, 8, 12])
 
