@@ -250,8 +250,9 @@ def _write_marker(d: Path, files: dict[str, dict]) -> None:
 def _probe(d: Path, what: str) -> None:
     """Create and remove a directory in d: the only reliable writability check (root, ACLs)."""
     try:
-        p = tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=d)
-        os.rmdir(p)
+        with _signals_deferred():  # an interrupt between the two calls would leave the probe
+            p = tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=d)
+            os.rmdir(p)
     except OSError as e:
         raise OutputError(f"cannot write {what}: {d} is not writable ({e.strerror})") from None
 
