@@ -15,7 +15,6 @@ import json
 import os
 import signal
 import subprocess
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -373,8 +372,8 @@ def _phases(link: Link, model, plant, w, steps, faults, log: JobLog, out: dict) 
             out["phases"][phase] = {"error": f"not started: control frame not acknowledged: {why}"}
             log(f"phase {phase}: {out['phases'][phase]['error']}")
             break
-        if faults.kill_node and phase == "with":
-            threading.Timer(0.3, link.node.kill).start()
+        # kill-node: half way through the first phase, by step (not by a timer load could outrun)
+        link.kill_at = steps // 2 if faults.kill_node and phase == "with" else None
         log(f"phase {phase}: {steps} steps")
         tp = time.monotonic()
         res = run_bus_phase(link, model, plant, w, steps)
@@ -440,6 +439,7 @@ def run_job(job: dict, bus: BusConfig | str) -> dict:
                 link.control(fr.CMD_STOP, limit_s=2.0)
         # the Python reference runs after the bus is quiet (no watchdog keeps time for it)
         for phase, do_on, res, dt in runs:
+            log(f"reference {phase}: the Python model, {steps} steps")
             out["phases"][phase] = _compare(model, res, run_reference(model, w, steps, do_on), dt)
     finally:
         if wire is not None:

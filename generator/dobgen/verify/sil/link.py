@@ -74,6 +74,7 @@ class Link:
         self.sent_at: dict[int, float] = {}
         self.ctl_seq = 0
         self.typical_s = 0.0  # running mean round trip (the reply wait with injected faults)
+        self.kill_at: int | None = None  # kill-node: the step before whose frame the node is killed
 
     def reply_timeout(self) -> float:
         """How long to wait for one reply (see the module's notes on timing)."""
@@ -93,6 +94,9 @@ class Link:
             if f.corrupt and self.rng.random() < f.corrupt:
                 data[2 + int(self.rng.integers(0, 4))] ^= 1 << int(self.rng.integers(0, 8))
                 res.events.append(f"step {k}: sensor frame corrupted (injected)")
+            if k == self.kill_at:
+                self.node.kill()
+                res.events.append(f"step {k}: node killed (injected)")
             if f.delay_ms and k % 50 == 25:
                 time.sleep(f.delay_ms / 1000.0)
                 res.events.append(f"step {k}: sensor frame delayed {f.delay_ms:g} ms (injected)")

@@ -40,7 +40,7 @@ class FixedController:
         lim = 2**self.frac
         y = max(-lim, min(lim - 1, int(y)))
         out = {}
-        for k, (ab, cd, n) in self.parts.items():
+        for k, (ab, cd, _n) in self.parts.items():
             v = np.append(self.x[k], y)
             out[k] = int(row_step(cd, v, self.frac)[0])
             self.x[k] = row_step(ab, v, self.frac)
@@ -77,7 +77,7 @@ class Float32Controller:
     def step(self, y: float) -> tuple[float, bool]:
         y = np.float32(y)
         out = {}
-        for k, (ab, cd, n) in self.parts.items():
+        for k, (ab, cd, _n) in self.parts.items():
             v = self.x[k] + [y]
             out[k] = self._rows(cd, v)[0]
             self.x[k] = self._rows(ab, v)
