@@ -22,7 +22,15 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from dobgen.canonical import canonical_signs, near_boundary, pow2, round_up, sorted_poles
+from dobgen.canonical import (
+    canonical_roots,
+    canonical_signs,
+    near_boundary,
+    pow2,
+    round_up,
+    rounded,
+    sorted_poles,
+)
 from dobgen.hinf.determinism import analytic_center
 from dobgen.lti import StateSpace, siso
 
@@ -63,6 +71,16 @@ def test_sorted_poles_do_not_depend_on_the_input_order():
         q = p[np.random.default_rng(seed).permutation(p.size)]
         assert np.array_equal(sorted_poles(q), ref)
     assert list(ref.real) == sorted(ref.real)
+
+
+def test_roots_at_roundoff_level_become_exact_and_ties_rank_as_ties():
+    # z (z - 0.5) (z^2 - 1.2 z + 0.61): a pole at 0 that eig returns as +-1e-17
+    for eps in (1e-17, -1e-17):
+        r = canonical_roots([0.6 + 0.5j, eps + 0j, 0.5 + 1e-18j, 0.6 - 0.5j])
+        assert np.array_equal(r, np.array([0.0, 0.5, 0.6 - 0.5j, 0.6 + 0.5j]))
+    assert rounded(1.0 + 1e-15) == rounded(1.0) and rounded(1.0 + 1e-6) != rounded(1.0)
+    costs = [3.0 + 1e-14, 3.0, 2.0]
+    assert sorted(range(3), key=lambda i: rounded(costs[i])) == [2, 0, 1]  # the tie keeps its order
 
 
 def test_quantizers_are_exact_on_their_grid():

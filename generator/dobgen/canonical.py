@@ -13,7 +13,9 @@ roundoff differs produce the same realization, the same list and the same factor
   unmoved by roundoff unless within 1e-12 of a half-power);
 - :func:`round_up` / :func:`near_boundary`: a bound quantized upward to a decimal grid, and
   whether a value is close enough to a grid boundary that another machine may round it the
-  other way (then it is named in the report, not silently different).
+  other way (then it is named in the report, not silently different);
+- :func:`canonical_roots` / :func:`rounded`: roots without roundoff-level parts, and ranking
+  keys on which near-ties are ties (structure choices must not flip on the last digit).
 """
 
 from __future__ import annotations
@@ -22,7 +24,16 @@ import numpy as np
 
 from dobgen.lti import StateSpace
 
-__all__ = ["canonical_signs", "sorted_poles", "pow2", "round_up", "near_boundary", "SIG_DIGITS"]
+__all__ = [
+    "canonical_signs",
+    "canonical_roots",
+    "sorted_poles",
+    "pow2",
+    "round_up",
+    "near_boundary",
+    "rounded",
+    "SIG_DIGITS",
+]
 
 SIG_DIGITS = 4  # significant digits of a quantized bound
 
@@ -65,6 +76,28 @@ def sorted_poles(p) -> np.ndarray:
     key_re = np.round(p.real / q)
     key_im = np.round(p.imag / q)
     return p[np.lexsort((key_im, key_re))]
+
+
+def canonical_roots(r, rel: float = 1e-10) -> np.ndarray:
+    """Roots (poles or zeros) with their roundoff-level parts removed, in canonical order.
+
+    A root whose magnitude is below ``rel`` times the largest (or 1) becomes exactly 0 (a pole
+    at z = 0 computed as +-1e-17 otherwise decides between a 0 Hz and a Nyquist section), and an
+    imaginary part below ``rel`` times the root's magnitude becomes exactly 0."""
+    r = np.asarray(r, dtype=complex).ravel().copy()
+    if not r.size:
+        return r
+    scale = max(1.0, float(np.max(np.abs(r))))
+    r[np.abs(r) < rel * scale] = 0.0
+    small = np.abs(r.imag) < rel * np.maximum(np.abs(r), 1e-300)
+    r[small] = r[small].real
+    return sorted_poles(r)
+
+
+def rounded(v: float, digits: int = 9) -> float:
+    """``v`` to ``digits`` significant digits: a ranking key on which values that differ only by
+    roundoff tie (a stable sort then keeps their given order)."""
+    return float(f"{v:.{digits}g}") if np.isfinite(v) else float(v)
 
 
 def pow2(v: float) -> float:
