@@ -452,3 +452,29 @@ def test_batch_progress_lines_are_stamped_and_throttled():
     lines = buf.getvalue().splitlines()
     assert len(lines) == 2 and all(x.startswith("[guest ") for x in lines)
     assert lines[0].endswith("job 1/1") and lines[1].endswith("node ready")
+
+
+def test_a_late_reply_detects_only_an_injected_delay():
+    """Under load replies come late; that is no detection of a dropped frame (exit 7, not 6)."""
+    from dobgen.verify.sil.run import verdict
+
+    def job(inject, events):
+        phase = {"events": events, "missing": 0, "n_events": len(events), "identical": True}
+        return {
+            "dir": "x",
+            "format": "q31",
+            "inject": inject,
+            "node_exit": "exit 0 (stop)",
+            "phases": {"with": phase, "without": dict(phase, events=[])},
+        }
+
+    late = "step 7: reply arrived late (120 ms)"
+    dropped = "step 9: sensor frame dropped (injected)"
+    assert verdict(job("drop=0.1", [dropped, late]))[0] == 7
+    assert (
+        verdict(job("drop=0.1", [dropped, late, "step 10: node reports lost sensor frames"]))[0]
+        == 6
+    )
+    assert (
+        verdict(job("delay=700", ["step 25: sensor frame delayed 700 ms (injected)", late]))[0] == 6
+    )

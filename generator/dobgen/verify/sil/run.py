@@ -216,7 +216,10 @@ def verdict(r: dict, bound_rel: float = 1e-4) -> tuple[int, list[str]]:
     if inj.any:
         events = [e for p in r["phases"].values() for e in p.get("events", [])]
         injected = [e for e in events if "(injected)" in e]
-        detected = [e for e in events if "(injected)" not in e]
+        # a late reply detects an injected delay; with other faults it may be the host's load
+        detected = [
+            e for e in events if "(injected)" not in e and (inj.delay_ms or "arrived late" not in e)
+        ]
         msgs.append(
             f"{r['dir']}: injected {r['inject']}: {len(injected)} faults injected, {len(detected)} "
             f"detections; node {r['node_exit']}"
