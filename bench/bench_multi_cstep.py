@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import sys
 import tempfile
 import time
@@ -37,6 +38,8 @@ from dobgen.codegen.multi_compile import block_ss
 from dobgen.codegen.multi_generate import generate_multi
 from dobgen.lti import StateSpace
 from dobgen.multi import hdd_dual_stage
+from dobgen.multi.convex import Options
+from dobgen.multi.design import baseline, design, figures_with_do
 from dobgen.verify.pil import run_pil
 
 TARGET = 1000.0
@@ -50,8 +53,6 @@ def synthetic_do(ts: float, n: int) -> StateSpace:
 
 
 def designed_do(p):
-    from dobgen.multi.convex import Options
-    from dobgen.multi.design import design
 
     t = time.time()
     d = design(p, Options(verbose=False))
@@ -140,7 +141,6 @@ def running_do(comp, n: int) -> StateSpace:
 
 
 def sigma(p, des, orders, fmt="q31"):
-    from dobgen.multi.design import baseline, figures_with_do
 
     full = max(f.three_sigma_pct for f in des.figures)
     print(
@@ -181,8 +181,6 @@ def main(argv=None):
     elif a.do == "design":
         do, des = designed_do(p)
     elif a.do.endswith(".pkl"):  # a pickled dobgen.multi Design (its DO and figures)
-        import pickle
-
         with open(a.do, "rb") as f:
             des = pickle.load(f)
         do = des.do

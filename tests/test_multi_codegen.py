@@ -3,16 +3,20 @@ QEMU), the model against float64 within its bound, the DO conversion, and bad in
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 
 import numpy as np
 import pytest
 
+from dobgen.app.resources import ResourceError, unity_src
 from dobgen.codegen.multi_blocks import do_from_e
-from dobgen.codegen.multi_generate import generate_multi
+from dobgen.codegen.multi_generate import generate_multi, scenarios
+from dobgen.codegen.multi_model import MultiModel
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace
+from dobgen.verify.pil import run_pil
 
 TS = 1.0 / 50400.0
 
@@ -58,7 +62,6 @@ def _problem(n: int) -> dict:
 
 
 def _unity_dir():
-    from dobgen.app.resources import ResourceError, unity_src
 
     try:
         return unity_src()
@@ -174,7 +177,6 @@ def test_do_with_command_inputs_is_converted_exactly():
 def test_pil_m4f_zero_mismatches(tmp_path):
     if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
         pytest.skip("arm-none-eabi-gcc and qemu-system-arm are needed")
-    from dobgen.verify.pil import run_pil
 
     g = generate_multi(
         _problem(2), "q31", tmp_path / "out", do=_do(2, TS), realization="sos", name="pil"
@@ -218,11 +220,6 @@ def test_bad_do_and_format(tmp_path):
 @pytest.mark.parametrize("fmt", ["q31", "float32"])
 def test_model_from_json_matches(tmp_path, fmt):
     """multi.json rebuilds the model (what a SIL harness needs): the same commands."""
-    import json
-
-    from dobgen.codegen.multi_generate import scenarios
-    from dobgen.codegen.multi_model import MultiModel
-
     g = generate_multi(
         _problem(2), fmt, tmp_path / "o", do=_do(2, TS), realization="sos", name="js"
     )
@@ -269,11 +266,6 @@ def test_residual_do(tmp_path, fmt):
     assert all(0 < e < t for e, t in zip(chk["max_err"], tol)), chk
     r = _make(g.out, "test")
     assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
-    import json
-
-    from dobgen.codegen.multi_generate import scenarios
-    from dobgen.codegen.multi_model import MultiModel
-
     a = MultiModel.from_compiled(g.compiled, 4)
     b = MultiModel.from_json(json.loads((g.out / "multi.json").read_text()))
     s = scenarios(31, 200, np.random.default_rng(2))[0]
