@@ -405,3 +405,27 @@ def test_example_copies_a_spec_with_its_data_and_lists_the_rest(tmp_path):
     assert r.returncode == 9 and (mine / "notes.txt").read_text() == "keep"
     r = _cli("example", "nope", "--out", tmp_path / "n")
     assert r.returncode == 2 and "hdd_discrete" in r.stderr and not (tmp_path / "n").exists()
+
+
+def test_codegen_multi_options_are_checked_before_work(tmp_path):
+    from dobgen.cli.multi import parse_realization
+    from dobgen.errors import UsageError
+
+    assert parse_realization("sos") == "sos"
+    assert parse_realization("do=modal, default=sos") == {"do": "modal", "default": "sos"}
+    with pytest.raises(UsageError):
+        parse_realization("do=modal,oops")
+    (tmp_path / "do.npz").write_bytes(b"not an npz")
+    r = _cli(
+        "codegen-multi",
+        "hdd_dual_stage",
+        "--format",
+        "q31",
+        "--out",
+        tmp_path / "o",
+        "--do",
+        tmp_path / "do.npz",
+    )
+    assert r.returncode == 4 and "--do" in r.stderr and not (tmp_path / "o").exists()
+    r = _cli("codegen-multi", "hdd_dual_stage", "--format", "q15", "--out", tmp_path / "o")
+    assert r.returncode == 2  # the multirate C is float32 or q31

@@ -430,7 +430,7 @@ def test_sil_candump_options_checked_before_any_build(tmp_path, monkeypatch):
 
 
 def test_verify_headline_gives_no_worst_case_ms_when_a_member_is_unstable():
-    from dobgen.verify.population import headline
+    from dobgen.report.population import headline
 
     class Rep:
         def __init__(self, stable_with):

@@ -327,3 +327,74 @@ def test_one_error_keeps_its_single_line_message():
         "spec error at synthesis.solver: got 'MOSEK9'; valid choices: CLARABEL, SCS"
     )
     assert e.value.errors == [(e.value.path, e.value.message)]
+
+
+def _specs():
+    from dobgen.errors import DobgenError
+    from dobgen.spec.parse import load_spec
+
+    out = []
+    for p in sorted(EXAMPLES.glob("*.toml")) + sorted((ROOT / "tests" / "specs").glob("*.toml")):
+        try:
+            load_spec(p)
+        except DobgenError:  # another tool's format (the multi-actuator examples)
+            continue
+        out.append(p)
+    return out
+
+
+def test_json_schema_accepts_every_spec_and_knows_every_key_the_parser_reads(monkeypatch):
+    """The shipped JSON Schema validates every spec the parser accepts, refuses an unknown key,
+    and lists every key the parser reads (recorded while parsing them all)."""
+    import re
+
+    import jsonschema
+
+    from dobgen.spec import reader
+    from dobgen.spec.json_schema import spec_schema
+    from dobgen.spec.parse import load_spec
+
+    schema = spec_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    check = jsonschema.Draft202012Validator(schema)
+    read: dict[str, set] = {}
+    finish = reader.Table.finish
+
+    def record(self):
+        read.setdefault(re.sub(r"\[\d+\]", "[]", self.path), set()).update(self.used)
+        return finish(self)
+
+    monkeypatch.setattr(reader.Table, "finish", record)
+    specs = _specs()
+    assert len(specs) >= 10
+    for p in specs:
+        load_spec(p)
+        errors = [e.message for e in check.iter_errors(tomllib.loads(p.read_text()))]
+        assert not errors, (p.name, errors)
+
+    def node(path):
+        n = schema
+        for part in path.split(".") if path else []:
+            many = part.endswith("[]")
+            n = n["properties"][part.removesuffix("[]")]
+            if many:
+                n = n["items"]
+        return n
+
+    assert len(read) > 15
+    for path, keys in read.items():
+        assert keys <= set(node(path)["properties"]), (path, keys - set(node(path)["properties"]))
+    bad = tomllib.loads((EXAMPLES / "hdd.toml").read_text())
+    bad["weight"]["base"]["colour"] = "red"
+    assert any("colour" in e.message for e in check.iter_errors(bad))
+
+
+def test_cli_schema_prints_the_schema():
+    import json
+
+    from dobgen.spec.json_schema import spec_schema
+
+    r = subprocess.run(
+        [sys.executable, "-m", "dobgen.cli", "schema"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0 and json.loads(r.stdout) == spec_schema()

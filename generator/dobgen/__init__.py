@@ -3,6 +3,7 @@
 The public API (see :mod:`dobgen.api`)::
 
     spec = dobgen.load_spec("hdd.toml")        # or dobgen.spec_from(..., plant=control.tf(...))
+    d = dobgen.design_from(control.tf(...), fs=10e3, crossover_hz=500)   # plant first
     d = dobgen.design(spec)                    # d.do_ss(), d.controller_ss(): control.StateSpace
     figs = dobgen.figures(d)                   # matplotlib figures (Bode, Nyquist, ...)
     g = dobgen.codegen(d, "q31", "out/c")      # C, Unity tests, Makefile, DBC
@@ -23,6 +24,8 @@ __all__ = [
     "load_spec",
     "spec_from",
     "design",
+    "design_from",
+    "load_design",
     "figures",
     "codegen",
     "run_unity",

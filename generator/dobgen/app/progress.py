@@ -39,6 +39,7 @@ __all__ = [
     "RecordingReporter",
     "CollectedWarnings",
     "collect_warnings",
+    "quiet_warnings",
 ]
 
 
@@ -232,3 +233,11 @@ def collect_warnings() -> Iterator[CollectedWarnings]:
 
         warnings.showwarning = show
         yield got
+
+
+@contextlib.contextmanager
+def quiet_warnings() -> Iterator[None]:
+    """Numerical warnings stay inside the library (the certificate checks what they feed)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield

@@ -1,14 +1,15 @@
-"""Command line: ``dobgen design|codegen|tradeoff|example|schema|test|pil|sil|verify|sweep|setup``.
+"""Command line: ``dobgen design``, ``codegen``, ``test``, ``pil``, ``sil`` and the others.
 
 Each command body runs through :func:`dobgen.app.command.run`: options are checked before any
 work, progress is shown, threads are pinned, warnings are summarized and every error maps to one
 exit code (:mod:`dobgen.errors`).  ``group`` holds the ``dobgen`` group; ``design`` and
-``verify`` register their commands on it when imported here.  Modules load inside the commands,
+``verify`` (and ``multi``: ``codegen-multi``) register their commands on it when imported
+here.  Modules load inside the commands,
 for start-up time.
 """
 
 from dobgen.app.command import common_options, run
-from dobgen.cli import design, verify
+from dobgen.cli import design, multi, verify
 from dobgen.cli.group import main
 
-__all__ = ["main", "common_options", "run", "design", "verify"]
+__all__ = ["main", "common_options", "run", "design", "multi", "verify"]

@@ -13,7 +13,7 @@ from dobgen.app.command import common_options, echo, force_option, run
 from dobgen.cli.group import main
 from dobgen.errors import EXIT_STRICT
 
-__all__ = ["design", "codegen", "tradeoff_cmd", "example_cmd"]
+__all__ = ["design", "codegen", "tradeoff_cmd", "example_cmd", "schema_cmd"]
 
 
 def _verdict_lines(d) -> tuple[list[str], list[str]]:
@@ -294,6 +294,20 @@ def example_cmd(name, out, force):
         echo(f"dobgen: wrote {', '.join(str(f) for f in files)}")
         if files[0].suffix == ".toml":
             echo(f"dobgen: next: dobgen design {files[0]} --out {files[0].parent / 'design'}")
+        return 0
+
+    run(body)
+
+
+@main.command("schema")
+@common_options
+def schema_cmd():
+    """Print the JSON Schema of the TOML spec (for an editor's completion and checks)."""
+
+    def body():
+        from dobgen.spec.json_schema import spec_schema
+
+        echo(json.dumps(spec_schema(), indent=1, sort_keys=True))
         return 0
 
     run(body)

@@ -6,7 +6,6 @@ Modules load inside the commands, for start-up time.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import click
 
@@ -24,21 +23,13 @@ def test_cmd(cdir):
     """Build and run the Unity tests of a generated controller (plain, then ASan/UBSan)."""
 
     def body():
+        from dobgen.api.verification import run_unity
         from dobgen.app import progress
-        from dobgen.errors import EXIT_VERIFICATION
-        from dobgen.verify.unity import run_tests
 
         progress.stage("building and running the Unity tests (plain, then ASan/UBSan)")
-        runs = run_tests(cdir)
-        for label, r in zip(("host", "asan+ubsan"), runs):
-            summary = [ln for ln in r.output.splitlines() if "Tests" in ln and "Failures" in ln]
-            echo(f"[{label}] {summary[-1] if summary else ''}")
-            if r.failed:
-                echo(r.output[-3000:])
-        p = sum(r.passed for r in runs)
-        f = sum(r.failed for r in runs)
-        echo(f"{p} passed, {f} failed")
-        return 0 if f == 0 else EXIT_VERIFICATION
+        res = run_unity(cdir)
+        echo(res.report)
+        return res.exit_code
 
     run(body)
 
@@ -64,21 +55,16 @@ def pil_cmd(cdir, targets, core_mhz):
     """Processor-in-the-loop: run the generated controller on emulated Cortex-M cores."""
 
     def body():
+        from dobgen.api.verification import run_pil
         from dobgen.app import progress
         from dobgen.app.folders import write_file
-        from dobgen.errors import EXIT_VERIFICATION
-        from dobgen.pipeline.schema import load_model_json
-        from dobgen.verify.pil import render, run_pil
 
         progress.stage("processor-in-the-loop on emulated Cortex-M cores")
-        res = run_pil(cdir, targets or ("m4f", "m0"))
-        model = load_model_json(Path(cdir) / "model.json")
-        text = render(model["prefix"], res, model["fs"], core_mhz * 1e6)
-        write_file(cdir, "pil_report.md", text)  # atomic, never through a link
-        echo(text)
-        p = sum(1 for r in res if r.passed)
-        echo(f"{p} passed, {len(res) - p} failed")
-        return 0 if p == len(res) else EXIT_VERIFICATION
+        res = run_pil(cdir, targets or ("m4f", "m0"), core_mhz)
+        write_file(cdir, "pil_report.md", res.report)  # atomic, never through a link
+        echo(res.report)
+        echo(f"{res.passed} passed, {res.failed} failed")
+        return res.exit_code
 
     run(body)
 
@@ -304,7 +290,8 @@ def sweep_cmd(spec, grid, population, workers, scheduler, chunk, batch, sim, out
 
     def body():
         from dobgen.app.outdir import prepare_output
-        from dobgen.verify.sweep import render, run_sweep, write_outputs
+        from dobgen.report.sweep import render, write_outputs
+        from dobgen.verify.sweep import run_sweep
 
         od = prepare_output(out, "sweep", force) if out else None
         res = run_sweep(spec, list(grid), population, workers, scheduler, chunk, batch, sim)

@@ -392,13 +392,3 @@ def fitted_plant(frd_spec) -> tuple[FrdFit, FrdFit | None]:
             frd_spec.nominal_max_rad_s,
         )
     return P, Pn
-
-
-def __getattr__(name: str):
-    # Forwarding for the modules that still import these names from here (removed once they
-    # import dobgen.loop.data).
-    if name in ("evaluate_on_data", "report_lines"):
-        from dobgen.loop import data
-
-        return getattr(data, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
