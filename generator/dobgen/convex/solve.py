@@ -295,38 +295,63 @@ def _feasible(prob, cs, b, solver) -> bool:
     return solve_once(prob, cs, b, ev, variant_refs(ev, None), solver)[0] is not None
 
 
+_BOUND_NAMES = {
+    "ms": "Ms bound",
+    "noise": "output-noise cap",
+    "pes": "PES cap",
+    "mt": "Mt bound",
+    "effort": "effort bound",
+    "effort_var": "control-effort variance cap",
+    "dset_var": "disturbance-set PES 3-sigma cap",
+    "rro_pp": "runout peak-to-peak cap",
+    "nrpe_var": "NRPE 3-sigma cap",
+    "rejection": "rejection bounds",
+    "variant_ms": "per-variant Ms bounds",
+    "delta": "robust-Ms uncertainty",
+}
+_EMPTY = {"noise": None, "pes": None, "mt": None, "effort": None, "effort_var": None}
+_EMPTY.update(
+    {"dset_var": None, "rro_pp": None, "nrpe_var": None, "rejection": (), "variant_ms": ()}
+)
+_EMPTY["delta"] = 0.0
+_SCALAR = ("ms", "noise", "pes", "mt", "effort", "effort_var", "dset_var", "rro_pp", "nrpe_var")
+_POWER = ("noise", "pes", "effort_var", "dset_var", "nrpe_var")
+
+
+def _smallest_allowance(prob: Problem, cs, bt: Bounds, key: str, label: str, solver: str) -> str:
+    """Bisection on the allowance of one binding scalar bound (dB; power caps: 10 log10)."""
+    lo, hi = 0.0, 6.0
+    cur = getattr(bt, key)
+    power = key in _POWER
+    k = (lambda a: 10 ** (a / 10)) if power else (lambda a: 10 ** (a / 20))
+    if not _feasible(prob, cs, replace(bt, **{key: cur * k(hi)}), solver):
+        return f"the {label} binds: infeasible even with {hi:g} dB more"
+    for _ in range(8):  # to 6 / 256 dB
+        mid = (lo + hi) / 2
+        if _feasible(prob, cs, replace(bt, **{key: cur * k(mid)}), solver):
+            hi = mid
+        else:
+            lo = mid
+    if key == "dset_var":
+        return (
+            f"the {label} binds: the smallest feasible PES 3-sigma is "
+            f"{3 * np.sqrt(cur * k(hi)):.4g} "
+            f"(asked for {3 * np.sqrt(cur):.4g}, solve margin included)"
+        )
+    if power:
+        return (
+            f"the {label} binds: the smallest feasible cap is {100 * (k(hi) - 1):+.2f} % "
+            "above the "
+            f"one asked for"
+        )
+    return f"the {label} binds: the smallest feasible allowance is {hi:.3f} dB more than asked for"
+
+
 def diagnose_infeasible(prob: Problem, cs, b: Bounds, solver: str = "CLARABEL") -> str:
     """Name the bound whose removal makes the problem feasible, and the smallest feasible
     allowance for it (bisection).  Each trial is a convex feasibility solve."""
     bt = b.tightened(cs.margin_db)
-    names = {
-        "ms": "Ms bound",
-        "noise": "output-noise cap",
-        "pes": "PES cap",
-        "mt": "Mt bound",
-        "effort": "effort bound",
-        "effort_var": "control-effort variance cap",
-        "dset_var": "disturbance-set PES 3-sigma cap",
-        "rro_pp": "runout peak-to-peak cap",
-        "nrpe_var": "NRPE 3-sigma cap",
-        "rejection": "rejection bounds",
-        "variant_ms": "per-variant Ms bounds",
-        "delta": "robust-Ms uncertainty",
-    }
-    empty = {
-        "noise": None,
-        "pes": None,
-        "mt": None,
-        "effort": None,
-        "effort_var": None,
-        "dset_var": None,
-        "rro_pp": None,
-        "nrpe_var": None,
-        "rejection": (),
-        "variant_ms": (),
-        "delta": 0.0,
-    }
-    for key, label in names.items():
+    for key, label in _BOUND_NAMES.items():
         if key == "ms":
             trial = replace(bt, ms=bt.ms * 10)
         elif key == "delta":
@@ -336,47 +361,10 @@ def diagnose_infeasible(prob: Problem, cs, b: Bounds, solver: str = "CLARABEL") 
         elif getattr(bt, key) in (None, (), 0.0):
             continue
         else:
-            trial = replace(bt, **{key: empty[key]})
+            trial = replace(bt, **{key: _EMPTY[key]})
         if not _feasible(prob, cs, trial, solver):
             continue
-        if key in (
-            "ms",
-            "noise",
-            "pes",
-            "mt",
-            "effort",
-            "effort_var",
-            "dset_var",
-            "rro_pp",
-            "nrpe_var",
-        ):
-            lo, hi = 0.0, 6.0  # dB of allowance (power caps: 10 log10)
-            cur = getattr(bt, key)
-            power = key in ("noise", "pes", "effort_var", "dset_var", "nrpe_var")
-            k = (lambda a: 10 ** (a / 10)) if power else (lambda a: 10 ** (a / 20))
-            if not _feasible(prob, cs, replace(bt, **{key: cur * k(hi)}), solver):
-                return f"the {label} binds: infeasible even with {hi:g} dB more"
-            for _ in range(8):  # to 6 / 256 dB
-                mid = (lo + hi) / 2
-                if _feasible(prob, cs, replace(bt, **{key: cur * k(mid)}), solver):
-                    hi = mid
-                else:
-                    lo = mid
-            if key == "dset_var":
-                return (
-                    f"the {label} binds: the smallest feasible PES 3-sigma is "
-                    f"{3 * np.sqrt(cur * k(hi)):.4g} "
-                    f"(asked for {3 * np.sqrt(cur):.4g}, solve margin included)"
-                )
-            if power:
-                return (
-                    f"the {label} binds: the smallest feasible cap is {100 * (k(hi) - 1):+.2f} % "
-                    "above the "
-                    f"one asked for"
-                )
-            return (
-                f"the {label} binds: the smallest feasible allowance is {hi:.3f} dB more than "
-                "asked for"
-            )
+        if key in _SCALAR:
+            return _smallest_allowance(prob, cs, bt, key, label, solver)
         return f"the {label} bind: the problem is feasible without them"
     return "no single bound explains it: several bounds conflict"

@@ -9,6 +9,36 @@ from dobgen.loop.method import YES
 __all__ = ["report_lines"]
 
 
+def _realization_lines(c: Certificate, discrete: bool) -> list[str]:
+    """The reconstruction's conditioning and the DO's fastest pole."""
+    lines = []
+    k = c.conditioning
+    if k:
+        lines.append(
+            f"- reconstruction: cond(I - X Y) = {k.get('cond_I_minus_XY', float('nan')):.3g}, "
+            "cond X = "
+            f"{k.get('cond_X', float('nan')):.3g}, cond Y = {k.get('cond_Y', float('nan')):.3g}; "
+            "DO realization: "
+            f"{k.get('realization', '?')}, {k.get('states', '?')} states"
+            + (
+                f" ({k['states_removed']} removed, relative error bound "
+                f"{k['truncation_bound_rel']:.2g})"
+                if k.get("states_removed")
+                else ""
+            )
+        )
+    if discrete and c.controller_max_pole_radius is not None:
+        lines.append(
+            f"- fastest DO pole: |z| = {c.controller_max_pole_radius:.6f}; natural frequency |ln "
+            "z| fs / 2 pi "
+            f"= {c.controller_max_pole_hz:.1f} Hz; largest pole angle arg(z) fs / 2 pi = "
+            f"{c.controller_pole_angle_hz:.1f} Hz"
+        )
+    else:
+        lines.append(f"- fastest DO pole: {c.controller_max_pole_hz:.1f} Hz")
+    return lines
+
+
 def report_lines(c: Certificate, syn: Synthesis, discrete: bool) -> list[str]:
     """The certificate section of report.md: figures, then every check with its verdict."""
     out = [
@@ -66,30 +96,7 @@ def report_lines(c: Certificate, syn: Synthesis, discrete: bool) -> list[str]:
         + ("" if discrete else f", time scale {syn.scaling_w0:.4g} rad/s")
         + ")"
     )
-    k = c.conditioning
-    if k:
-        out.append(
-            f"- reconstruction: cond(I - X Y) = {k.get('cond_I_minus_XY', float('nan')):.3g}, "
-            "cond X = "
-            f"{k.get('cond_X', float('nan')):.3g}, cond Y = {k.get('cond_Y', float('nan')):.3g}; "
-            "DO realization: "
-            f"{k.get('realization', '?')}, {k.get('states', '?')} states"
-            + (
-                f" ({k['states_removed']} removed, relative error bound "
-                f"{k['truncation_bound_rel']:.2g})"
-                if k.get("states_removed")
-                else ""
-            )
-        )
-    if discrete and c.controller_max_pole_radius is not None:
-        out.append(
-            f"- fastest DO pole: |z| = {c.controller_max_pole_radius:.6f}; natural frequency |ln "
-            "z| fs / 2 pi "
-            f"= {c.controller_max_pole_hz:.1f} Hz; largest pole angle arg(z) fs / 2 pi = "
-            f"{c.controller_pole_angle_hz:.1f} Hz"
-        )
-    else:
-        out.append(f"- fastest DO pole: {c.controller_max_pole_hz:.1f} Hz")
+    out += _realization_lines(c, discrete)
     out.append(f"- Riccati cross-check: {c.riccati_note}")
     for e in c.extra_channels:
         out.append(

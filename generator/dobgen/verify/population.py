@@ -40,7 +40,6 @@ __all__ = [
     "PopulationReport",
     "controllers_from_json",
     "evaluate_member",
-    "headline",
     "is_design_json",
     "run_verify",
     "s_envelope",
@@ -207,15 +206,3 @@ def run_verify(
         return verify_json(target, sp, limit, simulate)
     d = design(sp, population_check=False)  # robust search if population.design = "robust"
     return verify_design(d, sp, limit, simulate)
-
-
-# ---------------------------------------------------------------------------
-# the one-line summary lives in dobgen.report.population; this name stays until its last
-# caller imports it from there
-
-
-def headline(rep: PopulationReport) -> str:
-    """See :func:`dobgen.report.population.headline`."""
-    from dobgen.report import population as r
-
-    return r.headline(rep)

@@ -51,10 +51,8 @@ __all__ = [
     "point_spec",
     "points",
     "population_tables",
-    "render",
     "run_sweep",
     "summary",
-    "write_outputs",
 ]
 
 PIN = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -500,20 +498,3 @@ def summary(res: SweepResult) -> list[dict]:
         )
         out.append(row)
     return out
-
-
-# the writers live in dobgen.report.sweep; these names stay until the CLI imports them there
-
-
-def render(res: SweepResult) -> str:
-    """See :func:`dobgen.report.sweep.render`."""
-    from dobgen.report import sweep as r
-
-    return r.render(res)
-
-
-def write_outputs(res: SweepResult, outdir: Path) -> None:
-    """See :func:`dobgen.report.sweep.write_outputs`."""
-    from dobgen.report import sweep as r
-
-    r.write_outputs(res, outdir)
