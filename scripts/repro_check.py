@@ -318,31 +318,57 @@ def main() -> int:
             for k, t in configs
         }
         res = {key: f.result() for key, f in futs.items()}
-    bad = 0
+    rows = {
+        (n, f"{configs[0][0]}:{configs[0][1]} vs {k}:{t}"): compare(
+            res[(n, *configs[0])], res[(n, k, t)]
+        )
+        for n in names
+        for k, t in configs[1:]
+    }
+    _print_rows(rows, a.verbose)
+    _print_summary(rows)
+    bad = sum(not r["ok"] for r in rows.values())
+    print(f"{'all agree' if not bad else f'{bad} pairs differ'} (outputs in {work})")
+    return 1 if bad else 0
+
+
+def _print_rows(rows: dict, verbose: bool) -> None:
     print(
         f"{'example':20s} {'pair':24s} {'DO tf':>8s} {'systems':>8s} {'matrices':>8s} "
         f"{'figures':>8s}  report  terminal  C"
     )
-    for n in names:
-        k0, t0 = configs[0]
-        for k, t in configs[1:]:
-            row = compare(res[(n, k0, t0)], res[(n, k, t)])
-            bad += not row["ok"]
-            pair = f"{k0}:{t0} vs {k}:{t}"
-            if "do_rel" not in row:
-                print(f"{n:20s} {pair:24s} exit codes {row['rc']}: {row.get('error', '')[:100]}")
-                continue
-            print(
-                f"{n:20s} {pair:24s} {row['do_rel']:8.1e} {row['systems_rel']:8.1e} "
-                f"{row['realization_rel']:8.1e} {row['figure_rel']:8.1e}  {len(row['report']):6d}  "
-                f"{len(row['terminal']):8d}  {', '.join(row['c_diff']) or 'identical'}"
-            )
-            if a.verbose:
-                print(f"    DO worst at {row['do_where']}; figure worst at {row['figure_where']}")
-                for x, y in row["report"] + row["terminal"]:
-                    print(f"    - {x}\n    + {y}")
-    print(f"{'all agree' if not bad else f'{bad} pairs differ'} (outputs in {work})")
-    return 1 if bad else 0
+    for (n, pair), row in rows.items():
+        if "do_rel" not in row:
+            print(f"{n:20s} {pair:24s} exit codes {row['rc']}: {row.get('error', '')[:100]}")
+            continue
+        print(
+            f"{n:20s} {pair:24s} {row['do_rel']:8.1e} {row['systems_rel']:8.1e} "
+            f"{row['realization_rel']:8.1e} {row['figure_rel']:8.1e}  {len(row['report']):6d}  "
+            f"{len(row['terminal']):8d}  {', '.join(row['c_diff']) or 'identical'}"
+        )
+        if verbose:
+            print(f"    DO worst at {row['do_where']}; figure worst at {row['figure_where']}")
+            for x, y in row["report"] + row["terminal"]:
+                print(f"    - {x}\n    + {y}")
+
+
+def _print_summary(rows: dict) -> None:
+    """The largest difference left per configuration pair, over every example."""
+    print("\nlargest difference left per pair (over every example that designed):")
+    for pair in dict.fromkeys(p for _, p in rows):
+        got = [(n, r) for (n, p), r in rows.items() if p == pair and "do_rel" in r]
+        if not got:
+            print(f"  {pair}: no example designed on both sides")
+            continue
+        do_n, do_r = max(got, key=lambda x: x[1]["do_rel"])
+        fig_n, fig_r = max(got, key=lambda x: x[1]["figure_rel"])
+        lines = sum(len(r["report"]) + len(r["terminal"]) for _, r in got)
+        c = sum(len(r["c_diff"]) for _, r in got)
+        print(
+            f"  {pair}: DO {do_r['do_rel']:.1e} ({do_n}), design.json figure "
+            f"{fig_r['figure_rel']:.1e} ({fig_n} {fig_r['figure_where']}), {lines} printed lines "
+            f"differ, {c} generated files differ"
+        )
 
 
 if __name__ == "__main__":
