@@ -522,7 +522,7 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
             raise CodegenError("internal: the float32 model exceeds the analytic float32 bound")
     can = data.get("can", {"sensor_id": 0x100, "command_id": 0x101, "control_id": 0x102})
     ctx["can"] = {"sensor": can["sensor_id"], "command": can["command_id"], "control": can["control_id"]}
-    model_d = {"kind": "dobgen-controller-model", "prefix": prefix, "format": fmt, "fs": fs, "delay": delay,
+    model_d = {"kind": "dobgen-controller-model", "format_version": 1, "prefix": prefix, "format": fmt, "fs": fs, "delay": delay,
                "y_full_scale": yfs, "u_full_scale": ufs, "can": can, "realization": cand.structure,
                "do_ramp_log2": ramp_log2,
                "P_d": real.P_d.to_dict(), "disturbance": data.get("disturbance", {"kind": "white"}),

@@ -22,6 +22,11 @@ from dobgen.app.resources import firmware_dir
 
 BENCH_STEPS = 64
 TIMEOUT_S = 600
+# PIL_BENCH_SET of pil_main.c: 0 random (the mean), 1 full-scale square wave, 2 l1-worst sign
+# sequence, 3 square wave with the DO switching and output limits acting (the long path)
+BENCH_SETS = {0: "random", 1: "fullscale", 2: "worst", 3: "switching + limits"}
+ENTRY_POINTS = ("init", "reset", "set_do", "set_limits", "step", "step_block", "u_do", "faults",
+                "clear_faults")
 
 TARGETS = {
     "m4f": {"machine": "mps2-an386", "flags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
@@ -38,12 +43,17 @@ class PilResult:
     passed: bool
     samples: int
     mismatches: int
-    instructions_per_step: float
+    instructions_per_step: float        # mean over the random input set
     text: int
     data: int
     bss: int
     stack_bytes: int
     console: str
+    worst_instructions: int = 0          # max over every step of every input set
+    worst_set: str = ""
+    mean_by_set: dict = None
+    stack_by_entry: dict = None          # bytes per API function (own frame + callees)
+    opt: str = "-O2"
 
 
 def _run(cmd, cwd=None, timeout=TIMEOUT_S):
@@ -53,20 +63,21 @@ def _run(cmd, cwd=None, timeout=TIMEOUT_S):
         raise VerificationError(f"timed out after {timeout} s: {' '.join(map(str, cmd))}") from None
 
 
-def _build(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, bench: bool) -> Path:
+def _build(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, bench: bool,
+           opt: str = "-O2", bench_set: int = 0) -> Path:
     t = TARGETS[tgt]
     FW = firmware_dir()
     bdir.mkdir(parents=True, exist_ok=True)
-    elf = bdir / ("bench.elf" if bench else "pil.elf")
-    cflags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-ffunction-sections",
+    elf = bdir / (f"bench{bench_set}.elf" if bench else "pil.elf")
+    cflags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", opt, "-ffunction-sections",
               "-fdata-sections", "-fstack-usage", *t["flags"], f"-I{cdir}"]
     if bench:
-        cflags.append(f"-DPIL_BENCH={BENCH_STEPS}")
+        cflags += [f"-DPIL_BENCH={BENCH_STEPS}", f"-DPIL_BENCH_SET={bench_set}"]
     srcs = [cdir / f"{prefix}.c", cdir / "pil_main.c",
             FW / "pil" / "startup_cm.c", FW / "pil" / "semihost.c"]
     objs = []
     for s in srcs:
-        o = bdir / (s.stem + (".b.o" if bench else ".o"))
+        o = bdir / (s.stem + (f".b{bench_set}.o" if bench else ".o"))
         # the startup file's vector table stores the stack address as a handler: not ISO C
         fl = [f for f in cflags if f != "-pedantic"] if s.name == "startup_cm.c" else cflags
         r = _run(["arm-none-eabi-gcc", *fl, "-c", str(s), "-o", str(o)], cwd=bdir)
@@ -103,10 +114,13 @@ def _symbols(elf: Path) -> dict[str, tuple[int, int]]:
 TRACE_PC = re.compile(r"Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/")
 
 
-def count_instructions(trace: Path, begin: int, end: int) -> int:
-    """Instructions executed from the first entry into pil_begin to the first entry into pil_end."""
+def count_instructions(trace: Path, begin: int, end: int, split: int | None = None):
+    """Instructions executed from the first entry into pil_begin to the first entry into pil_end;
+    with ``split`` (the step function's address) also the count between successive entries into
+    it (one per step: the step, the loop and the call overhead), as ``(total, [per step])``."""
     n = 0
     counting = False
+    marks = []
     with open(trace) as f:
         for line in f:
             m = TRACE_PC.search(line)
@@ -118,9 +132,41 @@ def count_instructions(trace: Path, begin: int, end: int) -> int:
                     counting = True
                 continue
             if pc == end:
-                return n
+                if split is None:
+                    return n
+                per = [b - a for a, b in zip(marks, marks[1:] + [n])]
+                return n, per
+            if pc == split:
+                marks.append(n)
             n += 1
     raise VerificationError("the instruction trace never reached pil_end")
+
+
+def _stack_by_entry(bdir: Path, prefix: str, tgt: str) -> dict:
+    """Stack bytes of every API function: its own frame (-fstack-usage) plus the largest frame
+    it calls among the controller's functions (the call relocations of the object show the
+    calls; a C library call such as memset in init/reset adds its own, small frame)."""
+    frames = {}
+    f = bdir / f"{prefix}.su"
+    for line in (f.read_text().splitlines() if f.exists() else []):
+        parts = line.split("\t")
+        frames[parts[0].rsplit(":", 1)[-1]] = int(parts[1])
+    dis = _run(["arm-none-eabi-objdump", "-dr", str(bdir / f"{prefix}.o")]).stdout
+    calls: dict[str, set] = {}
+    cur = None
+    for line in dis.splitlines():
+        m = re.match(r"^[0-9a-f]+ <(\w+)>:", line)
+        if m:
+            cur = m.group(1)
+            calls[cur] = set()
+        elif cur and (c := re.search(r"R_ARM_THM_CALL\s+(\w+)", line)):
+            calls[cur].add(c.group(1))
+
+    def total(fn, seen=()):
+        own = frames.get(fn, 0)
+        sub = [total(g, seen + (fn,)) for g in calls.get(fn, ()) if g in frames and g not in seen]
+        return own + max(sub, default=0)
+    return {e: total(f"{prefix}_{e}") for e in ENTRY_POINTS if f"{prefix}_{e}" in frames}
 
 
 def _stack(bdir: Path, prefix: str, kern: str) -> int:
@@ -142,7 +188,21 @@ def _size(objs: list[Path]) -> tuple[int, int, int]:
     return int(tot[0]), int(tot[1]), int(tot[2])
 
 
-def run_pil(cdir: str | Path, targets=("m4f", "m0")) -> list[PilResult]:
+def _bench(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, opt: str, bench_set: int):
+    """(mean, max, per-step counts) of one input set."""
+    belf = _build(cdir, prefix, kern, tgt, bdir, bench=True, opt=opt, bench_set=bench_set)
+    with tempfile.TemporaryDirectory() as td:
+        trace = Path(td) / "trace.txt"
+        rc2, con2 = _qemu(tgt, belf, trace)
+        if rc2 != 0:
+            raise VerificationError(f"the PIL bench image on {tgt} failed (exit {rc2}): {con2[-1000:]}")
+        sy = _symbols(belf)
+        n, per = count_instructions(trace, sy["pil_begin"][0] & ~1, sy["pil_end"][0] & ~1,
+                                    sy[f"{prefix}_step"][0] & ~1)
+    return n / BENCH_STEPS, max(per, default=0)
+
+
+def run_pil(cdir: str | Path, targets=("m4f", "m0"), opt: str = "-O2") -> list[PilResult]:
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm"):
         if shutil.which(tool) is None:
             raise VerificationError(f"{tool} is required for `dobgen pil` (scripts/setup.sh installs it)")
@@ -160,45 +220,59 @@ def run_pil(cdir: str | Path, targets=("m4f", "m0")) -> list[PilResult]:
         bdir = cdir / "pil" / tgt
         if bdir.exists():
             shutil.rmtree(bdir)
-        elf = _build(cdir, prefix, kern, tgt, bdir, bench=False)
+        elf = _build(cdir, prefix, kern, tgt, bdir, bench=False, opt=opt)
         rc, console = _qemu(tgt, elf)
         m = re.search(r"PIL total_mismatches=(\d+)", console)
         ns = re.search(r"PIL samples=(\d+)", console)
         if m is None:
             raise VerificationError(f"the PIL image on {tgt} printed no result (qemu exit {rc}):\n{console[-2000:]}")
-        belf = _build(cdir, prefix, kern, tgt, bdir, bench=True)
-        with tempfile.TemporaryDirectory() as td:
-            trace = Path(td) / "trace.txt"
-            rc2, con2 = _qemu(tgt, belf, trace)
-            if rc2 != 0:
-                raise VerificationError(f"the PIL bench image on {tgt} failed (exit {rc2}): {con2[-1000:]}")
-            sy = _symbols(belf)
-            n = count_instructions(trace, sy["pil_begin"][0] & ~1, sy["pil_end"][0] & ~1)
+        sets = {k: _bench(cdir, prefix, kern, tgt, bdir, opt, k) for k in BENCH_SETS}
+        worst = max(sets, key=lambda k: sets[k][1])
         text, data, bss = _size([bdir / f"{prefix}.o"])
         out.append(PilResult(tgt, TARGETS[tgt]["core"], rc == 0 and int(m.group(1)) == 0,
-                             int(ns.group(1)) if ns else 0, int(m.group(1)), n / BENCH_STEPS,
-                             text, data, bss, _stack(bdir, prefix, kern), console))
+                             int(ns.group(1)) if ns else 0, int(m.group(1)), sets[0][0],
+                             text, data, bss, _stack(bdir, prefix, kern), console,
+                             worst_instructions=sets[worst][1], worst_set=BENCH_SETS[worst],
+                             mean_by_set={BENCH_SETS[k]: v[0] for k, v in sets.items()},
+                             stack_by_entry=_stack_by_entry(bdir, prefix, tgt), opt=opt))
     return out
 
 
 def render(prefix: str, results: list[PilResult], fs_hz: float, core_hz: float = 100e6) -> str:
+    """The PIL report: checks, mean and worst instructions per step (load from the worst), stack."""
+    opt = results[0].opt if results else "-O2"
     lines = [f"# PIL: {prefix}", "",
-             f"Instructions per step from QEMU's instruction trace (`-singlestep -d exec,nochain`), {BENCH_STEPS} "
-             "steps between two marker calls, loop and call overhead included. Core load assumes one cycle per "
-             f"instruction (an approximation: flash wait states, multi-cycle MAC and divide are not modelled) at "
-             f"{core_hz / 1e6:g} MHz and {fs_hz:g} Hz.", "",
-             "| target | samples checked | mismatches | instructions/step | load at fs | fits | text | data | bss | "
-             "stack (B) |", "|---|---:|---:|---:|---:|---|---:|---:|---:|---:|"]
+             f"Built with arm-none-eabi-gcc {opt}. Instructions per step from QEMU's instruction trace "
+             f"(`-singlestep -d exec,nochain`), {BENCH_STEPS} steps per input set between two marker calls, "
+             "loop and call overhead included: the mean over random inputs, and the worst single step over "
+             f"every input set ({', '.join(BENCH_SETS.values())}). Core load (from the worst step) assumes "
+             "one cycle per instruction (an approximation: flash wait states, multi-cycle MAC and divide "
+             f"are not modelled) at {core_hz / 1e6:g} MHz and {fs_hz:g} Hz.", "",
+             "| target | samples checked | mismatches | instructions/step (mean) | worst step | load at fs | "
+             "fits | text | data | bss | stack (B) |", "|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|"]
     over = []
     for r in results:
-        load = 100 * r.instructions_per_step * fs_hz / core_hz
+        worst = max(r.worst_instructions, r.instructions_per_step)
+        load = 100 * worst * fs_hz / core_hz
         fits = "yes" if load < 100 else "**no**"
         if load >= 100:
             over.append(r.core)
-        lines.append(f"| {r.core} | {r.samples} | {r.mismatches} | {r.instructions_per_step:.1f} | {load:.2f} % | "
-                     f"{fits} | {r.text} | {r.data} | {r.bss} | {r.stack_bytes} |")
+        lines.append(f"| {r.core} | {r.samples} | {r.mismatches} | {r.instructions_per_step:.1f} | "
+                     f"{r.worst_instructions} ({r.worst_set}) | {load:.2f} % | {fits} | {r.text} | {r.data} | "
+                     f"{r.bss} | {r.stack_bytes} |")
     if over:
         lines += ["", f"**Does not fit:** one step takes longer than the sample period on {', '.join(over)} at "
                   f"{core_hz / 1e6:g} MHz (load at or above 100 %); use a faster core, a cheaper realization or "
                   "format, or a lower sample rate."]
+    if results and results[0].stack_by_entry:
+        names = list(results[0].stack_by_entry)
+        lines += ["", "Stack per entry point (bytes; -fstack-usage frame plus the deepest controller "
+                  "function it calls):", "", "| target | " + " | ".join(names) + " |",
+                  "|---|" + "---:|" * len(names)]
+        lines += [f"| {r.core} | " + " | ".join(str(r.stack_by_entry.get(n, "-")) for n in names) + " |"
+                  for r in results]
+        lines += ["", "Mean instructions per step by input set:", "",
+                  "| target | " + " | ".join(BENCH_SETS.values()) + " |", "|---|" + "---:|" * len(BENCH_SETS)]
+        lines += [f"| {r.core} | " + " | ".join(f"{r.mean_by_set[v]:.1f}" for v in BENCH_SETS.values()) + " |"
+                  for r in results]
     return "\n".join(lines) + "\n"
