@@ -271,3 +271,26 @@ def test_residual_do(tmp_path, fmt):
     s = scenarios(31, 200, np.random.default_rng(2))[0]
     e = s["e"] if fmt == "q31" else (s["e"] / 2.0**31).astype(np.float32)
     assert np.array_equal(a.run(e, s["en"]), b.run(e, s["en"]))
+
+
+def test_residual_do_realization_choice(tmp_path):
+    g = generate_multi(
+        _problem(2),
+        "q31",
+        tmp_path / "d",
+        do=_residual_do(2),
+        realization={"do": "dense", "default": "sos"},
+        name="rd",
+        do_order=3,
+    )
+    assert g.compiled.mimo.macs > 0
+    with pytest.raises(CodegenError, match="not possible for the DO in residual form"):
+        generate_multi(
+            _problem(2),
+            "q31",
+            tmp_path / "e",
+            do=_residual_do(2),
+            realization={"do": "sos"},
+            name="rd",
+        )
+    assert not (tmp_path / "e").exists()

@@ -318,7 +318,23 @@ def compile_spec(
             blocks.append(
                 compile_block(fmt, name, role, j, steps, g, nu, hsv, si, so, want, factor)
             )
-    mimo = None if red is None else prepare_mimo(spec.do_res, fmt, do_order, efs, vs)
+    mimo = None
+    if red is not None:
+        # one name for every block: sos and auto mean modal here (the MIMO block has no sos)
+        want = (
+            ("dense" if realization == "dense" else "modal")
+            if isinstance(realization, str)
+            else realization.get("do", realization.get("default", "auto"))
+        )
+        if want not in ("auto", "modal", "dense"):
+            raise CodegenError(
+                f"realization {want} is not possible for the DO in residual form "
+                "(one block with n + 1 inputs): use modal, dense or auto; give the "
+                "others per block, e.g. {'do': 'modal', 'default': 'sos'}"
+            )
+        mimo = prepare_mimo(
+            spec.do_res, fmt, do_order, efs, vs, "dense" if want == "dense" else "modal"
+        )
     comp = Compiled(spec, fmt, tuple(blocks), tuple(vs), tuple(us), (), True, mimo)
     return _with_bounds(comp)
 
