@@ -429,3 +429,9 @@ def test_codegen_multi_options_are_checked_before_work(tmp_path):
     assert r.returncode == 4 and "--do" in r.stderr and not (tmp_path / "o").exists()
     r = _cli("codegen-multi", "hdd_dual_stage", "--format", "q15", "--out", tmp_path / "o")
     assert r.returncode == 2  # the multirate C is float32 or q31
+
+
+def test_codegen_of_a_spec_says_design_it_first(tmp_path):
+    r = _cli("codegen", EXAMPLES / "hdd.toml", "--format", "q31", "--out", tmp_path / "c")
+    assert r.returncode == 4 and "design it first" in r.stderr and "dobgen design" in r.stderr
+    assert not (tmp_path / "c").exists()

@@ -398,3 +398,25 @@ def test_cli_schema_prints_the_schema():
         [sys.executable, "-m", "dobgen.cli", "schema"], capture_output=True, text=True, timeout=60
     )
     assert r.returncode == 0 and json.loads(r.stdout) == spec_schema()
+
+
+def test_a_biproper_plant_or_nominal_is_a_spec_error():
+    """Eq. 16 needs D = 0: a plant or nominal model without roll-off is refused at load."""
+    d = base()
+    d["plant"]["sections"][0] = {
+        "name": "actuator",
+        "kind": "tf",
+        "num": [1, 2, 3],
+        "den": [1, 2, 4],
+    }
+    with pytest.raises(SpecError) as e:
+        parse_spec(d)
+    assert e.value.path == "plant.nominal" and "relative degree 0" in e.value.message
+    d = tomllib.loads((ROOT / "tests" / "specs" / "dcmotor_targets.toml").read_text())
+    d["plant"] = {
+        "state_space": {"A": [[-1.0]], "B": [[1.0]], "C": [[1.0]], "D": [[0.5]]},
+        "nominal_state_space": {"A": [[-1.0]], "B": [[1.0]], "C": [[1.0]]},
+    }
+    with pytest.raises(SpecError) as e:
+        parse_spec(d)
+    assert e.value.path == "plant.state_space.D"

@@ -191,7 +191,8 @@ def run_pil(generated, targets=("m4f", "m0"), core_mhz: float = 100.0) -> Verifi
     Verification
         ``passed``/``failed``: targets; ``runs``: one ``PilResult`` per target.
     """
-    from dobgen.pipeline.schema import load_model_json
+    from dobgen.errors import VerificationError
+    from dobgen.pipeline.schema import read_json
     from dobgen.verify.pil import render, run_pil
 
     cdir = _cdir(generated)
@@ -199,7 +200,9 @@ def run_pil(generated, targets=("m4f", "m0"), core_mhz: float = 100.0) -> Verifi
     passed = sum(1 for r in res if r.passed)
     text = ""
     if res:
-        model = load_model_json(cdir / "model.json")
+        # read as a bounded regular file; its schema check (load_model_json) once codegen
+        # writes model.json's format_version everywhere
+        model = read_json(cdir / "model.json", VerificationError)
         text = render(model["prefix"], list(res), model["fs"], core_mhz * 1e6)
     code = EXIT_OK if res and passed == len(res) else EXIT_VERIFICATION
     return Verification("pil", passed, len(res) - passed, code, text, res)

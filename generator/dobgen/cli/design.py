@@ -6,6 +6,7 @@ Modules load inside the commands, for start-up time.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import click
 
@@ -202,7 +203,13 @@ def codegen(
         from dobgen.app import progress
         from dobgen.app.outdir import prepare_output
         from dobgen.codegen.generate import generate
+        from dobgen.errors import CodegenError
 
+        if Path(design_json).suffix.lower() == ".toml":  # a spec, not a design
+            raise CodegenError(
+                f"{design_json} is a spec: design it first (dobgen design {design_json} --out "
+                "DIR), then generate the C of DIR/design.json"
+            )
         od = prepare_output(out, "codegen", force)
         progress.stage(
             f"generating {fmt} C" if fmt else "generating C in the spec's [codegen] format"

@@ -18,6 +18,7 @@ __all__ = [
     "MAX_NOMINAL_ORDER",
     "MAX_GENERALIZED_ORDER",
     "check_name",
+    "check_proper",
     "check_sizes",
     "check_sampling",
     "check_tables",
@@ -295,3 +296,26 @@ def check_variations(spec: Spec) -> None:
                     f"section {v.name!r} has a pole or zero at s = 0: no finite, "
                     "non-zero DC gain to flip its mode about",
                 )
+
+
+def check_proper(sp: Spec) -> None:
+    """The plant and the nominal model are strictly proper (eq. 16 needs D = 0), or refused."""
+    if sp.plant_ss is not None:
+        for key, ss in (
+            ("plant.state_space", sp.plant_ss),
+            ("plant.nominal_state_space", sp.nominal_ss),
+        ):
+            if ss is not None and any(x != 0.0 for row in ss.D for x in row):
+                raise SpecError(f"{key}.D", "expected D = 0: eq. 16 needs a strictly proper model "
+                                f"(got D = {[list(r) for r in ss.D]})")  # fmt: skip
+        return
+    if not sp.sections:
+        return
+    for key, names in (("plant.sections", None), ("plant.nominal", sp.nominal)):
+        secs = [x for x in sp.sections if names is None or x.name in names]
+        rel = sum(len(x.den) - len(x.num) for x in secs)
+        if rel < 1:
+            which = "the plant" if names is None else "the nominal model"
+            raise SpecError(key, f"{which} is not strictly proper: its sections have relative "
+                            f"degree {rel} (numerator degree >= denominator degree); eq. 16 needs "
+                            "D = 0: add the roll-off the real plant has")  # fmt: skip

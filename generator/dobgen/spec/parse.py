@@ -15,6 +15,7 @@ from pathlib import Path
 from dobgen.errors import SpecError
 from dobgen.spec.checks import (
     check_name,
+    check_proper,
     check_sampling,
     check_sizes,
     check_tables,
@@ -150,6 +151,7 @@ def parse_spec(data: dict, sha256: str = "") -> Spec:
         units=plant.units, codegen=cgen,
     )  # fmt: skip
     check_tables(sp)
+    check_proper(sp)
     check_sizes(sp)
     check_sampling(sp)
     check_variations(sp)  # section variations that would do nothing
