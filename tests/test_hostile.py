@@ -409,14 +409,14 @@ def test_a_sweep_of_a_fifo_spec_is_refused_at_once(watched):
     "kind",
     [
         pytest.param(
-            k,
+            "fifo",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="--population FILE read without "
-                "checks (verify/population.py), requested from core",
+                reason="--population FILE opened without a regular-file check "
+                "(verify/population.py), requested from core",
             ),
-        )
-        for k in ("fifo", "non-UTF-8")
+        ),
+        "non-UTF-8",
     ],
 )
 def test_verify_refuses_a_population_file_that_is_not_a_regular_file(watched, kind):
