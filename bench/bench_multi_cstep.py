@@ -92,7 +92,7 @@ def measure(src, fmt, real, do, order, name):
 
 def line(label, fmt, real, g, r, gen_s, base=None):
     budget = 1984.0
-    extra = "" if base is None else f", DO adds {r.instructions_per_step - base:.0f}"
+    extra = "" if base is None else f", {r.instructions_per_step - base:+.0f} vs sos without DO"
     structs = ", ".join(f"{b['name']} {b['structure']}" for b in g.figures["blocks"])
     print(
         f"{label:<28} {fmt:<8} {real:<6} {r.instructions_per_step:8.1f} instr/PES sample  "
