@@ -21,6 +21,25 @@ import pytest
 from conftest import ROOT
 from dobgen.app.outdir import STAGING_PREFIX
 
+__all__ = [
+    "CMD",
+    "ENV",
+    "SPECS",
+    "TIMEOUT",
+    "Watched",
+    "built",
+    "copy_codegen",
+    "design_of",
+    "dobgen",
+    "limited_memory",
+    "model_edit",
+    "refused",
+    "sha256_of",
+    "special_file",
+    "watched",
+    "write_json",
+]
+
 SPECS = ROOT / "tests" / "specs"
 EXE = ROOT / ".venv" / "bin" / "dobgen"
 CMD = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "dobgen"]
@@ -157,34 +176,34 @@ def built(tmp_path_factory):
     return root
 
 
-def _design(built) -> dict:
+def design_of(built) -> dict:
     return json.loads((built / "design" / "design.json").read_text())
 
 
-def _write_json(path: Path, data) -> Path:
+def write_json(path: Path, data) -> Path:
     path.write_text(json.dumps(data, indent=1))
     return path
 
 
-def _copy_codegen(built, dest: Path) -> Path:
+def copy_codegen(built, dest: Path) -> Path:
     shutil.copytree(built / "c", dest, symlinks=True)
     return dest
 
 
-def _model_edit(cdir: Path, edit) -> dict:
+def model_edit(cdir: Path, edit) -> dict:
     m = json.loads((cdir / "model.json").read_text())
     edit(m)
     (cdir / "model.json").write_text(json.dumps(m, indent=1))
     return m
 
 
-def _limited_memory():  # /dev/zero read to the end must fail fast, not take the machine's memory
+def limited_memory():  # /dev/zero read to the end must fail fast, not take the machine's memory
     import resource
 
     resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
 
 
-def _special(root: Path, kind: str, name: str) -> Path:
+def special_file(root: Path, kind: str, name: str) -> Path:
     if kind == "fifo":
         p = root / name
         os.mkfifo(p)
@@ -197,5 +216,5 @@ def _special(root: Path, kind: str, name: str) -> Path:
     return p
 
 
-def _sha(p: Path) -> str:
+def sha256_of(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()

@@ -31,14 +31,14 @@ from hostile import (
     CMD,
     ENV,
     SPECS,
-    _copy_codegen,
-    _limited_memory,
-    _model_edit,
-    _sha,
-    _special,
     built,
+    copy_codegen,
     dobgen,
+    limited_memory,
+    model_edit,
     refused,
+    sha256_of,
+    special_file,
     watched,
 )
 
@@ -66,7 +66,7 @@ def _marker(out: Path, files: dict) -> None:
 def test_a_marker_listing_paths_outside_the_folder_is_refused_before_work(watched, listed):
     target = watched.sentinel / "precious.txt"
     listed = listed.replace("ABS", str(target))
-    _marker(watched.out, {listed: {"by": "design", "sha256": _sha(target)}})
+    _marker(watched.out, {listed: {"by": "design", "sha256": sha256_of(target)}})
     watched.freeze()
     r = dobgen("design", SPECS / "dcmotor_targets.toml", "--out", watched.out)
     refused(r, 9, MARKER, "choose another --out")
@@ -97,7 +97,7 @@ def test_a_marker_that_is_not_a_small_json_file_is_refused(watched, kind):
 
 
 def test_a_link_in_place_of_a_file_dobgen_rewrites_is_refused(built, watched):
-    out = _copy_codegen(built, watched.out)
+    out = copy_codegen(built, watched.out)
     (out / "model.json").unlink()
     (out / "model.json").symlink_to(watched.sentinel / "precious.txt")
     watched.freeze()
@@ -108,7 +108,7 @@ def test_a_link_in_place_of_a_file_dobgen_rewrites_is_refused(built, watched):
 
 
 def test_links_named_like_staging_or_marker_temporaries_are_never_followed(built, watched):
-    out = _copy_codegen(built, watched.out)
+    out = copy_codegen(built, watched.out)
     for n in (MARKER + ".tmp", STAGING_PREFIX + "0", STAGING_PREFIX + "1.tmp"):
         (out / n).symlink_to(watched.sentinel / "precious.txt")
     (watched.root / (STAGING_PREFIX + "2")).symlink_to(watched.sentinel)
@@ -120,11 +120,11 @@ def test_links_named_like_staging_or_marker_temporaries_are_never_followed(built
 
 
 def test_a_tampered_codegen_marker_cannot_make_a_rerun_delete_a_user_file(built, watched):
-    out = _copy_codegen(built, watched.out)
+    out = copy_codegen(built, watched.out)
     m = json.loads((out / MARKER).read_text())
     m["files"]["../sentinel/precious.txt"] = {
         "by": "codegen",
-        "sha256": _sha(watched.sentinel / "precious.txt"),
+        "sha256": sha256_of(watched.sentinel / "precious.txt"),
     }
     (out / MARKER).write_text(json.dumps(m))
     watched.freeze()
@@ -143,7 +143,7 @@ def test_a_tampered_codegen_marker_cannot_make_a_rerun_delete_a_user_file(built,
     "scratch_dir), requested from cproof",
 )
 def test_pil_never_deletes_or_writes_through_a_link_in_its_folder(built, watched):
-    cdir = _copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.root / "c")
     (cdir / "pil").symlink_to(watched.sentinel)
     watched.freeze()
     r = dobgen("pil", cdir, "--target", "m4f")
@@ -158,7 +158,7 @@ def test_pil_never_deletes_or_writes_through_a_link_in_its_folder(built, watched
 )
 @pytest.mark.slow
 def test_pil_report_is_not_written_through_a_link(built, watched):
-    cdir = _copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.root / "c")
     (cdir / "pil_report.md").symlink_to(watched.sentinel / "precious.txt")
     watched.freeze()
     r = dobgen("pil", cdir, "--target", "m4f", timeout=900)
@@ -172,7 +172,7 @@ def test_pil_report_is_not_written_through_a_link(built, watched):
     "outdir.checked_folder), requested from cproof",
 )
 def test_unity_build_refuses_a_link_in_the_folder(built, watched):
-    cdir = _copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.root / "c")
     (cdir / "build").symlink_to(watched.sentinel)
     watched.freeze()
     r = dobgen("test", cdir)
@@ -186,7 +186,7 @@ def test_unity_build_refuses_a_link_in_the_folder(built, watched):
     "(pil.py rsplit): IndexError, requested from cproof",
 )
 def test_pil_with_an_unusual_controller_file_name_is_refused(built, watched):
-    cdir = _copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.root / "c")
     (cdir / "dcmotor_q31_vectors.h").rename(cdir / "odd_vectors.h")
     watched.freeze()
     r = dobgen("pil", cdir, "--target", "m4f")
@@ -201,9 +201,9 @@ def test_pil_with_an_unusual_controller_file_name_is_refused(built, watched):
     "(verify/sil/run.py sil: schema.load_model_json), requested from sil",
 )
 def test_sil_refuses_a_traversing_controller_prefix(built, watched):
-    cdir = _copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.root / "c")
     evil = os.path.relpath(watched.sentinel / "evil", Path(os.environ.get("TMPDIR", "/tmp")) / "x")
-    _model_edit(cdir, lambda m: m.update(prefix=evil))
+    model_edit(cdir, lambda m: m.update(prefix=evil))
     watched.freeze()
     r = dobgen("sil", cdir, "--transport", "native", "--steps", "10")
     refused(r, 5, "model.json", "prefix")
@@ -216,7 +216,7 @@ def test_sil_refuses_a_traversing_controller_prefix(built, watched):
 
 @pytest.mark.parametrize("kind", ["fifo", "device", "huge"])
 def test_codegen_refuses_a_design_json_that_is_not_a_regular_file(watched, kind):
-    p = _special(watched.root, kind, "design.json")
+    p = special_file(watched.root, kind, "design.json")
     watched.freeze()
     r = dobgen("codegen", p, "--format", "q31", "--out", watched.out, timeout=120)
     refused(r, 4, str(p))
@@ -225,9 +225,9 @@ def test_codegen_refuses_a_design_json_that_is_not_a_regular_file(watched, kind)
 
 @pytest.mark.parametrize("kind", ["fifo", "device"])
 def test_a_spec_that_is_not_a_regular_file_is_refused_at_once(watched, kind):
-    p = _special(watched.root, kind, "spec.toml")
+    p = special_file(watched.root, kind, "spec.toml")
     watched.freeze()
-    r = dobgen("design", p, "--out", watched.out, timeout=60, preexec_fn=_limited_memory)
+    r = dobgen("design", p, "--out", watched.out, timeout=60, preexec_fn=limited_memory)
     refused(r, 8, "regular file")
     watched.unchanged()
 
@@ -398,7 +398,7 @@ def test_sigterm_during_design_exits_143_without_leftovers(watched):
     "(verify/sweep.py), requested from core",
 )
 def test_a_sweep_of_a_fifo_spec_is_refused_at_once(watched):
-    p = _special(watched.root, "fifo", "spec.toml")
+    p = special_file(watched.root, "fifo", "spec.toml")
     watched.freeze()
     r = dobgen("sweep", p, "--grid", "weight.base.bandwidth_hz=20,30", timeout=60)
     refused(r, 8, "regular file")
@@ -421,7 +421,7 @@ def test_a_sweep_of_a_fifo_spec_is_refused_at_once(watched):
 )
 def test_verify_refuses_a_population_file_that_is_not_a_regular_file(watched, kind):
     if kind == "fifo":
-        pop = _special(watched.root, "fifo", "pop.toml")
+        pop = special_file(watched.root, "fifo", "pop.toml")
     else:
         pop = watched.root / "pop.toml"
         pop.write_bytes(b"# caf\xe9\n[population]\nloop_gain = 0.1\n")
@@ -438,7 +438,7 @@ def test_verify_refuses_a_population_file_that_is_not_a_regular_file(watched, ki
     reason="is_design_json opens a FIFO target (verify/population.py), requested from core",
 )
 def test_verify_of_a_fifo_target_is_refused_at_once(watched):
-    p = _special(watched.root, "fifo", "target")
+    p = special_file(watched.root, "fifo", "target")
     watched.freeze()
     r = dobgen("verify", p, "--spec", SPECS / "dcmotor_targets.toml", timeout=60)
     assert r.returncode in (4, 8), r.stderr

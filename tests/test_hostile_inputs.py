@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from hostile import SPECS, _design, _write_json, built, dobgen, refused, watched
+from hostile import SPECS, built, design_of, dobgen, refused, watched, write_json
 
 __all__ = ["built", "watched"]  # fixtures used here
 
@@ -148,7 +148,7 @@ TAMPERED = {
 
 def _tampered(built, tmp_path, case) -> Path:
     edit, text_edit, *_ = TAMPERED[case]
-    d = _design(built)
+    d = design_of(built)
     edit(d)
     text = json.dumps(d, indent=1)
     if text_edit is not None:
@@ -258,7 +258,7 @@ def test_a_tampered_model_json_is_refused_on_read(built, tmp_path, case):
     m = json.loads((built / "c" / "model.json").read_text())
     m.setdefault("format_version", MODEL_VERSION)
     MODEL_TAMPERED[case][0](m)
-    p = _write_json(tmp_path / "model.json", m)
+    p = write_json(tmp_path / "model.json", m)
     with pytest.raises(VerificationError) as e:
         load_model_json(p)
     for w in MODEL_TAMPERED[case][1:]:
