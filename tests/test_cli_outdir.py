@@ -314,3 +314,16 @@ def test_a_signal_while_staging_cleans_up_like_a_failure(tmp_path, sig):
             raise AssertionError("the signal did not interrupt the write")
     assert list(tmp_path.iterdir()) == []
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # handlers restored
+
+
+def test_a_hard_link_to_a_user_file_is_replaced_not_written_through(tmp_path):
+    sent = _sentinel(tmp_path)
+    out = tmp_path / "o"
+    _write(prepare_output(out, "design"), {"design.json": "keep me", "old.txt": "keep me"})
+    for n in ("design.json", "old.txt"):  # same content, so the marker's hashes still match
+        (out / n).unlink()
+        os.link(sent / "precious.txt", out / n)
+    before = _snapshot(sent)
+    _write(prepare_output(out, "design"), {"design.json": "new"})
+    assert (out / "design.json").read_text() == "new" and not (out / "old.txt").exists()
+    assert _snapshot(sent) == before  # the rename replaced the entry; unlink removed only the link
