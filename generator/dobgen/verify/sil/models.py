@@ -1,8 +1,8 @@
 """Python models of the generated controllers, stepped one sample at a time, and the plant.
 
-Fixed point: the bit-exact integer model (same rounding and saturation as the C).
-float32: the C kernel's sequential single-precision accumulation, emulated with
-numpy float32 scalars in the same order (gcc -std=c99 does not contract to FMA).
+The controller is the bit-exact model of its straight-line program
+(:mod:`dobgen.codegen.cmodel`, the model the generated Unity tests use); the plant is the
+ZOH model in float64 with the wire quantization of the format.
 """
 
 from __future__ import annotations
@@ -10,85 +10,15 @@ from __future__ import annotations
 import numpy as np
 
 from dobgen.codegen.cmodel import controller_model as program_model
-from dobgen.verify.sil.fixedpoint import FRAC, QMatrix, row_step
 
-__all__ = ["FixedController", "Float32Controller", "controller_model", "Plant"]
+__all__ = ["controller_model", "Plant"]
 
-
-class FixedController:
-    def __init__(self, model: dict):
-        self.frac = FRAC[model["format"]]
-        self.parts = {}
-        for k, p in model["parts"].items():
-            self.parts[k] = (
-                QMatrix(
-                    np.array(p["ab"], np.int64).reshape(p["n"], p["n"] + 1),
-                    np.array(p["ab_shift"], int),
-                ),
-                QMatrix(
-                    np.array(p["cd"], np.int64).reshape(1, p["n"] + 1), np.array(p["cd_shift"], int)
-                ),
-                p["n"],
-            )
-        self.reset()
-        self.enabled = True
-
-    def reset(self):
-        self.x = {k: np.zeros(n, np.int64) for k, (_, _, n) in self.parts.items()}
-
-    def step(self, y: int) -> tuple[int, bool]:
-        lim = 2**self.frac
-        y = max(-lim, min(lim - 1, int(y)))
-        out = {}
-        for k, (ab, cd, _n) in self.parts.items():
-            v = np.append(self.x[k], y)
-            out[k] = int(row_step(cd, v, self.frac)[0])
-            self.x[k] = row_step(ab, v, self.frac)
-        u = max(-lim, min(lim - 1, out["C"] - out["DO"])) if self.enabled else out["C"]
-        return u, u in (lim - 1, -lim)
-
-
-class Float32Controller:
-    def __init__(self, model: dict):
-        self.parts = {
-            k: (
-                np.array(p["ab"], np.float32).reshape(p["n"], p["n"] + 1),
-                np.array(p["cd"], np.float32).reshape(1, p["n"] + 1),
-                p["n"],
-            )
-            for k, p in model["parts"].items()
-        }
-        self.reset()
-        self.enabled = True
-
-    def reset(self):
-        self.x = {k: [np.float32(0)] * n for k, (_, _, n) in self.parts.items()}
-
-    @staticmethod
-    def _rows(M, v):
-        out = []
-        for r in M:
-            acc = np.float32(0)
-            for a, b in zip(r, v):
-                acc = np.float32(acc + np.float32(a * b))
-            out.append(acc)
-        return out
-
-    def step(self, y: float) -> tuple[float, bool]:
-        y = np.float32(y)
-        out = {}
-        for k, (ab, cd, _n) in self.parts.items():
-            v = self.x[k] + [y]
-            out[k] = self._rows(cd, v)[0]
-            self.x[k] = self._rows(ab, v)
-        u = np.float32(out["C"] - out["DO"]) if self.enabled else out["C"]
-        return float(u), False
+FRAC = {"q31": 31, "q15": 15}  # fraction bits of the fixed-point wire formats
 
 
 def controller_model(model: dict):
-    if "program" in model:  # straight-line row programs (dobgen.cmodel: the model the C tests use)
-        return program_model(model)
-    return Float32Controller(model) if model["format"] == "float32" else FixedController(model)
+    """The bit-exact model of a generated controller (its straight-line program, model.json)."""
+    return program_model(model)
 
 
 class Plant:
