@@ -13,11 +13,13 @@ The DO: ``--do synthetic`` (a 3-state SIMO DO from e, the default), ``--do desig
 DO of ``dobgen.multi.design``: minutes), ``--do FILE.pkl`` (a pickled ``dobgen.multi`` Design) or
 ``--do FILE.npz`` (A, B, C, D, dt; inputs [e, v (n)], run in residual form, or e).
 ``--sigma`` (with a designed DO): worst-case 3 sigma over the nine cases of the loop with the
-float64 unreduced DO against the loop with what runs (the DO reduced to ``--order``, every
-block's q31 coefficients), exact (Lyapunov + periodic RRO).
+float64 unreduced DO against the loop with the DO reduced to each of ``--orders`` with its q31
+coefficients, then with every block's q31 coefficients, exact (Lyapunov + periodic RRO);
+``--loops FILE.pkl`` reuses pickled lifted loops of the nine cases, ``--no-pil`` skips the
+instruction counts.
 
     python bench/bench_multi_cstep.py [--do synthetic|design|FILE.pkl|FILE.npz] [--order 8]
-        [--sigma]
+        [--sigma [--orders 4,6,8] [--loops FILE.pkl] [--no-pil]]
 """
 
 from __future__ import annotations
@@ -140,29 +142,43 @@ def running_do(comp, n: int) -> StateSpace:
     )
 
 
-def sigma(p, des, orders, fmt="q31"):
+def _worst(figs) -> tuple[float, int]:
+    return max(f.three_sigma_pct for f in figs), sum(f.stable for f in figs)
 
+
+def sigma(p, des, orders, fmt="q31", loops=None, everything=True):
+    """Worst-case 3 sigma: the unreduced float64 DO against the DO reduced to each order with
+    q31 coefficients (outer controllers and filters in float64), then, at the last order,
+    every block with its q31 coefficients."""
+    if loops is None:
+        loops, _ = baseline(p)
     full = max(f.three_sigma_pct for f in des.figures)
     print(
         f"unreduced float64 DO (order {des.do.n}): worst-case 3 sigma {full:.4f} % Tp "
         f"(without the DO {max(f.three_sigma_pct for f in des.base):.4f} % Tp)"
     )
+    comp = None
     for order in orders:
         with tempfile.TemporaryDirectory() as td:
             g = generate_multi(
                 p, fmt, Path(td) / "c", do=des.do, realization="sos", name="sig", do_order=order
             )
         comp = g.compiled
-        pq = running_problem(p, comp)
-        loops, _ = baseline(pq)
-        figs = figures_with_do(pq, loops, running_do(comp, p.n))
-        worst = max(f.three_sigma_pct for f in figs)
-        st = all(f.stable for f in figs)
-        ords = [b.order for b in comp.blocks if b.role == "do"]
+        worst, st = _worst(figures_with_do(p, loops, running_do(comp, p.n)))
         print(
-            f"DO order {order} per channel ({ords}), every block in {fmt}: worst-case 3 sigma "
+            f"DO reduced to order {comp.mimo.N}, {fmt} coefficients: worst-case 3 sigma "
             f"{worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the unreduced "
-            f"design, stable on {sum(f.stable for f in figs)}/{len(figs)} cases (all: {st})"
+            f"design, stable on {st}/{len(loops)} cases"
+        )
+        sys.stdout.flush()
+    if everything and comp is not None:
+        pq = running_problem(p, comp)
+        lq, _ = baseline(pq)
+        worst, st = _worst(figures_with_do(pq, lq, running_do(comp, p.n)))
+        print(
+            f"every block with its {fmt} coefficients (DO order {comp.mimo.N}): worst-case "
+            f"3 sigma {worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative, stable on "
+            f"{st}/{len(lq)} cases"
         )
 
 
@@ -171,6 +187,9 @@ def main(argv=None):
     ap.add_argument("--do", default="synthetic")
     ap.add_argument("--order", type=int, default=None)
     ap.add_argument("--sigma", action="store_true")
+    ap.add_argument("--orders", default="4,6,8,12", help="DO orders for --sigma")
+    ap.add_argument("--loops", default=None, help="pickled (loops, figures) of the nine cases")
+    ap.add_argument("--no-pil", action="store_true", help="only --sigma")
     ap.add_argument("--formats", default="q31,float32")
     ap.add_argument("--realizations", default="sos,modal,auto")
     a = ap.parse_args(argv)
@@ -187,7 +206,7 @@ def main(argv=None):
     else:
         do = load_do(a.do)
     spec = spec_from_problem(p, None, "hdd2")
-    for fmt in a.formats.split(","):
+    for fmt in [] if a.no_pil else a.formats.split(","):
         r0 = measure(spec, fmt, "sos", None, None, "hdd2")[1]
         print(
             f"{'dual-stage, no DO':<28} {fmt:<8} sos    {r0.instructions_per_step:8.1f} "
@@ -204,7 +223,11 @@ def main(argv=None):
         if des is None:
             print("--sigma needs --do design or a Design pickle (the unreduced design's figures)")
         else:
-            sigma(p, des, [a.order] if a.order else [4, 6, 8, 12])
+            loops = None
+            if a.loops:
+                with open(a.loops, "rb") as f:
+                    loops = pickle.load(f)[0]
+            sigma(p, des, [int(x) for x in a.orders.split(",")], loops=loops)
 
 
 if __name__ == "__main__":
