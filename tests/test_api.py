@@ -249,3 +249,30 @@ def test_verification_runs_share_one_result_type(monkeypatch, tmp_path):
         6,
         "faults detected",
     )
+
+
+@pytest.mark.parametrize("name", ["hdd_discrete", "hdd_convex"])
+def test_loops_in_python_control_give_dobgens_figures(request, name):
+    """python-control closes the loop that runs from dobgen.loops(d): its Ms, GM and the PM at
+    fc agree with dobgen's within 0.01 dB / deg, with and without the DO (both methods)."""
+    import control
+
+    import dobgen
+
+    d = request.getfixturevalue(name)
+    for with_do, m in ((True, d.sampled.with_do), (False, d.sampled.without)):
+        sy = dobgen.loops(d, with_do)
+        L = sy["L"]
+        assert L.input_labels == ["e"] and L.output_labels == ["y"] and L.dt > 0
+        gm, pm, wcg, wcp = control.margin(L)
+        assert abs(20 * np.log10(gm) - m.gm_db) < 0.01
+        gms, pms, _, _, wcs, _ = control.stability_margins(L, returnall=True)
+        k = int(np.argmin(np.abs(np.asarray(wcs) / (2 * np.pi) - m.fc_hz)))
+        assert abs(np.asarray(pms)[k] - m.pm_deg) < 0.01 and min(pms) <= m.pm_deg + 1e-9
+        w = np.linspace(1e-3, np.pi / L.dt * (1 - 1e-9), 400000)
+        ms = 20 * np.log10(np.max(np.abs(np.squeeze(sy["S"](np.exp(1j * w * L.dt))))))
+        assert abs(ms - m.ms_db) < 0.01
+        T = control.feedback(L, 1)  # python-control's own closing is the T returned
+        z = np.exp(1j * 2 * np.pi * 300.0 * L.dt)
+        assert abs(np.squeeze(T(z)) - np.squeeze(sy["T"](z))) < 1e-9
+        assert np.all(np.abs(control.poles(T)) < 1)  # the closed loop is stable

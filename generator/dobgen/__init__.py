@@ -26,6 +26,7 @@ __all__ = [
     "design",
     "design_from",
     "load_design",
+    "loops",
     "figures",
     "codegen",
     "run_unity",

@@ -44,9 +44,8 @@ from dobgen.interop import to_control
 
 __all__ = [
     "to_control", "state_space_arrays", "load_spec", "spec_from", "design", "design_from",
-    "load_design", "SavedDesign", "figures", "verify_population", "GeneratedCode", "codegen",
-    "codegen_multi",
-    "Verification", "run_unity", "run_pil", "run_sil",
+    "load_design", "SavedDesign", "loops", "figures", "verify_population", "GeneratedCode",
+    "codegen", "codegen_multi", "Verification", "run_unity", "run_pil", "run_sil",
 ]  # fmt: skip
 
 
@@ -348,6 +347,47 @@ def load_design(path: str | Path) -> SavedDesign:
     from dobgen.pipeline.design_json import load_design_json
 
     return SavedDesign(Path(path), load_design_json(path))
+
+
+def loops(d, with_do: bool = True) -> dict:
+    """The loop that runs as python-control systems, in python-control's convention.
+
+    ``L`` is the open loop of negative feedback: the plant input is u = -(C - K) y with the
+    delay, and L = -P (C - K) z^-delay, so ``control.feedback(L)`` is the complementary
+    sensitivity T = L / (1 + L); ``S`` = 1 / (1 + L) (its peak is dobgen's Ms).
+    ``control.margin(L)`` gives dobgen's gain margin; its phase margin is the worst over every
+    gain crossover, dobgen's PM the one at fc, the first crossover
+    (``control.stability_margins(L, returnall=True)`` lists both).
+    (``controller_ss()`` is C, u = C y: it carries the minus sign, so ``feedback(P * C)``
+    is not this loop.)
+
+    Parameters
+    ----------
+    d : dobgen.pipeline.design.Design
+    with_do : bool
+        The loop with the DO (default) or the outer loop alone.
+
+    Returns
+    -------
+    dict of str to control.StateSpace
+        ``L``, ``S``, ``T``, discrete at the design's sample time, with named signals.
+    """
+    from dobgen.loop.outer import loop_gain
+    from dobgen.loop.sampled import running_controller
+
+    control = _control()
+    s = d.sampled
+    Cu = running_controller(s.C_d, s.K_d if with_do else None, s.delay)
+    L = to_control(loop_gain(s.P_d, Cu))
+    tag = "with DO" if with_do else "without DO"
+    L = control.ss(L.A, L.B, L.C, L.D, L.dt, inputs="e", outputs="y", name=f"L ({tag})")
+    S = control.feedback(control.ss([], [], [], [[1.0]], L.dt), L)
+    T = control.feedback(L, 1)
+    return {
+        "L": L,
+        "S": control.ss(S.A, S.B, S.C, S.D, L.dt, inputs="n", outputs="e", name=f"S ({tag})"),
+        "T": control.ss(T.A, T.B, T.C, T.D, L.dt, inputs="r", outputs="y", name=f"T ({tag})"),
+    }
 
 
 def figures(d) -> dict:
