@@ -48,6 +48,7 @@ class Options:
     ms_stride: int = 2
     solver: str = "CLARABEL"
     verbose: bool = True
+    strict: bool = True
 
 
 @dataclass

@@ -195,7 +195,9 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
                 notes.append(f"round {rnd}: {p.cases[i].name} unstable "
                              f"(radius {f.radius:.6f}); gamma tightened")
     else:
-        raise DesignError("no DO met every Ms limit and stability after "
-                          f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases):]))
+        if opts.strict:
+            raise DesignError("no DO met every Ms limit and stability after "
+                              f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases):]))
+        notes.append("NOT MET after the last refinement (strict = False): see the figures")
     return Design(do, theta, (Ab, Bb), R, base, figs, gammas, sol, rnd, time.time() - t_start,
                   notes)

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 
 from dobgen.lti import StateSpace, freqresp
 from dobgen.multi.multirate import Lifted
@@ -101,11 +102,27 @@ def trapz_weights(w: np.ndarray, ts: float) -> np.ndarray:
 
 
 def _responses(g: StateSpace, B: np.ndarray, D: np.ndarray, rows, w) -> np.ndarray:
-    out = []
-    for i in range(0, len(w), CHUNK):
-        sub = StateSpace(g.A, B, g.C[rows], D, g.dt)
-        out.append(freqresp(sub, w[i:i + CHUNK]))
-    return np.concatenate(out) if out else np.zeros((0, len(rows), B.shape[1]), complex)
+    """C (zI - A)^-1 B + D for the ``rows``: modal (batched BLAS products) when the balanced
+    eigenvector matrix is well conditioned and reproduces a dense solve at probe frequencies,
+    else :func:`dobgen.lti.freqresp` in chunks."""
+    sub = StateSpace(g.A, B, g.C[rows], D, g.dt)
+    z = np.exp(1j * np.asarray(w) * g.dt)
+    _, (sca, _) = sla.matrix_balance(g.A, permute=False, separate=True)
+    Ab = (g.A * sca[None, :]) / sca[:, None]
+    lam, V = np.linalg.eig(Ab)
+    if np.all(np.isfinite(lam)) and np.linalg.cond(V) < 1e6 and len(w):
+        Bm = np.linalg.solve(V, (B / sca[:, None]).astype(complex))
+        Cm = (sub.C * sca[None, :]) @ V
+        out = np.empty((len(z), len(rows), B.shape[1]), complex)
+        for i in range(0, len(z), CHUNK):
+            R = 1.0 / (z[i:i + CHUNK, None] - lam[None, :])
+            out[i:i + CHUNK] = (Cm[None] * R[:, None, :]) @ Bm + D[None]
+        probe = np.unique(np.linspace(0, len(w) - 1, 8).astype(int))
+        ref = freqresp(sub, np.asarray(w)[probe])
+        if np.max(np.abs(out[probe] - ref)) <= 1e-8 * max(float(np.max(np.abs(ref))), 1e-300):
+            return out
+    res = [freqresp(sub, w[i:i + CHUNK]) for i in range(0, len(w), CHUNK)]
+    return np.concatenate(res) if res else np.zeros((0, len(rows), B.shape[1]), complex)
 
 
 def _group(T0, Tw, Tr, delta, wt, weight):

@@ -14,7 +14,7 @@ import scipy.linalg as sla
 from dobgen.errors import DesignError
 from dobgen.lti import StateSpace
 
-__all__ = ["hankel_balance", "truncate", "export_do"]
+__all__ = ["hankel_balance", "truncate", "export_do", "output_rms"]
 
 
 def _gram(A, B):
@@ -40,6 +40,17 @@ def hankel_balance(g: StateSpace, w_in: np.ndarray, w_out: np.ndarray):
     Lp, Lq = _sqrt_psd(P), _sqrt_psd(Q)
     U, hsv, Vt = np.linalg.svd(Lq.T @ Lp)
     return hsv, Lp, Lq, U, Vt, sca
+
+
+def output_rms(g: StateSpace, w_in: np.ndarray) -> np.ndarray:
+    """RMS of every output under independent white inputs of RMS ``w_in`` (output weights)."""
+    B = g.B * np.asarray(w_in, float)[None, :]
+    _, (sca, _) = sla.matrix_balance(g.A, permute=False, separate=True)
+    Ab = (g.A * sca[None, :]) / sca[:, None]
+    P = _gram(Ab, B / sca[:, None])
+    C = g.C * sca[None, :]
+    D = g.D * np.asarray(w_in, float)[None, :]
+    return np.sqrt(np.maximum(np.diag(C @ P @ C.T + D @ D.T), 1e-300))
 
 
 def truncate(g: StateSpace, order: int, w_in, w_out) -> StateSpace:
