@@ -101,6 +101,48 @@ def test_seeded_coefficient_row_that_can_overflow_fails(sos, tmp_path, fmt, limi
     assert not r.passed and any("overflow" in a for a in r.alarms), r.alarms
 
 
+def _ctrl_c(d):
+    return next(p for p in d.glob("hdd_discrete_*.c") if not p.name.startswith("test_"))
+
+
+@pytest.mark.parametrize("fmt", ["q31", "q15"])
+def test_seeded_doubled_coefficient_fails(sos, tmp_path, fmt):
+    """One DO coefficient doubled: no run-time error appears (the rounding saturates), but the
+    exact bound certificate must fail (a node can now reach the saturation limit)."""
+    from dobgen.verify.prove import prove
+    d = tmp_path / fmt
+    shutil.copytree(sos[fmt], d)
+    c = _ctrl_c(d)
+    text = c.read_text()
+    m, rows = _rows(text, "d")
+    lim = 2 ** (30 if fmt == "q31" else 14)
+    i, j = max(((i, j) for i, r in enumerate(rows) for j, v in enumerate(r) if abs(v) < lim),
+               key=lambda ij: abs(rows[ij[0]][ij[1]]))
+    rows[i][j] *= 2
+    lines = m.group(2).splitlines()
+    data = [n for n, ln in enumerate(lines) if ln.strip() and not ln.strip().startswith("/*")]
+    lines[data[i]] = "    " + ", ".join(str(v) for v in rows[i]) + ","
+    c.write_text(text[:m.start(2)] + "\n".join(lines) + text[m.end(2):])
+    r = prove(d)
+    assert r.alarms == [] and not r.saturation.certified and not r.passed
+
+
+@pytest.mark.parametrize("fmt", ["q31", "q15"])
+def test_seeded_shift_off_by_one_fails(sos, tmp_path, fmt):
+    """The first DO row's rounding shift one too small (its result doubled): the certificate fails."""
+    from dobgen.verify.prove import prove
+    d = tmp_path / fmt
+    shutil.copytree(sos[fmt], d)
+    c = _ctrl_c(d)
+    text = c.read_text()
+    a = text.index("/* disturbance observer */", text.index("_step("))
+    m = re.compile(r"(t0 = dob_rnd_sat\w*\(acc, )(\d+)u\)").search(text, a)
+    text = text[:m.start()] + f"{m.group(1)}{int(m.group(2)) - 1}u)" + text[m.end():]
+    c.write_text(text)
+    r = prove(d)
+    assert not r.saturation.certified and not r.passed
+
+
 def test_seeded_shift_out_of_range_fails(sos, tmp_path):
     """A rounding shift beyond the helper's domain violates its precondition."""
     from dobgen.verify.prove import prove

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dobgen.errors import VerificationError
+from dobgen.verify.bounds import BoundsResult, certify_saturation
 
 __all__ = ["FRAMA_C_ARGS", "Property", "ProveResult", "prove", "render"]
 
@@ -55,6 +56,7 @@ class ProveResult:
     seconds: float
     tool: str
     assumptions: list[str] = field(default_factory=list)
+    saturation: BoundsResult | None = None   # fixed point: the exact all-time node bounds
 
     @property
     def counted(self) -> list[Property]:
@@ -75,7 +77,8 @@ class ProveResult:
 
     @property
     def passed(self) -> bool:
-        return not self.alarms and self.total > 0 and self.proven == self.total
+        sat_ok = self.saturation is None or self.saturation.certified
+        return not self.alarms and self.total > 0 and self.proven == self.total and sat_ok
 
 
 def _controller(cdir: Path) -> tuple[str, str]:
@@ -112,8 +115,8 @@ def _assumptions(fmt: str) -> list[str]:
               "|y| <= full scale rests on codegen's l1 analysis, not on this proof"]
     else:
         a += ["the box of every state is its whole integer range (saturating rounding maps it into "
-              "itself); that the saturation never acts for the design's states rests on codegen's "
-              "l1 analysis (codegen.md), not on this proof"]
+              "itself); that the saturation never acts is the separate exact certificate below "
+              "(from the reset state, every input with |y| <= full scale)"]
     return a
 
 
@@ -142,7 +145,12 @@ def prove(cdir: str | Path, timeout: float = TIMEOUT_S) -> ProveResult:
     props = [Property(x["function"], x["property kind"], x["status"], f"{Path(x['file']).name}:{x['line']}",
                       x["property"]) for x in rows]
     alarms = [f"{m.group(1)}: {m.group(2).strip()}" for m in ALARM.finditer(out)]
-    return ProveResult(str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt))
+    sat = None
+    if fmt in ("q31", "q15"):
+        t1 = time.perf_counter()
+        sat = certify_saturation(cdir, prefix, fmt)
+        dt += time.perf_counter() - t1
+    return ProveResult(str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt), sat)
 
 
 def render(res: ProveResult) -> str:
@@ -157,6 +165,11 @@ def render(res: ProveResult) -> str:
     lines += [f"- alarm: {a}" for a in res.alarms]
     bad = [p for p in res.counted if p.status not in PROVEN and p not in res.unreachable]
     lines += [f"- not proven ({p.status}): {p.function} {p.kind} at {p.where}: {p.text}" for p in bad]
+    if res.saturation is not None:
+        b = res.saturation
+        lines += [f"Saturation never acts (exact dyadic arithmetic over the C's own coefficients and "
+                  f"shifts, {b.nodes} nodes, partial sums of {b.horizon} steps plus a certified tail): "
+                  + ("certified" if b.certified else "**NOT certified**") + f"; {b.detail}.", ""]
     lines += ["What is proven: for every state admitted by the contract and every input, one step has "
               "no run-time error (signed overflow, signed downcast, invalid shift, invalid memory "
               "access" + (", non-finite float" if res.fmt == "float32" else "") + ") and leaves a "
