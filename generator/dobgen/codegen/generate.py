@@ -30,6 +30,7 @@ from dobgen.app import progress
 from dobgen._version import __version__
 from dobgen.codegen.cmodel import ControllerModel, program_to_dict
 from dobgen.codegen.contracts import float_boxes, limits_literals
+from dobgen.codegen.errsearch import search_worst_error
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, freqresp
 from dobgen.codegen.numformat import EPS32, PartRun, get_format
@@ -491,6 +492,12 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
                     "err_vs_float64_rms_lsb": float(np.sqrt(np.mean(e ** 2))),
                     "err_vs_float64_max_lsb_by_scenario": per,
                     "err_vs_float64_max_rel": float(np.max(np.abs(e)) / 2 ** frac)})
+        progress.stage("searching the input sequence that maximizes the output error")
+        fig["err_search"] = search_worst_error(fmt, pc, pd, ramp_log2, yfs, frac,
+                                               np.random.default_rng(20261217))
+        if fig["err_search"]["max_lsb"] > err_lsb * (1 + 1e-9):
+            raise CodegenError(f"internal: the error search found {fig['err_search']['max_lsb']:.2f} LSB, "
+                               f"above the predicted bound {err_lsb:.2f} LSB")
         if eq > cand.rounding + 0.5 + 1e-9 or float(np.max(np.abs(e))) > err_lsb * (1 + 1e-9):
             raise CodegenError(f"internal: {fmt} error {float(np.max(np.abs(e))):.2f} LSB (rounding {eq:.2f}) exceeds "
                                f"the predicted bound {err_lsb:.2f} LSB (rounding {cand.rounding:.2f})")
@@ -703,6 +710,13 @@ def render_codegen_report(prefix: str, f: dict) -> str:
                   f"{f['err_vs_float64_rms_lsb']:.3f} LSB; bound {f['predicted_error_lsb']:.2f} LSB = "
                   f"{f['rounding_bound_lsb']:.2f} rounding + {f['coefficient_bound_lsb']:.2f} coefficient "
                   "quantization + 0.5 DO ramp.",
+                  f"Error-maximizing input (a search: the full-scale sign sequence of the coefficient-error "
+                  f"impulse response, then {f['err_search']['evaluations'] - 2} single sign flips kept when "
+                  f"they raise the error, over {f['err_search']['length']} samples): max "
+                  f"{f['err_search']['max_lsb']:.2f} LSB found, bound {f['predicted_error_lsb']:.2f} LSB "
+                  f"({100 * f['err_search']['max_lsb'] / f['predicted_error_lsb']:.0f} % of it). The "
+                  "\"worst\" test vector is the l1-worst sign sequence of u itself (it drives |u| to its "
+                  "bound), not of the error.",
                   f"Rounding alone (against float64 with the quantized coefficients): max "
                   f"{f['rounding_err_max_lsb']:.2f} LSB (bound {f['rounding_bound_lsb'] + 0.5:.2f}).",
                   f"Largest node magnitude (analytic, quantized coefficients and rounding included, |y| <= full "
