@@ -96,6 +96,8 @@ def line(label, fmt, real, g, r, gen_s, base=None):
     budget = 1984.0
     extra = "" if base is None else f", {r.instructions_per_step - base:+.0f} vs sos without DO"
     structs = ", ".join(f"{b['name']} {b['structure']}" for b in g.figures["blocks"])
+    if g.compiled.mimo is not None:
+        structs += f", residual DO order {g.compiled.mimo.N} ({g.compiled.mimo.macs} MACs)"
     print(
         f"{label:<28} {fmt:<8} {real:<6} {r.instructions_per_step:8.1f} instr/PES sample  "
         f"{r.instructions_per_step / budget:5.3f} of the 1984 budget  "
