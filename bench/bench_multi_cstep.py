@@ -31,13 +31,17 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import scipy.linalg as sla
 
 from dobgen.codegen.multi_blocks import spec_from_problem
-from dobgen.codegen.multi_compile import block_ss
+from dobgen.codegen.multi_compile import block_ss, io_l1, realize_block
 from dobgen.codegen.multi_generate import generate_multi
+from dobgen.codegen.multi_mimo import V_HEADROOM, prepare_mimo, reduce_do
+from dobgen.codegen.numformat import get_format
+from dobgen.codegen.program import l1_matrix
 from dobgen.lti import StateSpace
 from dobgen.multi import hdd_dual_stage
 from dobgen.multi.convex import Options
@@ -159,20 +163,41 @@ def sigma(p, des, orders, fmt="q31", loops=None, everything=True):
         f"unreduced float64 DO (order {des.do.n}): worst-case 3 sigma {full:.4f} % Tp "
         f"(without the DO {max(f.three_sigma_pct for f in des.base):.4f} % Tp)"
     )
-    comp = None
+    spec = spec_from_problem(p, des.do, "sig")
+    efs, fmt_ = spec.e_full_scale, get_format(fmt)
+    lc = [io_l1(g, nu > 0) for g, _, nu in map(realize_block, p.controllers)]
     for order in orders:
-        with tempfile.TemporaryDirectory() as td:
-            g = generate_multi(
-                p, fmt, Path(td) / "c", do=des.do, realization="sos", name="sig", do_order=order
+        red = reduce_do(des.do, order)[0]
+        vs = [
+            (
+                lc[j]
+                + l1_matrix(red.A, red.B[:, :1], red.C[j : j + 1], red.D[j : j + 1, :1]).value[0, 0]
             )
-        comp = g.compiled
-        worst, st = _worst(figures_with_do(p, loops, running_do(comp, p.n)))
+            * efs
+            * V_HEADROOM
+            for j in range(p.n)
+        ]
+        mimo = prepare_mimo(des.do, fmt_, order, efs, vs)
+        run = running_do(SimpleNamespace(mimo=mimo, spec=spec), p.n)
+        worst, st = _worst(figures_with_do(p, loops, run))
         print(
-            f"DO reduced to order {comp.mimo.N}, {fmt} coefficients: worst-case 3 sigma "
-            f"{worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the unreduced "
-            f"design, stable on {st}/{len(loops)} cases"
+            f"DO reduced to order {mimo.N} ({mimo.macs} MACs), {fmt} coefficients: worst-case "
+            f"3 sigma {worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the "
+            f"unreduced design, stable on {st}/{len(loops)} cases"
         )
         sys.stdout.flush()
+    comp = None
+    if everything and orders:
+        with tempfile.TemporaryDirectory() as td:
+            comp = generate_multi(
+                p,
+                fmt,
+                Path(td) / "c",
+                do=des.do,
+                realization="sos",
+                name="sig",
+                do_order=orders[-1],
+            ).compiled
     if everything and comp is not None:
         pq = running_problem(p, comp)
         lq, _ = baseline(pq)
