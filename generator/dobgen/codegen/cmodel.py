@@ -4,6 +4,7 @@ The same object serves the Unity/PIL test vectors (built from the codegen object
 the SIL harness (rebuilt from ``model.json``): fixed formats are bit-exact, float32
 follows the C's left-to-right single-precision evaluation.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,29 +14,50 @@ from dobgen.codegen.program import FixedState, Float32State, Program, QProgram, 
 
 
 def program_to_dict(p: Program, coef=None, rshift=None) -> dict:
-    return {"n": p.n, "next_state": list(p.next_state), "out": p.out,
-            "rows": [{"src": [s for s, _ in r.terms],
-                      "coef": list(coef[k]) if coef is not None else [float(np.float32(c)) for _, c in r.terms],
-                      **({"rshift": int(rshift[k])} if rshift is not None else {}), "label": r.label}
-                     for k, r in enumerate(p.rows)]}
+    return {
+        "n": p.n,
+        "next_state": list(p.next_state),
+        "out": p.out,
+        "rows": [
+            {
+                "src": [s for s, _ in r.terms],
+                "coef": list(coef[k])
+                if coef is not None
+                else [float(np.float32(c)) for _, c in r.terms],
+                **({"rshift": int(rshift[k])} if rshift is not None else {}),
+                "label": r.label,
+            }
+            for k, r in enumerate(p.rows)
+        ],
+    }
 
 
 def program_from_dict(d: dict, frac: int | None):
-    rows = tuple(Row(tuple((int(s), float(c) if frac is None else 0.0) for s, c in zip(r["src"], r["coef"])),
-                     r.get("label", "")) for r in d["rows"])
+    rows = tuple(
+        Row(
+            tuple((int(s), float(c) if frac is None else 0.0) for s, c in zip(r["src"], r["coef"])),
+            r.get("label", ""),
+        )
+        for r in d["rows"]
+    )
     p = Program(int(d["n"]), rows, tuple(d["next_state"]), int(d["out"]), ("",) * int(d["n"]))
     if frac is None:
         return p
-    return QProgram(p, tuple(tuple(int(c) for c in r["coef"]) for r in d["rows"]),
-                    tuple(frac - int(r["rshift"]) for r in d["rows"]), frac)
+    return QProgram(
+        p,
+        tuple(tuple(int(c) for c in r["coef"]) for r in d["rows"]),
+        tuple(frac - int(r["rshift"]) for r in d["rows"]),
+        frac,
+    )
 
 
 class ControllerModel:
-    """u = u_C - g u_DO; g ramps between 0 and 1 over 2^ramp_log2 samples when the DO is switched."""
+    """u = u_C - g u_DO; g ramps between 0 and 1 over 2^ramp_log2 samples when the DO is
+    switched."""
 
     def __init__(self, fmt: str, parts: dict, ramp_log2: int, y_full_scale: float):
         self.fmt = get_format(fmt)
-        self.parts = parts          # {"C": Program | QProgram, "DO": ...}
+        self.parts = parts  # {"C": Program | QProgram, "DO": ...}
         self.ramp_log2 = ramp_log2
         self.yfs = y_full_scale
         self.enabled = True
@@ -43,7 +65,10 @@ class ControllerModel:
         self.ramp = 1 << ramp_log2
 
     def reset(self):
-        self.state = {k: (FixedState(p) if isinstance(p, QProgram) else Float32State(p)) for k, p in self.parts.items()}
+        self.state = {
+            k: (FixedState(p) if isinstance(p, QProgram) else Float32State(p))
+            for k, p in self.parts.items()
+        }
 
     def _clamp(self, y):
         if self.fmt.fixed:
@@ -81,4 +106,6 @@ def controller_model(model: dict) -> ControllerModel:
     """The model of a generated controller from its ``model.json``."""
     fmt = get_format(model["format"])
     parts = {k: program_from_dict(v, fmt.frac) for k, v in model["program"].items()}
-    return ControllerModel(model["format"], parts, int(model["do_ramp_log2"]), float(model["y_full_scale"]))
+    return ControllerModel(
+        model["format"], parts, int(model["do_ramp_log2"]), float(model["y_full_scale"])
+    )

@@ -14,6 +14,7 @@ Fixed formats need no box: the row accumulators cannot overflow for any int32/in
 state (the row scaling bounds the sum of |coefficients|), and the rounding helper
 saturates, so the full integer range is mapped into itself.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -53,7 +54,7 @@ def slot_boxes(r: PartRun, y_scale: float) -> np.ndarray:
     box[n] = _up32(y_scale)
     for k in range(len(p.rows)):
         box[n + 1 + k] = _up32(max(factor * float(r.scaled.scale[n + 1 + k]), F32_TINY))
-    for _ in range(n + 1):   # states take the box of the slot they copy (delay lines resolve)
+    for _ in range(n + 1):  # states take the box of the slot they copy (delay lines resolve)
         for i, src in enumerate(p.next_state):
             box[i] = box[src]
     if np.any(np.isnan(box[:n])):
@@ -71,8 +72,10 @@ def float_boxes(r: PartRun, key: str, y_scale: float) -> tuple[list, list]:
     """(row checks ``[(name, literal)]``, state boxes ``[(field, literal)]``) of one part."""
     box = slot_boxes(r, y_scale)
     if max_row_sum(r, box) * 2 > F32_MAX:
-        raise CodegenError("float32: a row's value could overflow inside the state boxes "
-                           "(coefficients or full scale too large for single precision)")
+        raise CodegenError(
+            "float32: a row's value could overflow inside the state boxes "
+            "(coefficients or full scale too large for single precision)"
+        )
     n = r.phys.n
     checks = [(f"t{k}", _lit(box[n + 1 + k])) for k in range(len(r.phys.rows))]
     states = [(f"x{key}[{i}]", _lit(box[i])) for i in range(n)]
@@ -82,4 +85,5 @@ def float_boxes(r: PartRun, key: str, y_scale: float) -> tuple[list, list]:
 def limits_literals(fmt: str) -> tuple[str, str]:
     """The full output range in C, as the contracts and init spell it."""
     return {"q31": ("INT32_MIN", "INT32_MAX"), "q15": ("INT16_MIN", "INT16_MAX")}.get(
-        fmt, ("-3.40282347e+38f", "3.40282347e+38f"))
+        fmt, ("-3.40282347e+38f", "3.40282347e+38f")
+    )

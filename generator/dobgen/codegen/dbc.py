@@ -5,13 +5,15 @@ other DBC tool read it.  ``y`` and ``u`` carry the spec's physical units
 (``plant.output_unit``, ``plant.input_unit``) and the wire scaling of the format:
 Q31/Q15 integers scaled by full scale / 2^frac, float32 as IEEE single.
 """
+
 from __future__ import annotations
 
 import jinja2
 
 from dobgen._version import __version__
-FRAC = {"q31": 31, "q15": 15}  # fraction bits of the fixed-point formats
 from dobgen.app.resources import sil_dir
+
+FRAC = {"q31": 31, "q15": 15}  # fraction bits of the fixed-point formats
 
 
 def _g(x: float) -> str:
@@ -34,17 +36,36 @@ def render_dbc(model: dict) -> str:
     fmt = model["format"]
     yfs, ufs = float(model["y_full_scale"]), float(model["u_full_scale"])
     units = model.get("units") or {}
-    ctx = {"version": __version__, "prefix": model["prefix"], "fmt": fmt,
-           "sensor_id": model["can"]["sensor_id"], "command_id": model["can"]["command_id"],
-           "control_id": model["can"]["control_id"],
-           "y_unit": units.get("y", ""), "u_unit": units.get("u", ""), "y_fs": _g(yfs), "u_fs": _g(ufs)}
+    ctx = {
+        "version": __version__,
+        "prefix": model["prefix"],
+        "fmt": fmt,
+        "sensor_id": model["can"]["sensor_id"],
+        "command_id": model["can"]["command_id"],
+        "control_id": model["can"]["control_id"],
+        "y_unit": units.get("y", ""),
+        "u_unit": units.get("u", ""),
+        "y_fs": _g(yfs),
+        "u_fs": _g(ufs),
+    }
     if fmt == "float32":
         ctx.update(sign="+", y_scale="1", u_scale="1", y_min="0", y_max="0", u_min="0", u_max="0")
     else:
         frac = FRAC[fmt]
-        ctx.update(sign="-", y_scale=_g(yfs / 2 ** frac), u_scale=_g(ufs / 2 ** frac),
-                   y_min=_g(-yfs), y_max=_g(yfs * (1 - 2.0 ** -frac)),
-                   u_min=_g(-ufs), u_max=_g(ufs * (1 - 2.0 ** -frac)))
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(sil_dir())), undefined=jinja2.StrictUndefined,
-                             keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+        ctx.update(
+            sign="-",
+            y_scale=_g(yfs / 2**frac),
+            u_scale=_g(ufs / 2**frac),
+            y_min=_g(-yfs),
+            y_max=_g(yfs * (1 - 2.0**-frac)),
+            u_min=_g(-ufs),
+            u_max=_g(ufs * (1 - 2.0**-frac)),
+        )
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(sil_dir())),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
     return env.get_template("controller.dbc.j2").render(ctx)

@@ -14,6 +14,7 @@ Output directory (self-contained): the controller ``<name>_<fmt>.{h,c}``, the he
 model, a Makefile, the SIL files, and ``codegen.json`` / ``codegen.md`` with the
 figures of every candidate.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,40 +27,47 @@ from types import SimpleNamespace
 import jinja2
 import numpy as np
 
-from dobgen.app import progress
 from dobgen._version import __version__
+from dobgen.app import progress
+from dobgen.app.outdir import as_output
+from dobgen.app.resources import firmware_dir, sil_dir, templates_dir
 from dobgen.codegen.cmodel import ControllerModel, program_to_dict
 from dobgen.codegen.contracts import float_boxes, limits_literals
+from dobgen.codegen.dbc import render_dbc
 from dobgen.codegen.errsearch import search_worst_error
+from dobgen.codegen.numformat import EPS32, PartRun, get_format
+from dobgen.codegen.program import simulate_program, slot_l1
+from dobgen.codegen.realization import realize, sampled_figures
+from dobgen.codegen.report_md import render_codegen_report
+from dobgen.codegen.structures import STRUCTURES, StructureUnavailable
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, freqresp
-from dobgen.codegen.numformat import EPS32, PartRun, get_format
-from dobgen.app.outdir import as_output
-from dobgen.codegen.program import simulate_program, slot_l1
-from dobgen.codegen.realization import pes_loss_pp, realize, sampled_figures
-from dobgen.app.resources import firmware_dir, sil_dir, templates_dir
 from dobgen.pipeline.design_json import _clean, load_design_json, system
-from dobgen.codegen.dbc import render_dbc
 from dobgen.spec.parse import CODEGEN_FORMATS, CODEGEN_REALIZATIONS
-from dobgen.codegen.structures import STRUCTURES, StructureUnavailable
 
 NVEC = 2500  # samples per scenario (5 scenarios)
-REALIZATIONS = CODEGEN_REALIZATIONS   # auto | dense | modal | sos
+REALIZATIONS = CODEGEN_REALIZATIONS  # auto | dense | modal | sos
 FORMATS = CODEGEN_FORMATS
 DEFAULT_BUDGET_FACTOR = 4.0
 DO_RAMP_SAMPLES = 16
-MAX_PES_LOSS_PCT = 2.0  # --order: points of PES improvement the reduced DO may lose (see realization.pes_loss_pp)
+MAX_PES_LOSS_PCT = (
+    2.0  # --order: points of PES improvement the reduced DO may lose (see realization.pes_loss_pp)
+)
 UFS_MARGIN = 1e-3
 RUNTIME_FILES = ("dob_fixed.h", "dob_link.h", "dob_link.c")
 SIL_FILES = ("dob_socketcan.h", "dob_socketcan.c", "sil_node.c")
 
-# predicted instructions per step = a * MACs + b * rounded rows + c * states + d, per format and core:
+# predicted instructions per step = a * MACs + b * rounded rows + c * states + d, per format
+# and core:
 # non-negative least squares on the `dobgen pil` counts (QEMU, exact) of the HDD example's dense,
 # modal and sos controllers (bench/bench_cstep.py --calibrate prints the fit)
 INSTR_MODEL = {
-    ("q31", "m4f"): (3.00, 5.08, 2.91, 0.0), ("q31", "m0"): (41.60, 0.0, 5.62, 0.0),
-    ("q15", "m4f"): (2.21, 5.73, 4.40, 0.0), ("q15", "m0"): (9.15, 5.24, 7.89, 0.0),
-    ("float32", "m4f"): (2.91, 1.31, 4.98, 0.0), ("float32", "m0"): (190.91, 0.0, 54.62, 0.0),
+    ("q31", "m4f"): (3.00, 5.08, 2.91, 0.0),
+    ("q31", "m0"): (41.60, 0.0, 5.62, 0.0),
+    ("q15", "m4f"): (2.21, 5.73, 4.40, 0.0),
+    ("q15", "m0"): (9.15, 5.24, 7.89, 0.0),
+    ("float32", "m4f"): (2.91, 1.31, 4.98, 0.0),
+    ("float32", "m0"): (190.91, 0.0, 54.62, 0.0),
 }
 
 
@@ -74,10 +82,11 @@ class Generated:
 @dataclass(frozen=True, eq=False)
 class Candidate:
     """One structure in one format: both parts as they would run, with bound and cost."""
+
     structure: str
-    parts: tuple[PartRun, PartRun] | None   # (C, DO); None when unavailable
+    parts: tuple[PartRun, PartRun] | None  # (C, DO); None when unavailable
     u_full_scale: float
-    bound: float            # worst-case |u - u_exact|: LSB (fixed) or physical (float32)
+    bound: float  # worst-case |u - u_exact|: LSB (fixed) or physical (float32)
     rounding: float
     coefficient: float
     macs: int
@@ -91,10 +100,18 @@ class Candidate:
         return self.parts is not None
 
     def summary(self) -> dict:
-        return {"structure": self.structure, "available": self.available, "why": self.why,
-                "bound": self.bound, "rounding_bound": self.rounding, "coefficient_bound": self.coefficient,
-                "macs": self.macs, "rows": self.rows, "states": self.states,
-                "predicted_instructions": self.predicted}
+        return {
+            "structure": self.structure,
+            "available": self.available,
+            "why": self.why,
+            "bound": self.bound,
+            "rounding_bound": self.rounding,
+            "coefficient_bound": self.coefficient,
+            "macs": self.macs,
+            "rows": self.rows,
+            "states": self.states,
+            "predicted_instructions": self.predicted,
+        }
 
 
 def predict_instructions(fmt: str, macs: int, rows: int, states: int) -> dict:
@@ -107,7 +124,9 @@ def predict_instructions(fmt: str, macs: int, rows: int, states: int) -> dict:
 
 def _c_list(vals, per_line=6):
     items = [str(v) for v in vals]
-    lines = ["    " + ", ".join(items[i:i + per_line]) + "," for i in range(0, len(items), per_line)]
+    lines = [
+        "    " + ", ".join(items[i : i + per_line]) + "," for i in range(0, len(items), per_line)
+    ]
     return "\n".join(lines) if lines else "    0"
 
 
@@ -133,9 +152,12 @@ def disturbance_shaping(dist, fs: float) -> tuple[StateSpace | None, str]:
     shaping filter, rebuilt from the recorded DisturbanceSpec) and its label."""
     from dobgen.pipeline.design import disturbance_shaping as design_shaping
     from dobgen.spec.parse import DisturbanceSpec
+
     if not isinstance(dist, dict) or dist.get("kind", "white") == "white":
         return None, "white"
-    ds = DisturbanceSpec(str(dist["kind"]), float(dist.get("corner_rad_s", 0.0)), int(dist.get("order", 0)))
+    ds = DisturbanceSpec(
+        str(dist["kind"]), float(dist.get("corner_rad_s", 0.0)), int(dist.get("order", 0))
+    )
     sh = design_shaping(SimpleNamespace(disturbance=ds, sample_rate_hz=fs))
     return sh, f"{ds.kind} (order {ds.order}, corner {ds.corner_rad_s / (2 * np.pi):.4g} Hz)"
 
@@ -143,16 +165,23 @@ def disturbance_shaping(dist, fs: float) -> tuple[StateSpace | None, str]:
 def _marginal_modes(g: StateSpace, fs: float) -> str:
     p = g.poles()
     m = p[np.abs(p) >= 1 - 1e-9]
-    return ", ".join(f"z = {complex(z).real:.6f}{complex(z).imag:+.6f}j ({abs(np.angle(z)) * fs / 2 / np.pi:.1f} Hz)"
-                     for z in m[:4])
+    return ", ".join(
+        f"z = {complex(z).real:.6f}{complex(z).imag:+.6f}j "
+        f"({abs(np.angle(z)) * fs / 2 / np.pi:.1f} Hz)"
+        for z in m[:4]
+    )
 
 
-def build_candidate(name: str, fmt, C: StateSpace, DO: StateSpace, fs: float, yfs: float) -> Candidate:
+def build_candidate(
+    name: str, fmt, C: StateSpace, DO: StateSpace, fs: float, yfs: float
+) -> Candidate:
     """Compile both parts with structure ``name`` in format ``fmt``; bounds and cost."""
     try:
         progs = [STRUCTURES[name].build(g, fs) for g in (C, DO)]
     except StructureUnavailable as e:
-        return Candidate(name, None, float("nan"), float("inf"), float("inf"), float("inf"), 0, 0, 0, {}, str(e))
+        return Candidate(
+            name, None, float("nan"), float("inf"), float("inf"), float("inf"), 0, 0, 0, {}, str(e)
+        )
     l1s = [slot_l1(p) for p in progs]
     finite = all(l.finite for l in l1s)
     if not finite:
@@ -160,12 +189,21 @@ def build_candidate(name: str, fmt, C: StateSpace, DO: StateSpace, fs: float, yf
             which = [lab for lab, l, g in zip(("outer loop C", "DO"), l1s, (C, DO)) if not l.finite]
             g = C if which[0] == "outer loop C" else DO
             raise CodegenError(
-                f"format {fmt.name}: the {which[0]} has a marginal or unstable mode ({_marginal_modes(g, fs)}): "
-                "its states grow without bound for a bounded input, so no fixed-point scaling exists. "
-                "Use --format float32 (it runs marginal parts; its error bound then holds over the test "
-                "horizon only), or move the pole inside the unit circle in the design (a leaky integrator)")
+                f"format {fmt.name}: the {which[0]} has a marginal or unstable mode "
+                f"({_marginal_modes(g, fs)}): "
+                "its states grow without bound for a bounded input, so no fixed-point scaling "
+                "exists. "
+                "Use --format float32 (it runs marginal parts; its error bound then holds over "
+                "the test "
+                "horizon only), or move the pole inside the unit circle in the design (a leaky "
+                "integrator)"
+            )
         l1s = [slot_l1(p, horizon=NVEC) for p in progs]
-    ufs = float(l1s[0].value[progs[0].out, 0] + l1s[1].value[progs[1].out, 0]) * yfs * (1 + UFS_MARGIN)
+    ufs = (
+        float(l1s[0].value[progs[0].out, 0] + l1s[1].value[progs[1].out, 0])
+        * yfs
+        * (1 + UFS_MARGIN)
+    )
     parts = tuple(fmt.prepare(lab, p, l, yfs, ufs) for lab, p, l in zip(("C", "DO"), progs, l1s))
     if fmt.fixed:
         rc = [fmt.bound_lsb(r) for r in parts]
@@ -178,15 +216,27 @@ def build_candidate(name: str, fmt, C: StateSpace, DO: StateSpace, fs: float, yf
     macs = sum(p.macs for p in progs)
     rows = sum(len(p.rows) for p in progs)
     states = sum(p.n for p in progs)
-    return Candidate(name, parts, ufs, bound, rnd, coef, macs, rows, states,
-                     predict_instructions(fmt.name, macs, rows, states),
-                     "" if finite else "marginal part: bounds over the test horizon only")
+    return Candidate(
+        name,
+        parts,
+        ufs,
+        bound,
+        rnd,
+        coef,
+        macs,
+        rows,
+        states,
+        predict_instructions(fmt.name, macs, rows, states),
+        "" if finite else "marginal part: bounds over the test horizon only",
+    )
 
 
 @dataclass(frozen=True)
 class Setting:
     """One codegen option as used, and where it came from: ``cli`` (or ``argument`` for the
-    Python API), ``spec`` (the spec's ``[codegen]`` table, carried in design.json) or ``default``."""
+    Python API), ``spec`` (the spec's ``[codegen]`` table, carried in design.json) or
+    ``default``."""
+
     value: object
     source: str
 
@@ -194,13 +244,14 @@ class Setting:
 @dataclass(frozen=True)
 class Settings:
     """The codegen options in effect (see :func:`resolve_settings`)."""
+
     format: Setting
     realization: Setting
-    error_budget: Setting          # absolute (LSB; float32: output units), or None: use the factor
-    error_budget_factor: Setting   # auto's budget = this x the dense bound (when no absolute budget)
+    error_budget: Setting  # absolute (LSB; float32: output units), or None: use the factor
+    error_budget_factor: Setting  # auto's budget = this x the dense bound (when no absolute budget)
     do_ramp_samples: Setting
     max_ms_loss_db: Setting
-    max_pes_loss_pct: Setting      # percentage points of PES improvement --order may lose
+    max_pes_loss_pct: Setting  # percentage points of PES improvement --order may lose
 
     def as_dict(self) -> dict:
         return {k: {"value": v.value, "source": v.source} for k, v in self.__dict__.items()}
@@ -213,9 +264,13 @@ class Settings:
         return f"{f.value:g}x the dense bound ({f.source})"
 
 
-DEFAULTS = {"realization": "auto", "error_budget_factor": DEFAULT_BUDGET_FACTOR,
-            "do_ramp_samples": DO_RAMP_SAMPLES, "max_ms_loss_db": 0.5,
-            "max_pes_loss_pct": MAX_PES_LOSS_PCT}
+DEFAULTS = {
+    "realization": "auto",
+    "error_budget_factor": DEFAULT_BUDGET_FACTOR,
+    "do_ramp_samples": DO_RAMP_SAMPLES,
+    "max_ms_loss_db": 0.5,
+    "max_pes_loss_pct": MAX_PES_LOSS_PCT,
+}
 
 
 def check_given(given: dict) -> None:
@@ -226,7 +281,9 @@ def check_given(given: dict) -> None:
         raise CodegenError(f"unknown format {f!r}; valid: {', '.join(FORMATS)}")
     if r is not None and r not in REALIZATIONS:
         raise CodegenError(f"unknown realization {r!r}; valid: {', '.join(REALIZATIONS)}")
-    if d is not None and (isinstance(d, bool) or not isinstance(d, int) or d < 1 or d > 4096 or d & (d - 1)):
+    if d is not None and (
+        isinstance(d, bool) or not isinstance(d, int) or d < 1 or d > 4096 or d & (d - 1)
+    ):
         raise CodegenError(f"--do-ramp must be a power of two in 1..4096 (got {d})")
     if b is not None and not (isinstance(b, (int, float)) and np.isfinite(b) and b > 0):
         raise CodegenError(f"--error-budget must be a positive finite number (got {b})")
@@ -246,9 +303,10 @@ def resolve_settings(data: dict, where: str, given: dict, given_as: str = "argum
     """
     from dobgen.errors import SpecError
     from dobgen.spec.parse import parse_codegen_table
+
     check_given(given)
     block = data.get("codegen")
-    block = {} if block is None else block   # design.json written before [codegen] existed
+    block = {} if block is None else block  # design.json written before [codegen] existed
     try:
         spec = parse_codegen_table(block, "codegen").as_dict()
     except SpecError as e:
@@ -261,23 +319,46 @@ def resolve_settings(data: dict, where: str, given: dict, given_as: str = "argum
         if key in spec:
             return Setting(spec[key], "spec")
         return Setting(DEFAULTS.get(key), "default")
+
     fmt = pick("format")
     if fmt.value is None:
-        raise CodegenError(f"no number format: give --format ({', '.join(FORMATS)}) or set format in the "
-                           "spec's [codegen] table")
-    budget = Setting(b, given_as) if b is not None else Setting(None, "not given (the factor applies)")
-    factor = pick("error_budget_factor") if b is None else Setting(None, "unused (absolute budget given)")
-    return Settings(fmt, pick("realization"), budget, factor, pick("do_ramp_samples"), pick("max_ms_loss_db"),
-                    pick("max_pes_loss_pct"))
+        raise CodegenError(
+            f"no number format: give --format ({', '.join(FORMATS)}) or set format in the "
+            "spec's [codegen] table"
+        )
+    budget = (
+        Setting(b, given_as) if b is not None else Setting(None, "not given (the factor applies)")
+    )
+    factor = (
+        pick("error_budget_factor")
+        if b is None
+        else Setting(None, "unused (absolute budget given)")
+    )
+    return Settings(
+        fmt,
+        pick("realization"),
+        budget,
+        factor,
+        pick("do_ramp_samples"),
+        pick("max_ms_loss_db"),
+        pick("max_pes_loss_pct"),
+    )
 
 
-def choose(cands: list[Candidate], requested: str, budget: float | None,
-           factor: float = DEFAULT_BUDGET_FACTOR, source: str = "") -> tuple[Candidate, float]:
+def choose(
+    cands: list[Candidate],
+    requested: str,
+    budget: float | None,
+    factor: float = DEFAULT_BUDGET_FACTOR,
+    source: str = "",
+) -> tuple[Candidate, float]:
     by = {c.structure: c for c in cands}
     if requested != "auto":
         c = by[requested]
         if not c.available:
-            via = {"cli": "--realization", "spec": "the spec's [codegen] realization"}.get(source, "realization")
+            via = {"cli": "--realization", "spec": "the spec's [codegen] realization"}.get(
+                source, "realization"
+            )
             raise CodegenError(f"{via} {requested} is not possible for this design: {c.why}")
         return c, budget if budget is not None else float("nan")
     dense = by["dense"]
@@ -285,26 +366,49 @@ def choose(cands: list[Candidate], requested: str, budget: float | None,
         budget = factor * dense.bound
     ok = [c for c in cands if c.available and c.bound <= budget * (1 + 1e-12)]
     if not ok:
-        raise CodegenError(f"no realization meets the error budget {budget:.4g}: "
-                           + "; ".join(f"{c.structure} {c.bound:.4g}" for c in cands if c.available))
+        raise CodegenError(
+            f"no realization meets the error budget {budget:.4g}: "
+            + "; ".join(f"{c.structure} {c.bound:.4g}" for c in cands if c.available)
+        )
     return min(ok, key=lambda c: (c.predicted["m4f"], c.bound)), budget
 
 
 def _scenarios(fmt: str, frac: int, h_u: np.ndarray, rng: np.random.Generator) -> list[dict]:
     """Five input scenarios of NVEC samples each, in Q(frac) integers (float formats scale them)."""
-    top, bot = 2 ** frac - 1, -(2 ** frac)
+    top, bot = 2**frac - 1, -(2**frac)
     k = np.arange(NVEC)
     worst = np.where(h_u[::-1][np.arange(NVEC) % len(h_u)] >= 0, top, bot)
     sc = [
         ("step", "half full-scale step, DO on", np.full(NVEC, top // 2), np.ones(NVEC)),
-        ("random", "uniform random over full scale, DO toggled every 700 samples",
-         rng.integers(bot, top + 1, NVEC), (k // 700) % 2 == 0),
-        ("fullscale", "square wave between the extremes of the input range, DO on",
-         np.where((k // 37) % 2 == 0, top, bot), np.ones(NVEC)),
-        ("worst", "l1-worst-case sign sequence at full scale: drives |u| to its bound", worst, np.ones(NVEC)),
-        ("off", "random, DO off then on at sample 1250", rng.integers(bot // 4, top // 4, NVEC), k >= NVEC // 2),
+        (
+            "random",
+            "uniform random over full scale, DO toggled every 700 samples",
+            rng.integers(bot, top + 1, NVEC),
+            (k // 700) % 2 == 0,
+        ),
+        (
+            "fullscale",
+            "square wave between the extremes of the input range, DO on",
+            np.where((k // 37) % 2 == 0, top, bot),
+            np.ones(NVEC),
+        ),
+        (
+            "worst",
+            "l1-worst-case sign sequence at full scale: drives |u| to its bound",
+            worst,
+            np.ones(NVEC),
+        ),
+        (
+            "off",
+            "random, DO off then on at sample 1250",
+            rng.integers(bot // 4, top // 4, NVEC),
+            k >= NVEC // 2,
+        ),
     ]
-    return [{"name": n, "doc": d, "y": np.asarray(y, np.int64), "en": np.asarray(e, bool)} for n, d, y, e in sc]
+    return [
+        {"name": n, "doc": d, "y": np.asarray(y, np.int64), "en": np.asarray(e, bool)}
+        for n, d, y, e in sc
+    ]
 
 
 def _c_part(key: str, r: PartRun, fmt, prefix: str) -> dict:
@@ -337,15 +441,33 @@ def _c_part(key: str, r: PartRun, fmt, prefix: str) -> dict:
             body.append(f"t{k} = acc;")
         base += len(row.terms)
     nexts = [names[s] for s in prog.next_state]
-    return {"key": key, "table": table, "len": max(base, 1), "rows": "\n".join(tab) if tab else "    0",
-            "body": body, "next": nexts, "out": names[prog.out], "n": n, "macs": prog.macs,
-            "nrows": len(prog.rows)}
+    return {
+        "key": key,
+        "table": table,
+        "len": max(base, 1),
+        "rows": "\n".join(tab) if tab else "    0",
+        "body": body,
+        "next": nexts,
+        "out": names[prog.out],
+        "n": n,
+        "macs": prog.macs,
+        "nrows": len(prog.rows),
+    }
 
 
-def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: int | None = None,
-             method: str | None = None, realization: str | None = None, error_budget: float | None = None,
-             do_ramp: int | None = None, max_ms_loss_db: float | None = None,
-             given_as: str = "argument", max_pes_loss_pct: float | None = None) -> Generated:
+def generate(
+    design_json: str | Path,
+    fmt: str | None,
+    out: str | Path,
+    order: int | None = None,
+    method: str | None = None,
+    realization: str | None = None,
+    error_budget: float | None = None,
+    do_ramp: int | None = None,
+    max_ms_loss_db: float | None = None,
+    given_as: str = "argument",
+    max_pes_loss_pct: float | None = None,
+) -> Generated:
     """Generate the C controller for ``design_json``.
 
     Options left ``None`` come from design.json's ``codegen`` block (the spec's ``[codegen]``
@@ -374,8 +496,14 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
     given_as : str
         The source recorded for the values given here (the CLI passes ``cli``).
     """
-    given = {"format": fmt, "realization": realization, "error_budget": error_budget,
-             "do_ramp_samples": do_ramp, "max_ms_loss_db": max_ms_loss_db, "max_pes_loss_pct": max_pes_loss_pct}
+    given = {
+        "format": fmt,
+        "realization": realization,
+        "error_budget": error_budget,
+        "do_ramp_samples": do_ramp,
+        "max_ms_loss_db": max_ms_loss_db,
+        "max_pes_loss_pct": max_pes_loss_pct,
+    }
     check_given(given)  # bad options first
     out = as_output(out, "codegen")  # refuse a directory holding user files before any work
     data = load_design_json(design_json)
@@ -390,15 +518,23 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
         # the discrete controllers the design evaluated (the loop that runs); an explicit
         # --discretization re-discretizes a continuous DO instead
         C, P = system(data, "C_d"), system(data, "P_d")
-        DO = system(data, "C_DO_d") if method is None or data["domain"] == "discrete" else system(data, "C_DO")
+        DO = (
+            system(data, "C_DO_d")
+            if method is None or data["domain"] == "discrete"
+            else system(data, "C_DO")
+        )
     except (KeyError, ValueError) as e:
         raise CodegenError(f"{design_json}: malformed systems block ({e})") from None
     method = method or data.get("discretization", "zoh")
     delay = int(data.get("delay_samples", 0))
     dist = data.get("disturbance", {"kind": "white"})
     shaping, dist_label = disturbance_shaping(dist, fs)
-    progress.stage("realizing C and the DO (discrete, minimal, balanced) and checking the sampled loop")
-    real = realize(name, C, DO, P, fs, method, order, delay, max_ms_loss_db, shaping, st.max_pes_loss_pct.value)
+    progress.stage(
+        "realizing C and the DO (discrete, minimal, balanced) and checking the sampled loop"
+    )
+    real = realize(
+        name, C, DO, P, fs, method, order, delay, max_ms_loss_db, shaping, st.max_pes_loss_pct.value
+    )
     prefix = f"{name}_{fmt}"
     rng = np.random.default_rng(20261215)
     fixed = nf.fixed
@@ -408,29 +544,76 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
         progress.stage(f"{fmt} {s} realization: scaling, quantization and error bound")
         c = build_candidate(s, nf, real.C.sys, real.DO.sys, fs, yfs)
         unit = "LSB" if nf.fixed else "output units"
-        progress.detail(f"{s}: error bound {c.bound:.4g} {unit}, {c.macs} MACs" if c.available else f"{s}: {c.why}")
+        progress.detail(
+            f"{s}: error bound {c.bound:.4g} {unit}, {c.macs} MACs"
+            if c.available
+            else f"{s}: {c.why}"
+        )
         cands.append(c)
-    cand, budget = choose(cands, realization, st.error_budget.value, st.error_budget_factor.value,
-                          st.realization.source)
+    cand, budget = choose(
+        cands,
+        realization,
+        st.error_budget.value,
+        st.error_budget_factor.value,
+        st.realization.source,
+    )
     pc, pd = cand.parts
     ufs = cand.u_full_scale
-    fig: dict = {"format": fmt, "discretization": method if data["domain"] == "continuous" else "none (discrete design)",
-                 "delay_samples": delay, "order_C": real.C.sys.n, "order_DO": real.DO.sys.n,
-                 "hankel_singular_values_DO": list(real.DO.hsv), "truncation_error_hinf": real.truncation_error,
-                 "order_note": real.order_note, "sampled_full_DO": real.sampled_full,
-                 "sampled_float64": real.sampled, "y_full_scale": yfs, "u_full_scale": ufs,
-                 "realization": cand.structure, "realization_requested": realization, "error_budget": budget,
-                 "candidates": [c.summary() for c in cands], "do_ramp_samples": do_ramp,
-                 "settings": st.as_dict(), "error_budget_text": st.budget_text(),
-                 "disturbance": dist_label, "bounded": all(p.bounded for p in cand.parts)}
-    ctx = dict(p=prefix, P=prefix.upper(), name=name, version=__version__, spec_sha=data["spec_sha256"],
-               gamma=data["certificate"]["gamma"], hinf=data["certificate"]["hinf_norm"],
-               pes_design=data["metrics"]["pes_improvement_pct"], domain=data["domain"],
-               pes_sampled=real.sampled["pes_improvement_pct"], disturbance=dist_label,
-               fs=fs, method=fig["discretization"], delay=delay, nc=real.C.sys.n, nd=real.DO.sys.n, fmt=fmt,
-               fixed=fixed, yfs=yfs, ufs=ufs, t=nf.ctype, acc=nf.acc, row_acc=nf.row_acc, kern=nf.kern, structure=cand.structure,
-               structure_doc=STRUCTURES[cand.structure].doc, ramp=do_ramp, ramp_log2=do_ramp.bit_length() - 1,
-               macs=cand.macs, bounded=fig["bounded"])
+    fig: dict = {
+        "format": fmt,
+        "discretization": method if data["domain"] == "continuous" else "none (discrete design)",
+        "delay_samples": delay,
+        "order_C": real.C.sys.n,
+        "order_DO": real.DO.sys.n,
+        "hankel_singular_values_DO": list(real.DO.hsv),
+        "truncation_error_hinf": real.truncation_error,
+        "order_note": real.order_note,
+        "sampled_full_DO": real.sampled_full,
+        "sampled_float64": real.sampled,
+        "y_full_scale": yfs,
+        "u_full_scale": ufs,
+        "realization": cand.structure,
+        "realization_requested": realization,
+        "error_budget": budget,
+        "candidates": [c.summary() for c in cands],
+        "do_ramp_samples": do_ramp,
+        "settings": st.as_dict(),
+        "error_budget_text": st.budget_text(),
+        "disturbance": dist_label,
+        "bounded": all(p.bounded for p in cand.parts),
+    }
+    ctx = dict(
+        p=prefix,
+        P=prefix.upper(),
+        name=name,
+        version=__version__,
+        spec_sha=data["spec_sha256"],
+        gamma=data["certificate"]["gamma"],
+        hinf=data["certificate"]["hinf_norm"],
+        pes_design=data["metrics"]["pes_improvement_pct"],
+        domain=data["domain"],
+        pes_sampled=real.sampled["pes_improvement_pct"],
+        disturbance=dist_label,
+        fs=fs,
+        method=fig["discretization"],
+        delay=delay,
+        nc=real.C.sys.n,
+        nd=real.DO.sys.n,
+        fmt=fmt,
+        fixed=fixed,
+        yfs=yfs,
+        ufs=ufs,
+        t=nf.ctype,
+        acc=nf.acc,
+        row_acc=nf.row_acc,
+        kern=nf.kern,
+        structure=cand.structure,
+        structure_doc=STRUCTURES[cand.structure].doc,
+        ramp=do_ramp,
+        ramp_log2=do_ramp.bit_length() - 1,
+        macs=cand.macs,
+        bounded=fig["bounded"],
+    )
     ctx["parts"] = [_c_part("c", pc, nf, prefix), _c_part("d", pd, nf, prefix)]
     ctx["lim_lo"], ctx["lim_hi"] = limits_literals(fmt)
     ctx["state_box"] = []
@@ -441,7 +624,9 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
             ctx["state_box"] += states
     ctx["xc_len"], ctx["xd_len"] = max(pc.run.n, 1), max(pd.run.n, 1)
     ctx["nsc"], ctx["nsd"] = pc.run.n, pd.run.n
-    progress.stage(f"{cand.structure} chosen; checking the {fmt} model against float64 on the test vectors")
+    progress.stage(
+        f"{cand.structure} chosen; checking the {fmt} model against float64 on the test vectors"
+    )
     imp = np.r_[1.0, np.zeros(NVEC - 1)]
     h = simulate_program(pc.scaled.prog, imp) - simulate_program(pd.scaled.prog, imp)
     scen = _scenarios(fmt, nf.frac or 31, h, rng)
@@ -453,34 +638,64 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
         Dq = _program_ss(pd.run, 1.0, 1.0, 1.0)
         Dq = StateSpace(Dq.A, Dq.B / yfs, Dq.C * ufs, Dq.D * ufs / yfs, 1.0 / fs)
         after = sampled_figures(real.P_d, Cq, Dq, delay, shaping)
-        rho = max(float(np.max(np.abs(Cq.poles()))) if Cq.n else 0.0,
-                  float(np.max(np.abs(Dq.poles()))) if Dq.n else 0.0)
-        cerr = max(_rel_freq_error(real.C.sys, Cq, 1 / fs), _rel_freq_error(real.DO.sys, Dq, 1 / fs))
-        deg = 100 * (after["with"]["pes_var"] / real.sampled["with"]["pes_var"] - 1) \
-            if after["with"]["stable"] else float("inf")
-        fig.update({"quantized": after, "controller_spectral_radius": rho, "coef_freq_error_rel": cerr,
-                    "pes_degradation_pct": deg})
+        rho = max(
+            float(np.max(np.abs(Cq.poles()))) if Cq.n else 0.0,
+            float(np.max(np.abs(Dq.poles()))) if Dq.n else 0.0,
+        )
+        cerr = max(
+            _rel_freq_error(real.C.sys, Cq, 1 / fs), _rel_freq_error(real.DO.sys, Dq, 1 / fs)
+        )
+        deg = (
+            100 * (after["with"]["pes_var"] / real.sampled["with"]["pes_var"] - 1)
+            if after["with"]["stable"]
+            else float("inf")
+        )
+        fig.update(
+            {
+                "quantized": after,
+                "controller_spectral_radius": rho,
+                "coef_freq_error_rel": cerr,
+                "pes_degradation_pct": deg,
+            }
+        )
         if rho >= 1.0 or not after["with"]["stable"] or not after["without"]["stable"]:
             raise CodegenError(
-                f"format {fmt} breaks the loop: controller spectral radius {rho:.6f}, sampled loop stable "
-                f"with DO {after['with']['stable']} (spectral radius {after['with']['spectral_radius']:.6f}), "
-                f"coefficient frequency-response error {cerr:.3g}; use a wider format")
-        err_lsb = cand.bound + 0.5   # + half an LSB of the ramp product while the DO ramps
+                f"format {fmt} breaks the loop: controller spectral radius {rho:.6f}, sampled "
+                "loop stable "
+                f"with DO {after['with']['stable']} (spectral radius "
+                f"{after['with']['spectral_radius']:.6f}), "
+                f"coefficient frequency-response error {cerr:.3g}; use a wider format"
+            )
+        err_lsb = cand.bound + 0.5  # + half an LSB of the ramp product while the DO ramps
         node_peak = max(pc.node_peak, pd.node_peak)
-        fig.update({"predicted_error_lsb": err_lsb, "rounding_bound_lsb": cand.rounding,
-                    "coefficient_bound_lsb": cand.coefficient, "node_peak": node_peak})
-        ctx.update(frac=frac, err_lsb=err_lsb, rnd_lsb=cand.rounding, coef_lsb=cand.coefficient, coef_err=cerr,
-                   node_peak=node_peak)
+        fig.update(
+            {
+                "predicted_error_lsb": err_lsb,
+                "rounding_bound_lsb": cand.rounding,
+                "coefficient_bound_lsb": cand.coefficient,
+                "node_peak": node_peak,
+            }
+        )
+        ctx.update(
+            frac=frac,
+            err_lsb=err_lsb,
+            rnd_lsb=cand.rounding,
+            coef_lsb=cand.coefficient,
+            coef_err=cerr,
+            node_peak=node_peak,
+        )
         model = ControllerModel(fmt, {"C": pc.q, "DO": pd.q}, ramp_log2, yfs)
         errs, errs_q = [], []
         for s in scen:
             model.reset()
             model.ramp = do_ramp
             u, _, _ = model.run(s["y"], s["en"])
-            yref = s["y"].astype(float) / 2 ** frac
+            yref = s["y"].astype(float) / 2**frac
             g = _ramp_gain(s["en"], do_ramp)
-            uref = (simulate_program(pc.scaled.prog, yref) - g * simulate_program(pd.scaled.prog, yref)) * 2 ** frac
-            uq = (simulate_program(pc.run, yref) - g * simulate_program(pd.run, yref)) * 2 ** frac
+            uref = (
+                simulate_program(pc.scaled.prog, yref) - g * simulate_program(pd.scaled.prog, yref)
+            ) * 2**frac
+            uq = (simulate_program(pc.run, yref) - g * simulate_program(pd.run, yref)) * 2**frac
             errs.append(u - uref)
             errs_q.append(u - uq)
             s["y_c"] = _c_list([nf.literal(v) for v in s["y"]], 8)
@@ -488,19 +703,30 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
         e = np.concatenate(errs)
         eq = float(np.max(np.abs(np.concatenate(errs_q))))
         per = {s["name"]: float(np.max(np.abs(x))) for s, x in zip(scen, errs)}
-        fig.update({"err_vs_float64_max_lsb": float(np.max(np.abs(e))), "rounding_err_max_lsb": eq,
-                    "err_vs_float64_rms_lsb": float(np.sqrt(np.mean(e ** 2))),
-                    "err_vs_float64_max_lsb_by_scenario": per,
-                    "err_vs_float64_max_rel": float(np.max(np.abs(e)) / 2 ** frac)})
+        fig.update(
+            {
+                "err_vs_float64_max_lsb": float(np.max(np.abs(e))),
+                "rounding_err_max_lsb": eq,
+                "err_vs_float64_rms_lsb": float(np.sqrt(np.mean(e**2))),
+                "err_vs_float64_max_lsb_by_scenario": per,
+                "err_vs_float64_max_rel": float(np.max(np.abs(e)) / 2**frac),
+            }
+        )
         progress.stage("searching the input sequence that maximizes the output error")
-        fig["err_search"] = search_worst_error(fmt, pc, pd, ramp_log2, yfs, frac,
-                                               np.random.default_rng(20261217))
+        fig["err_search"] = search_worst_error(
+            fmt, pc, pd, ramp_log2, yfs, frac, np.random.default_rng(20261217)
+        )
         if fig["err_search"]["max_lsb"] > err_lsb * (1 + 1e-9):
-            raise CodegenError(f"internal: the error search found {fig['err_search']['max_lsb']:.2f} LSB, "
-                               f"above the predicted bound {err_lsb:.2f} LSB")
+            raise CodegenError(
+                f"internal: the error search found {fig['err_search']['max_lsb']:.2f} LSB, "
+                f"above the predicted bound {err_lsb:.2f} LSB"
+            )
         if eq > cand.rounding + 0.5 + 1e-9 or float(np.max(np.abs(e))) > err_lsb * (1 + 1e-9):
-            raise CodegenError(f"internal: {fmt} error {float(np.max(np.abs(e))):.2f} LSB (rounding {eq:.2f}) exceeds "
-                               f"the predicted bound {err_lsb:.2f} LSB (rounding {cand.rounding:.2f})")
+            raise CodegenError(
+                f"internal: {fmt} error {float(np.max(np.abs(e))):.2f} LSB (rounding {eq:.2f}) "
+                "exceeds "
+                f"the predicted bound {err_lsb:.2f} LSB (rounding {cand.rounding:.2f})"
+            )
     else:
         f32_abs = cand.bound
         f32_rel = 4 * EPS32
@@ -508,9 +734,11 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
         model = ControllerModel(fmt, {"C": pc.run, "DO": pd.run}, ramp_log2, yfs)
         errs, mags = [], []
         for s in scen:
-            y = (s["y"].astype(float) / 2 ** 31 * yfs).astype(np.float32)
+            y = (s["y"].astype(float) / 2**31 * yfs).astype(np.float32)
             g = _ramp_gain(s["en"], do_ramp)
-            u64 = simulate_program(pc.phys, y.astype(float)) - g * simulate_program(pd.phys, y.astype(float))
+            u64 = simulate_program(pc.phys, y.astype(float)) - g * simulate_program(
+                pd.phys, y.astype(float)
+            )
             model.reset()
             model.ramp = do_ramp
             u32, _, _ = model.run(y, s["en"])
@@ -518,34 +746,67 @@ def generate(design_json: str | Path, fmt: str | None, out: str | Path, order: i
             mags.append(np.abs(u64))
             s["y_c"] = _c_list([_c_float(v) for v in y], 6)
             s["u_c"] = _c_list([_c_float(v) for v in u64], 6)
-            s["u32_c"] = _c_list([_c_float(v) for v in u32], 6)   # the operation-order model: exact
+            s["u32_c"] = _c_list([_c_float(v) for v in u32], 6)  # the operation-order model: exact
         e, m = np.concatenate(errs), np.concatenate(mags)
-        fig.update({"f32_bound_abs": f32_abs, "f32_bound_rel": f32_rel,
-                    "err_vs_float64_max_abs": float(np.max(np.abs(e))),
-                    "err_vs_float64_rms_abs": float(np.sqrt(np.mean(e ** 2))),
-                    "err_vs_float64_max_rel": float(np.max(np.abs(e)) / max(np.max(m), 1e-300)),
-                    "err_vs_float64_max_lsb_of_full_scale_q31": float(np.max(np.abs(e)) / ufs * 2 ** 31)})
+        fig.update(
+            {
+                "f32_bound_abs": f32_abs,
+                "f32_bound_rel": f32_rel,
+                "err_vs_float64_max_abs": float(np.max(np.abs(e))),
+                "err_vs_float64_rms_abs": float(np.sqrt(np.mean(e**2))),
+                "err_vs_float64_max_rel": float(np.max(np.abs(e)) / max(np.max(m), 1e-300)),
+                "err_vs_float64_max_lsb_of_full_scale_q31": float(np.max(np.abs(e)) / ufs * 2**31),
+            }
+        )
         if np.any(np.abs(e) > f32_abs + f32_rel * m):
             raise CodegenError("internal: the float32 model exceeds the analytic float32 bound")
     can = data.get("can", {"sensor_id": 0x100, "command_id": 0x101, "control_id": 0x102})
-    ctx["can"] = {"sensor": can["sensor_id"], "command": can["command_id"], "control": can["control_id"]}
-    model_d = {"kind": "dobgen-controller-model", "format_version": 1, "prefix": prefix, "format": fmt, "fs": fs, "delay": delay,
-               "y_full_scale": yfs, "u_full_scale": ufs, "can": can, "realization": cand.structure,
-               "do_ramp_log2": ramp_log2,
-               "P_d": real.P_d.to_dict(), "disturbance": data.get("disturbance", {"kind": "white"}),
-               "units": data.get("units", {"y": "", "u": ""}),
-               "predicted": real.sampled if not fixed else fig["quantized"]}
+    ctx["can"] = {
+        "sensor": can["sensor_id"],
+        "command": can["command_id"],
+        "control": can["control_id"],
+    }
+    model_d = {
+        "kind": "dobgen-controller-model",
+        "format_version": 1,
+        "prefix": prefix,
+        "format": fmt,
+        "fs": fs,
+        "delay": delay,
+        "y_full_scale": yfs,
+        "u_full_scale": ufs,
+        "can": can,
+        "realization": cand.structure,
+        "do_ramp_log2": ramp_log2,
+        "P_d": real.P_d.to_dict(),
+        "disturbance": data.get("disturbance", {"kind": "white"}),
+        "units": data.get("units", {"y": "", "u": ""}),
+        "predicted": real.sampled if not fixed else fig["quantized"],
+    }
     if fixed:
-        model_d["program"] = {k: program_to_dict(r.run, r.q.coef, [r.q.rshift(i) for i in range(len(r.q.coef))])
-                              for k, r in (("C", pc), ("DO", pd))}
+        model_d["program"] = {
+            k: program_to_dict(r.run, r.q.coef, [r.q.rshift(i) for i in range(len(r.q.coef))])
+            for k, r in (("C", pc), ("DO", pd))
+        }
     else:
         model_d["program"] = {k: program_to_dict(r.run) for k, r in (("C", pc), ("DO", pd))}
     ctx["model_json"] = json.dumps(_clean(model_d), indent=1, sort_keys=True) + "\n"
-    ctx["dbc"] = render_dbc(model_d)  # the node's CAN frames, physical units (sil/controller.dbc.j2)
+    ctx["dbc"] = render_dbc(
+        model_d
+    )  # the node's CAN frames, physical units (sil/controller.dbc.j2)
     for s in scen:
         s["en_c"] = _c_list([int(v) for v in s["en"]], 20)
-    ctx["scenarios"] = [{"name": s["name"], "doc": s["doc"], "y": s["y_c"], "u": s["u_c"], "en": s["en_c"],
-                         "u32": s.get("u32_c")} for s in scen]
+    ctx["scenarios"] = [
+        {
+            "name": s["name"],
+            "doc": s["doc"],
+            "y": s["y_c"],
+            "u": s["u_c"],
+            "en": s["en_c"],
+            "u32": s.get("u32_c"),
+        }
+        for s in scen
+    ]
     ctx["nvec"] = NVEC
     return _write(out, prefix, fmt, ctx, fig)
 
@@ -563,17 +824,36 @@ def _ramp_gain(en: np.ndarray, ramp: int) -> np.ndarray:
 def output_files(prefix: str) -> list[str]:
     """Every file codegen writes; a design name may not make one collide with another."""
     gen = [f"{prefix}.h", f"{prefix}.c", f"{prefix}_vectors.h", f"test_{prefix}.c", f"{prefix}.dbc"]
-    fixed = ["Makefile", "sil_adapter.h", "sil_adapter.c", "model.json", "pil_main.c", "prove_main.c", "codegen.json",
-             "codegen.md", "cxx_link_test.cpp", *RUNTIME_FILES, *SIL_FILES]
+    fixed = [
+        "Makefile",
+        "sil_adapter.h",
+        "sil_adapter.c",
+        "model.json",
+        "pil_main.c",
+        "prove_main.c",
+        "codegen.json",
+        "codegen.md",
+        "cxx_link_test.cpp",
+        *RUNTIME_FILES,
+        *SIL_FILES,
+    ]
     clash = sorted(set(gen) & set(fixed))
     if clash or len(set(gen)) != len(gen):
-        raise CodegenError(f"the controller prefix {prefix!r} would overwrite {', '.join(clash)}: rename the design")
+        raise CodegenError(
+            f"the controller prefix {prefix!r} would overwrite {', '.join(clash)}: rename the "
+            "design"
+        )
     return gen + fixed
 
 
 def _write(out, prefix, fmt, ctx, fig) -> Generated:
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(templates_dir())), undefined=jinja2.StrictUndefined,
-                             keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(templates_dir())),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
     env.filters["cf"] = _c_float
     progress.stage("rendering C, test vectors, model.json and the CAN database")
     output_files(prefix)
@@ -606,129 +886,23 @@ def _write(out, prefix, fmt, ctx, fig) -> Generated:
 
 
 def arm_sizes(d: Path, prefix: str) -> dict:
-    """text/data/bss of the controller for Cortex-M4F and Cortex-M0 (-Os), when the toolchain exists."""
+    """text/data/bss of the controller for Cortex-M4F and Cortex-M0 (-Os), when the toolchain
+    exists."""
     if shutil.which("arm-none-eabi-gcc") is None:
-        return {"measured": False, "why": "arm-none-eabi-gcc not installed (scripts/setup.sh installs it)"}
+        return {
+            "measured": False,
+            "why": "arm-none-eabi-gcc not installed (scripts/setup.sh installs it)",
+        }
     r = subprocess.run(["make", "-s", "-C", str(d), "arm"], capture_output=True, text=True)
     if r.returncode != 0:
         raise CodegenError(f"cross-compilation failed (-Werror):\n{r.stderr[-2000:]}")
     out = {"measured": True}
     for tgt in ("m4f", "m0"):
         objs = [str(d / "build" / f"{prefix}_{tgt}.o")]
-        s = subprocess.run(["arm-none-eabi-size", "-t"] + objs, capture_output=True, text=True, check=True)
+        s = subprocess.run(
+            ["arm-none-eabi-size", "-t"] + objs, capture_output=True, text=True, check=True
+        )
         tot = s.stdout.strip().splitlines()[-1].split()
         out[tgt] = {"text": int(tot[0]), "data": int(tot[1]), "bss": int(tot[2])}
     shutil.rmtree(d / "build")
     return out
-
-
-def _fmt_loop(x: dict) -> str:
-    w = x["with"]
-    return (f"{w['stable']} | {w['spectral_radius']:.6f} | {w['ms_db']:.2f} | {w['gm_db']:.2f} | "
-            f"{w['pm_deg']:.1f} | {-x['pes_improvement_pct']:+.2f} %")
-
-
-def render_codegen_report(prefix: str, f: dict) -> str:
-    s = f["sampled_float64"]
-    fixed = f["format"] != "float32"
-    unit = "LSB" if fixed else "output units"
-    lines = [f"# {prefix}: generated controller", "",
-             f"Format {f['format']}, realization **{f['realization']}** (requested: {f['realization_requested']}), "
-             f"discretization {f['discretization']}, orders C {f['order_C']} / DO {f['order_DO']}; input full "
-             f"scale {f['y_full_scale']:g}, output full scale {f['u_full_scale']:.6g}; DO switch ramp "
-             f"{f['do_ramp_samples']} samples.", "",
-             f"## Sampled-data loop that runs (plant ZOH at fs, these discrete controllers in float64, delay "
-             f"{f['delay_samples']}, disturbance model \"{f['disturbance']}\")", "",
-             "| | without DO | with DO |", "|---|---:|---:|",
-             f"| stable | {s['without']['stable']} | {s['with']['stable']} |",
-             f"| spectral radius | {s['without']['spectral_radius']:.6f} | {s['with']['spectral_radius']:.6f} |",
-             f"| Ms (dB) | {s['without']['ms_db']:.2f} | {s['with']['ms_db']:.2f} |",
-             f"| GM (dB) | {s['without']['gm_db']:.2f} | {s['with']['gm_db']:.2f} |",
-             f"| PM (deg) | {s['without']['pm_deg']:.1f} | {s['with']['pm_deg']:.1f} |",
-             f"| PES variance | {s['without']['pes_var']:.5e} | {s['with']['pes_var']:.5e} |", "",
-             f"PES variance change with the DO: {-s['pes_improvement_pct']:+.2f} %."]
-    if s["pes_improvement_pct"] < 0:
-        lines += ["", "**Warning:** the discretized DO makes the sampled loop *worse* than the outer loop "
-                  "alone. The continuous design does not survive this discretization at this rate; try "
-                  "`--discretization tustin`."]
-    if f.get("sampled_full_DO"):
-        lines += ["", "### DO order reduction (the loop that runs, with the DO)", "",
-                  "| DO | stable | spectral radius | Ms (dB) | GM (dB) | PM (deg) | PES variance |",
-                  "|---|---|---:|---:|---:|---:|---:|",
-                  f"| full | {_fmt_loop(f['sampled_full_DO'])} |",
-                  f"| reduced to order {f['order_DO']} | {_fmt_loop(s)} |", "",
-                  f"A-posteriori H-inf error of the truncation {f['truncation_error_hinf']:.4g}."]
-        st = f.get("settings", {})
-        if "max_pes_loss_pct" in st:
-            full, red = f["sampled_full_DO"], s
-            lines += ["", f"Accepted: Ms change {red['with']['ms_db'] - full['with']['ms_db']:+.2f} dB (allowed "
-                      f"{st['max_ms_loss_db']['value']:g}, {st['max_ms_loss_db']['source']}); PES improvement lost "
-                      f"{pes_loss_pp(full, red):.2f} percentage points (allowed "
-                      f"{st['max_pes_loss_pct']['value']:g}, {st['max_pes_loss_pct']['source']}; the full loop's "
-                      f"{full['pes_improvement_pct']:.2f} % reduction minus the reduced loop's "
-                      f"{red['pes_improvement_pct']:.2f} %)."]
-    elif f.get("order_note"):
-        lines += ["", f"Note: {f['order_note']}."]
-    st = f.get("settings", {})
-    if st:
-        lines += ["", "## Codegen settings", "",
-                  "Each value and where it came from: `cli` (a command-line option), `argument` (the Python "
-                  "API), `spec` (the spec's `[codegen]` table, carried in design.json) or `default`.", "",
-                  "| setting | value | from |", "|---|---|---|"]
-        lines += [f"| {k} | {'-' if v['value'] is None else v['value']} | {v['source']} |" for k, v in st.items()]
-    lines += ["", "Hankel singular values of the discrete DO: "
-              + ", ".join(f"{v:.4g}" for v in f["hankel_singular_values_DO"]), "",
-              "## Realization candidates", "",
-              f"Worst-case output error bound against the exact controller for |y| <= full scale ({unit}; "
-              + ("rounding + coefficient quantization" if fixed else "float32 rounding incl. coefficients")
-              + "), and instructions per step predicted by the model calibrated on `dobgen pil`. "
-              + (f"Error budget {f['error_budget']:.4g} {unit} ({f['error_budget_text']})."
-                 if f["realization_requested"] == "auto" else f"No error budget: realization "
-                 f"{f['realization_requested']} was requested."), "",
-              "| realization | error bound | rounding | coefficients | MACs | rows | states | M4F instr | M0 instr | |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
-    for c in f["candidates"]:
-        if not c["available"]:
-            lines.append(f"| {c['structure']} | - | - | - | - | - | - | - | - | not possible: {c['why']} |")
-            continue
-        mark = "**chosen**" if c["structure"] == f["realization"] else (
-            "over budget" if c["bound"] > f["error_budget"] * (1 + 1e-12) else "")
-        pi = c["predicted_instructions"]
-        lines.append(f"| {c['structure']} | {c['bound']:.4g} | {c['rounding_bound']:.4g} | "
-                     f"{c['coefficient_bound']:.4g} | {c['macs']} | {c['rows']} | {c['states']} | {pi['m4f']:.0f} | "
-                     f"{pi['m0']:.0f} | {mark} |")
-    lines.append("")
-    if not fixed:
-        lines += [f"Float32 against float64 (the operation-order model over the test vectors): max "
-                  f"{f['err_vs_float64_max_abs']:.3g}, RMS {f['err_vs_float64_rms_abs']:.3g} (relative to max |u|: "
-                  f"{f['err_vs_float64_max_rel']:.3g}); asserted bound {f['f32_bound_abs']:.3g} + "
-                  f"{f['f32_bound_rel']:.3g} |u|" + ("" if f["bounded"] else
-                                                   " (a part is marginal: over the test horizon only)") + "."]
-    else:
-        per = ", ".join(f"{k} {v:.2f}" for k, v in f["err_vs_float64_max_lsb_by_scenario"].items())
-        lines += [f"Against the exact float64 controller: max {f['err_vs_float64_max_lsb']:.2f} LSB ({per}), RMS "
-                  f"{f['err_vs_float64_rms_lsb']:.3f} LSB; bound {f['predicted_error_lsb']:.2f} LSB = "
-                  f"{f['rounding_bound_lsb']:.2f} rounding + {f['coefficient_bound_lsb']:.2f} coefficient "
-                  "quantization + 0.5 DO ramp.",
-                  f"Error-maximizing input (a search: the full-scale sign sequence of the coefficient-error "
-                  f"impulse response, then {f['err_search']['evaluations'] - 2} single sign flips kept when "
-                  f"they raise the error, over {f['err_search']['length']} samples): max "
-                  f"{f['err_search']['max_lsb']:.2f} LSB found, bound {f['predicted_error_lsb']:.2f} LSB "
-                  f"({100 * f['err_search']['max_lsb'] / f['predicted_error_lsb']:.0f} % of it). The "
-                  "\"worst\" test vector is the l1-worst sign sequence of u itself (it drives |u| to its "
-                  "bound), not of the error.",
-                  f"Rounding alone (against float64 with the quantized coefficients): max "
-                  f"{f['rounding_err_max_lsb']:.2f} LSB (bound {f['rounding_bound_lsb'] + 0.5:.2f}).",
-                  f"Largest node magnitude (analytic, quantized coefficients and rounding included, |y| <= full "
-                  f"scale): {f['node_peak']:.9f} of full scale, so no state saturates.",
-                  f"Quantized coefficients: controller spectral radius {f['controller_spectral_radius']:.6f}, "
-                  f"frequency-response error {f['coef_freq_error_rel']:.3g} (relative), PES change against the "
-                  f"float64 discrete design {f['pes_degradation_pct']:+.4f} %."]
-    cs = f["code_size"]
-    if cs.get("measured"):
-        lines += ["", "| code size (bytes, -Os) | text | data | bss |", "|---|---:|---:|---:|",
-                  f"| Cortex-M4F | {cs['m4f']['text']} | {cs['m4f']['data']} | {cs['m4f']['bss']} |",
-                  f"| Cortex-M0 | {cs['m0']['text']} | {cs['m0']['data']} | {cs['m0']['bss']} |"]
-    else:
-        lines += ["", f"Code size not measured: {cs['why']}."]
-    return "\n".join(lines) + "\n"

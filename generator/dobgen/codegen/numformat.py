@@ -5,15 +5,29 @@ program.py) into the program that runs (quantized or float32 coefficients), the
 analytic output-error bound of that program, the bit-exact (fixed) or
 operation-order-exact (float32) Python model, and how one row is written in C.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from dobgen.codegen.program import (
+    L1,
+    FixedState,
+    Float32State,
+    Program,
+    QProgram,
+    ScaledProgram,
+    diff_l1,
+    error_gains,
+    l1_matrix,
+    optimize_rounding,
+    quantize_program,
+    round_sat,
+    scale_program,
+)
 from dobgen.errors import CodegenError
-from dobgen.codegen.program import (L1, FixedState, Float32State, Program, QProgram, ScaledProgram, diff_l1, error_gains,
-                      l1_matrix, optimize_rounding, quantize_program, round_sat, scale_program)
 
 EPS32 = float(np.finfo(np.float32).eps)
 NODE_MARGIN_ITER = 4
@@ -22,13 +36,14 @@ NODE_MARGIN_ITER = 4
 @dataclass(frozen=True, eq=False)
 class PartRun:
     """One controller part as the generated code runs it."""
-    label: str                 # "C" or "DO"
-    phys: Program              # physical units, float64 coefficients
-    scaled: ScaledProgram      # normalized (fixed formats) / physical (float32: unit scales)
-    q: QProgram | None         # fixed formats: the integer program
-    run: Program               # the float image of what runs (dequantized / float32-rounded)
-    bounded: bool              # l1 bounds exist (no marginal or unstable mode)
-    node_peak: float           # fixed: largest analytic node magnitude / full scale (rounding incl.)
+
+    label: str  # "C" or "DO"
+    phys: Program  # physical units, float64 coefficients
+    scaled: ScaledProgram  # normalized (fixed formats) / physical (float32: unit scales)
+    q: QProgram | None  # fixed formats: the integer program
+    run: Program  # the float image of what runs (dequantized / float32-rounded)
+    bounded: bool  # l1 bounds exist (no marginal or unstable mode)
+    node_peak: float  # fixed: largest analytic node magnitude / full scale (rounding incl.)
 
 
 def _c_float(v: float) -> str:
@@ -43,9 +58,9 @@ class FixedFormat:
     name: str
     frac: int
     ctype: str
-    acc: str          # signed accumulator type (ramp product)
-    row_acc: str      # accumulator of the generated rows
-    round_fn: str     # C helper rounding a row accumulator
+    acc: str  # signed accumulator type (ramp product)
+    row_acc: str  # accumulator of the generated rows
+    round_fn: str  # C helper rounding a row accumulator
     fixed: bool = True
 
     def c_mac(self, first: bool, coef: str, src: str) -> str:
@@ -60,12 +75,12 @@ class FixedFormat:
 
     @property
     def lsb(self) -> float:
-        return 2.0 ** -self.frac
+        return 2.0**-self.frac
 
     def literal(self, v: int) -> str:
         v = int(v)
         if self.ctype == "int32_t":
-            return f"({v + 1} - 1)" if v == -(2 ** 31) else str(v)
+            return f"({v + 1} - 1)" if v == -(2**31) else str(v)
         return str(v)
 
     def prepare(self, label: str, phys: Program, l1: L1, y_scale: float, u_scale: float) -> PartRun:
@@ -73,20 +88,22 @@ class FixedFormat:
         coefficients plus rounding could push past full scale (so saturation never acts)."""
         sp = scale_program(phys, y_scale, u_scale, l1)
         if not l1.finite:
-            raise CodegenError(f"{label}: no fixed-point scaling exists (a marginal or unstable mode: "
-                               "its impulse response does not decay)")
+            raise CodegenError(
+                f"{label}: no fixed-point scaling exists (a marginal or unstable mode: "
+                "its impulse response does not decay)"
+            )
         grow = np.ones(phys.nslots)
         peak = np.inf
         for _ in range(NODE_MARGIN_ITER):
             q = optimize_rounding(sp, quantize_program(sp, self.frac))
             peak_nodes = node_bounds(q)
             rows = np.arange(phys.n + 1, phys.nslots)
-            over = rows[peak_nodes[rows] > 1 - self.lsb]   # above the largest Q(frac) value
+            over = rows[peak_nodes[rows] > 1 - self.lsb]  # above the largest Q(frac) value
             over = [s for s in over if s != phys.out]
             peak = float(np.max(peak_nodes[rows]))
             if not over:
                 break
-            for s in over:   # target below full scale by more than the l1 sums' own slack
+            for s in over:  # target below full scale by more than the l1 sums' own slack
                 grow[s] *= peak_nodes[s] / (1 - max(16 * self.lsb, 1e-8))
             base = scale_program(phys, y_scale, u_scale, l1)
             sc = base.scale * grow
@@ -97,7 +114,8 @@ class FixedFormat:
         return PartRun(label, phys, sp, q, q.dequantized(), True, peak)
 
     def bound_lsb(self, r: PartRun) -> tuple[float, float]:
-        """(rounding, coefficient quantization) bounds of |u - u_exact| in output LSB for |y| <= full scale."""
+        """(rounding, coefficient quantization) bounds of |u - u_exact| in output LSB for
+        |y| <= full scale."""
         rnd = 0.5 * float(np.sum(error_gains(r.run).value))
         coef = float(diff_l1(r.scaled.prog, r.run).value[0, 0]) / self.lsb
         return rnd, coef
@@ -117,7 +135,6 @@ class FixedFormat:
         return max(-lim, min(lim - 1, a - b))
 
 
-
 def _rescaled(phys: Program, s: np.ndarray) -> ScaledProgram:
     n = phys.n
     coefs = [[c * s[src] / s[n + 1 + k] for src, c in r.terms] for k, r in enumerate(phys.rows)]
@@ -130,9 +147,9 @@ def node_bounds(q: QProgram) -> np.ndarray:
     p = q.dequantized()
     A, B, Be, _, _, _, Cn, Dn = p.system()
     L = p.maps()
-    De = L[:, p.n + 1:]
+    De = L[:, p.n + 1 :]
     lin = l1_matrix(A, B, Cn, Dn).value[:, 0]
-    err = l1_matrix(A, Be, Cn, De).value.sum(axis=1) * 0.5 * 2.0 ** -q.frac
+    err = l1_matrix(A, Be, Cn, De).value.sum(axis=1) * 0.5 * 2.0**-q.frac
     return lin + err
 
 
@@ -157,7 +174,9 @@ class Float32Format:
 
     def prepare(self, label: str, phys: Program, l1: L1, y_scale: float, u_scale: float) -> PartRun:
         sp = ScaledProgram(phys, l1.value[:, 0] * y_scale, l1.finite, l1.samples)
-        run = phys.with_coefficients([[float(np.float32(c)) for _, c in r.terms] for r in phys.rows])
+        run = phys.with_coefficients(
+            [[float(np.float32(c)) for _, c in r.terms] for r in phys.rows]
+        )
         return PartRun(label, phys, sp, None, run, l1.finite, float("nan"))
 
     def bound_abs(self, r: PartRun, y_scale: float, horizon: int | None) -> float:
@@ -169,8 +188,15 @@ class Float32Format:
         vmax[p.n] = y_scale
         A, _, Be, C, _, De, _, _ = p.system()
         gains = l1_matrix(A, Be, C, De, horizon).value[0]
-        per_row = np.array([(len(row.terms) + 1) * EPS32 / (1 - (len(row.terms) + 1) * EPS32)
-                            * sum(abs(c) * vmax[s] for s, c in row.terms) for row in p.rows])
+        per_row = np.array(
+            [
+                (len(row.terms) + 1)
+                * EPS32
+                / (1 - (len(row.terms) + 1) * EPS32)
+                * sum(abs(c) * vmax[s] for s, c in row.terms)
+                for row in p.rows
+            ]
+        )
         return float(gains @ per_row) * (1 + 1e-6)
 
     def model(self, r: PartRun):
@@ -185,10 +211,11 @@ class Float32Format:
         return np.float32(a - b)
 
 
-
-FORMATS = {"float32": Float32Format(),
-           "q31": FixedFormat("q31", 31, "int32_t", "int64_t", "dob_acc_q31_t", "dob_rnd_sat_acc_q31"),
-           "q15": FixedFormat("q15", 15, "int16_t", "int32_t", "int32_t", "dob_rnd_sat_q15")}
+FORMATS = {
+    "float32": Float32Format(),
+    "q31": FixedFormat("q31", 31, "int32_t", "int64_t", "dob_acc_q31_t", "dob_rnd_sat_acc_q31"),
+    "q15": FixedFormat("q15", 15, "int16_t", "int32_t", "int32_t", "dob_rnd_sat_q15"),
+}
 
 
 def get_format(name: str):

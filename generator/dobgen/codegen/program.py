@@ -11,6 +11,7 @@ Dense, modal and second-order-section structures differ only in the rows they
 emit; scaling, quantization, error bounds, the bit-exact model and the C code
 are computed here once for all of them.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -27,7 +28,7 @@ L1_BLOCK = 512
 
 @dataclass(frozen=True)
 class Row:
-    terms: tuple[tuple[int, float], ...]   # (source slot, coefficient)
+    terms: tuple[tuple[int, float], ...]  # (source slot, coefficient)
     label: str
 
 
@@ -77,12 +78,22 @@ class Program:
         L = self.maps()
         n = self.n
         nx = L[list(self.next_state)]
-        return (nx[:, :n], nx[:, n:n + 1], nx[:, n + 1:], L[self.out:self.out + 1, :n],
-                L[self.out:self.out + 1, n:n + 1], L[self.out:self.out + 1, n + 1:], L[:, :n], L[:, n:n + 1])
+        return (
+            nx[:, :n],
+            nx[:, n : n + 1],
+            nx[:, n + 1 :],
+            L[self.out : self.out + 1, :n],
+            L[self.out : self.out + 1, n : n + 1],
+            L[self.out : self.out + 1, n + 1 :],
+            L[:, :n],
+            L[:, n : n + 1],
+        )
 
-    def with_coefficients(self, coefs: list[list[float]]) -> "Program":
-        rows = tuple(Row(tuple((s, float(c)) for (s, _), c in zip(r.terms, cs)), r.label)
-                     for r, cs in zip(self.rows, coefs))
+    def with_coefficients(self, coefs: list[list[float]]) -> Program:
+        rows = tuple(
+            Row(tuple((s, float(c)) for (s, _), c in zip(r.terms, cs)), r.label)
+            for r, cs in zip(self.rows, coefs)
+        )
         return replace(self, rows=rows)
 
 
@@ -92,13 +103,14 @@ class Program:
 
 @dataclass(frozen=True)
 class L1:
-    value: np.ndarray    # (outputs, inputs) upper bounds of sum_k |h_k|
+    value: np.ndarray  # (outputs, inputs) upper bounds of sum_k |h_k|
     samples: int
-    finite: bool         # False: marginal/unstable, value is the finite-horizon sum
+    finite: bool  # False: marginal/unstable, value is the finite-horizon sum
 
 
-def l1_matrix(A, B, C, D, horizon: int | None = None, rel_tol: float = 1e-9,
-              max_samples: int = L1_MAX_SAMPLES) -> L1:
+def l1_matrix(
+    A, B, C, D, horizon: int | None = None, rel_tol: float = 1e-9, max_samples: int = L1_MAX_SAMPLES
+) -> L1:
     """sum_k |h_k| for every input/output pair of (A, B, C, D), h_0 = D, h_k = C A^(k-1) B.
 
     Stable A: summed in blocks until the tail bound (see :class:`TailBound`) is below
@@ -114,7 +126,7 @@ def l1_matrix(A, B, C, D, horizon: int | None = None, rel_tol: float = 1e-9,
     stable = rho_a < 1.0 - 1e-12 and horizon is None
     limit = max_samples if horizon is None else int(horizon)
     tb = None
-    if stable:   # iterate in the block-diagonal coordinates of the tail bound
+    if stable:  # iterate in the block-diagonal coordinates of the tail bound
         tb = TailBound(A, C)
         A, B, C = tb.A, tb.Si @ B, tb.C
     # first block of states: X[k] = A^k B
@@ -135,7 +147,9 @@ def l1_matrix(A, B, C, D, horizon: int | None = None, rel_tol: float = 1e-9,
         if stable:
             # stop once the over-estimating part of the tail bound is negligible: an exact
             # single-slow-pole tail (|z| = 0.9999...) is added in closed form
-            scale = np.maximum(acc, np.max(acc, axis=1, keepdims=True))   # relative to each output's largest
+            scale = np.maximum(
+                acc, np.max(acc, axis=1, keepdims=True)
+            )  # relative to each output's largest
             if np.all(tb.loose(X[0]) <= rel_tol * np.maximum(scale, 1e-300)):
                 return L1(acc + tb(X[0]), done, True)
         if not np.all(np.isfinite(X)):
@@ -145,7 +159,7 @@ def l1_matrix(A, B, C, D, horizon: int | None = None, rel_tol: float = 1e-9,
     return L1(acc, done, False)
 
 
-SLOW_POLE = 0.995   # poles above this radius get their own (modal) tail bound
+SLOW_POLE = 0.995  # poles above this radius get their own (modal) tail bound
 
 
 class _Lyap:
@@ -160,7 +174,9 @@ class _Lyap:
         self.P = (P + P.T) / 2
         self.Cdual = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", C, np.linalg.inv(self.P), C), 0))
         lam, V = np.linalg.eig(A)
-        self.modal = (V, np.abs(C @ V), 1.0 / (1.0 - np.abs(lam))) if np.linalg.cond(V) < 1e6 else None
+        self.modal = (
+            (V, np.abs(C @ V), 1.0 / (1.0 - np.abs(lam))) if np.linalg.cond(V) < 1e6 else None
+        )
         # one real pole: |C A^k x| = |c x| |lambda|^k, so the modal sum is the exact tail
         self.exact = n == 1
 
@@ -197,7 +213,10 @@ class TailBound:
         self.Si = np.linalg.inv(S)
         self.A = sla.block_diag(T[:k, :k], T[k:, k:])
         self.C = C @ S
-        self.parts = [(slice(0, k), _Lyap(T[:k, :k], self.C[:, :k])), (slice(k, n), _Lyap(T[k:, k:], self.C[:, k:]))]
+        self.parts = [
+            (slice(0, k), _Lyap(T[:k, :k], self.C[:, :k])),
+            (slice(k, n), _Lyap(T[k:, k:], self.C[:, k:])),
+        ]
 
     def __call__(self, w):
         return sum(b(w[sl]) for sl, b in self.parts)
@@ -214,9 +233,10 @@ class TailBound:
 @dataclass(frozen=True, eq=False)
 class ScaledProgram:
     """The program in normalized units: |slot| <= 1 whenever |y| <= y_scale (if ``bounded``)."""
-    prog: Program          # normalized coefficients
-    scale: np.ndarray      # physical = normalized * scale, per slot
-    bounded: bool          # False: marginal part, scales are finite-horizon figures
+
+    prog: Program  # normalized coefficients
+    scale: np.ndarray  # physical = normalized * scale, per slot
+    bounded: bool  # False: marginal part, scales are finite-horizon figures
     l1_samples: int
 
 
@@ -245,7 +265,7 @@ def l2_noise_gain(prog: Program) -> float:
     A, B, _, _, _, _, Cn, Dn = prog.system()
     n = prog.n
     if n == 0 or not np.max(np.abs(np.linalg.eigvals(A))) < 1.0 - 1e-12:
-        return 0.0   # no variance for marginal parts: every order ranks the same
+        return 0.0  # no variance for marginal parts: every order ranks the same
     Wc = sla.solve_discrete_lyapunov(A, B @ B.T)
     s = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Cn, Wc, Cn) + Dn[:, 0] ** 2, 1e-300))
     s[n] = 1.0
@@ -276,11 +296,20 @@ def impulse(prog: Program, N: int) -> np.ndarray:
     return h
 
 
-def diff_l1(p: Program, q: Program, horizon: int | None = None, max_samples: int = L1_MAX_SAMPLES) -> L1:
+def diff_l1(
+    p: Program, q: Program, horizon: int | None = None, max_samples: int = L1_MAX_SAMPLES
+) -> L1:
     """l1 norm of the difference of two programs' input-output impulse responses."""
     A1, B1, _, C1, D1, _, _, _ = p.system()
     A2, B2, _, C2, D2, _, _, _ = q.system()
-    return l1_matrix(sla.block_diag(A1, A2), np.vstack([B1, B2]), np.hstack([C1, -C2]), D1 - D2, horizon, max_samples=max_samples)
+    return l1_matrix(
+        sla.block_diag(A1, A2),
+        np.vstack([B1, B2]),
+        np.hstack([C1, -C2]),
+        D1 - D2,
+        horizon,
+        max_samples=max_samples,
+    )
 
 
 # ----------------------------------------------------------------------------
@@ -290,9 +319,10 @@ def diff_l1(p: Program, q: Program, horizon: int | None = None, max_samples: int
 @dataclass(frozen=True, eq=False)
 class QProgram:
     """Row k: coefficients coef[k] (integers in Q(frac - shift[k])), result in Q(frac)."""
-    prog: Program                      # the normalized float program (for labels and wiring)
+
+    prog: Program  # the normalized float program (for labels and wiring)
     coef: tuple[tuple[int, ...], ...]
-    shift: tuple[int, ...]             # integer bits c_k of row k (may be negative)
+    shift: tuple[int, ...]  # integer bits c_k of row k (may be negative)
     frac: int
 
     def rshift(self, k: int) -> int:
@@ -300,7 +330,8 @@ class QProgram:
 
     def dequantized(self) -> Program:
         return self.prog.with_coefficients(
-            [[c / 2.0 ** (self.frac - sh) for c in cs] for cs, sh in zip(self.coef, self.shift)])
+            [[c / 2.0 ** (self.frac - sh) for c in cs] for cs, sh in zip(self.coef, self.shift)]
+        )
 
 
 MIN_SHIFT = -8
@@ -308,22 +339,24 @@ MIN_SHIFT = -8
 
 def quantize_program(sp: ScaledProgram, frac: int) -> QProgram:
     coefs, shifts = [], []
-    lim = 2 ** frac - 1
+    lim = 2**frac - 1
     for k, r in enumerate(sp.prog.rows):
         l1 = sum(abs(c) for _, c in r.terms)
         sh = int(np.ceil(np.log2(l1) - 1e-12)) if l1 > 0 else 0
         sh = max(sh, MIN_SHIFT)
         if sh > frac - 2:
-            raise CodegenError(f"row {k} ({r.label}) has coefficient l1 norm {l1:.3g}: too large for "
-                               f"Q{frac} (needs {sh} integer bits)")
+            raise CodegenError(
+                f"row {k} ({r.label}) has coefficient l1 norm {l1:.3g}: too large for "
+                f"Q{frac} (needs {sh} integer bits)"
+            )
         q = [int(np.clip(np.round(c * 2.0 ** (frac - sh)), -lim, lim)) for _, c in r.terms]
         coefs.append(tuple(q))
         shifts.append(sh)
     return QProgram(sp.prog, tuple(coefs), tuple(shifts), frac)
 
 
-EXHAUSTIVE_TERMS = 6   # rows with at most this many terms try every floor/ceil combination
-ROUNDING_HORIZON = 2048   # samples of the error response the rounding choice looks at
+EXHAUSTIVE_TERMS = 6  # rows with at most this many terms try every floor/ceil combination
+ROUNDING_HORIZON = 2048  # samples of the error response the rounding choice looks at
 
 
 def optimize_rounding(sp: ScaledProgram, q: QProgram) -> QProgram:
@@ -331,12 +364,13 @@ def optimize_rounding(sp: ScaledProgram, q: QProgram) -> QProgram:
     coefficient quantization (``diff_l1``) is smallest: every combination for short rows
     (section rows), one coordinate pass for long ones. Each coefficient stays within one
     integer of its exact value, so the accumulator bounds are unchanged."""
-    lim = 2 ** q.frac - 1
+    lim = 2**q.frac - 1
     coef = [list(c) for c in q.coef]
 
-    def err() -> float:   # over a fixed horizon: a ranking only, the bound is computed afterwards
+    def err() -> float:  # over a fixed horizon: a ranking only, the bound is computed afterwards
         qq = QProgram(q.prog, tuple(tuple(c) for c in coef), q.shift, q.frac)
         return float(diff_l1(sp.prog, qq.dequantized(), horizon=ROUNDING_HORIZON).value[0, 0])
+
     best = err()
     for k, r in enumerate(sp.prog.rows):
         exact = [c * 2.0 ** (q.frac - q.shift[k]) for _, c in r.terms]
@@ -373,8 +407,10 @@ class FixedState:
 
     def __init__(self, q: QProgram):
         self.q = q
-        self.plan = [(tuple(s for s, _ in r.terms), cs, q.rshift(k))
-                     for k, (r, cs) in enumerate(zip(q.prog.rows, q.coef))]
+        self.plan = [
+            (tuple(s for s, _ in r.terms), cs, q.rshift(k))
+            for k, (r, cs) in enumerate(zip(q.prog.rows, q.coef))
+        ]
         self.x = [0] * q.prog.n
 
     def step(self, y: int) -> int:
@@ -394,7 +430,10 @@ class Float32State:
 
     def __init__(self, prog: Program):
         self.prog = prog
-        self.plan = [(tuple(s for s, _ in r.terms), tuple(np.float32(c) for _, c in r.terms)) for r in prog.rows]
+        self.plan = [
+            (tuple(s for s, _ in r.terms), tuple(np.float32(c) for _, c in r.terms))
+            for r in prog.rows
+        ]
         self.x = [np.float32(0)] * prog.n
 
     def step(self, y) -> np.float32:

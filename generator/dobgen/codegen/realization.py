@@ -7,6 +7,7 @@ part is balanced and truncated.  Optional balanced truncation of the DO to a
 given order reports the Hankel singular values and the a-posteriori error, and
 the sampled-data loop is re-verified.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,17 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from dobgen.balance import balanced_truncation
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, c2d, hinf_norm
-from dobgen.balance import balanced_truncation
 
 MINIMAL_TOL = 1e-9  # relative Hankel singular value below which a state is dropped
 
 
 @dataclass(frozen=True, eq=False)
 class Part:
-    sys: StateSpace              # discrete, balanced (stable part first)
-    hsv: tuple[float, ...]       # Hankel singular values of the stable part (before truncation)
+    sys: StateSpace  # discrete, balanced (stable part first)
+    hsv: tuple[float, ...]  # Hankel singular values of the stable part (before truncation)
     n_unstable: int
 
 
@@ -35,11 +36,11 @@ class Realization:
     method: str
     C: Part
     DO: Part
-    P_d: StateSpace              # plant ZOH at fs (for the sampled-data checks)
-    truncation_error: float      # a-posteriori H-inf error of the DO truncation (0 when none)
-    sampled: dict                # sampled-data figures of the loop that runs
+    P_d: StateSpace  # plant ZOH at fs (for the sampled-data checks)
+    truncation_error: float  # a-posteriori H-inf error of the DO truncation (0 when none)
+    sampled: dict  # sampled-data figures of the loop that runs
     delay: int = 0
-    sampled_full: dict | None = None   # the same with the untruncated DO (when --order truncates)
+    sampled_full: dict | None = None  # the same with the untruncated DO (when --order truncates)
     order_note: str = ""
 
 
@@ -69,7 +70,9 @@ def realize_part(g: StateSpace, fs: float, method: str, order: int | None = None
     st, un = _split_unstable(gd)
     nun = 0 if un is None else un.n
     if order is not None and order < nun:
-        raise CodegenError(f"order {order} is below the number of unstable controller modes ({nun})")
+        raise CodegenError(
+            f"order {order} is below the number of unstable controller modes ({nun})"
+        )
     bal, hsv = balance_discrete(st, None if order is None else order - nun)
     if un is not None:
         A = sla.block_diag(bal.A, un.A)
@@ -77,16 +80,28 @@ def realize_part(g: StateSpace, fs: float, method: str, order: int | None = None
     return Part(bal, tuple(float(x) for x in hsv), nun)
 
 
-def sampled_figures(P_d: StateSpace, C: StateSpace, DO: StateSpace, delay: int = 0,
-                    shaping: StateSpace | None = None) -> dict:
+def sampled_figures(
+    P_d: StateSpace,
+    C: StateSpace,
+    DO: StateSpace,
+    delay: int = 0,
+    shaping: StateSpace | None = None,
+) -> dict:
     """Stability, margins and PES of the loop that runs, without and with the DO (PES for
     unit white noise through ``shaping``, the spec's disturbance model; None: white)."""
     from dobgen.loop.sampled import sampled_metrics
+
     out = {}
     for label, K in (("without", None), ("with", DO)):
         m = sampled_metrics(P_d, C, K, delay, shaping)
-        out[label] = {"stable": m.stable, "spectral_radius": m.spectral_radius, "pes_var": m.pes_var,
-                      "ms_db": m.ms_db, "gm_db": m.gm_db, "pm_deg": m.pm_deg}
+        out[label] = {
+            "stable": m.stable,
+            "spectral_radius": m.spectral_radius,
+            "pes_var": m.pes_var,
+            "ms_db": m.ms_db,
+            "gm_db": m.gm_db,
+            "pm_deg": m.pm_deg,
+        }
     out["pes_improvement_pct"] = 100 * (1 - out["with"]["pes_var"] / out["without"]["pes_var"])
     return out
 
@@ -103,14 +118,27 @@ def pes_loss_pp(full: dict, reduced: dict) -> float:
 
 def _loop_line(label: str, f: dict) -> str:
     w = f["with"]
-    return (f"{label}: stable {w['stable']}, spectral radius {w['spectral_radius']:.6f}, Ms {w['ms_db']:.2f} dB, "
-            f"GM {w['gm_db']:.2f} dB, PM {w['pm_deg']:.1f} deg, PES variance {-f['pes_improvement_pct']:+.2f} %")
+    return (
+        f"{label}: stable {w['stable']}, spectral radius {w['spectral_radius']:.6f}, Ms "
+        f"{w['ms_db']:.2f} dB, "
+        f"GM {w['gm_db']:.2f} dB, PM {w['pm_deg']:.1f} deg, PES variance "
+        f"{-f['pes_improvement_pct']:+.2f} %"
+    )
 
 
-def realize(name: str, C: StateSpace, DO: StateSpace, P: StateSpace, fs: float,
-            method: str = "zoh", order: int | None = None, delay: int = 0,
-            max_ms_loss_db: float = 0.5, shaping: StateSpace | None = None,
-            max_pes_loss_pct: float = 2.0) -> Realization:
+def realize(
+    name: str,
+    C: StateSpace,
+    DO: StateSpace,
+    P: StateSpace,
+    fs: float,
+    method: str = "zoh",
+    order: int | None = None,
+    delay: int = 0,
+    max_ms_loss_db: float = 0.5,
+    shaping: StateSpace | None = None,
+    max_pes_loss_pct: float = 2.0,
+) -> Realization:
     """Discrete, minimal, balanced parts of the controller that runs; optional DO truncation.
 
     With ``order`` below the DO's minimal order the reduced loop is refused when it is
@@ -119,6 +147,7 @@ def realize(name: str, C: StateSpace, DO: StateSpace, P: StateSpace, fs: float,
     (:func:`pes_loss_pp`).
     """
     from dobgen.app import progress
+
     if method not in ("zoh", "tustin"):
         raise CodegenError(f"unknown discretization {method!r}; valid: zoh, tustin")
     Cp = realize_part(C, fs, method)
@@ -130,37 +159,61 @@ def realize(name: str, C: StateSpace, DO: StateSpace, P: StateSpace, fs: float,
         if order < 1:
             raise CodegenError(f"--order must be >= 1 (got {order})")
         if order >= full.sys.n:
-            note = (f"--order {order} is at or above the DO's minimal order {full.sys.n}: nothing to truncate, "
-                    f"the DO runs at order {full.sys.n}")
+            note = (
+                f"--order {order} is at or above the DO's minimal order {full.sys.n}: nothing to "
+                "truncate, "
+                f"the DO runs at order {full.sys.n}"
+            )
         else:
-            progress.stage(f"checking the DO truncated to order {order} against the full order {full.sys.n}")
+            progress.stage(
+                f"checking the DO truncated to order {order} against the full order {full.sys.n}"
+            )
             DOp = realize_part(DO, fs, method, order)
-            diff = StateSpace(sla.block_diag(full.sys.A, DOp.sys.A), np.vstack([full.sys.B, DOp.sys.B]),
-                              np.hstack([full.sys.C, -DOp.sys.C]), full.sys.D - DOp.sys.D, full.sys.dt)
+            diff = StateSpace(
+                sla.block_diag(full.sys.A, DOp.sys.A),
+                np.vstack([full.sys.B, DOp.sys.B]),
+                np.hstack([full.sys.C, -DOp.sys.C]),
+                full.sys.D - DOp.sys.D,
+                full.sys.dt,
+            )
             err = hinf_norm(diff)[0]
             full_fig = sampled_figures(P_d, Cp.sys, full.sys, delay, shaping)
     fig = sampled_figures(P_d, Cp.sys, DOp.sys, delay, shaping)
     if not fig["without"]["stable"]:
-        raise CodegenError("the sampled-data loop with the discretized outer loop alone is unstable "
-                           f"(spectral radius {fig['without']['spectral_radius']:.6f})")
+        raise CodegenError(
+            "the sampled-data loop with the discretized outer loop alone is unstable "
+            f"(spectral radius {fig['without']['spectral_radius']:.6f})"
+        )
     if full_fig is not None:
-        lines = _loop_line(f"full DO (order {full.sys.n})", full_fig) + "; " + \
-            _loop_line(f"reduced DO (order {order})", fig)
+        lines = (
+            _loop_line(f"full DO (order {full.sys.n})", full_fig)
+            + "; "
+            + _loop_line(f"reduced DO (order {order})", fig)
+        )
         if not fig["with"]["stable"]:
-            raise CodegenError(f"the sampled-data loop with the DO truncated to order {order} is unstable: {lines}; "
-                               "choose a higher --order")
+            raise CodegenError(
+                f"the sampled-data loop with the DO truncated to order {order} is unstable: "
+                f"{lines}; "
+                "choose a higher --order"
+            )
         loss = fig["with"]["ms_db"] - full_fig["with"]["ms_db"]
         if not loss <= max_ms_loss_db:
-            raise CodegenError(f"truncating the DO to order {order} raises Ms by {loss:.2f} dB (allowed "
-                               f"{max_ms_loss_db:g} dB, --max-ms-loss): {lines}; choose a higher --order")
+            raise CodegenError(
+                f"truncating the DO to order {order} raises Ms by {loss:.2f} dB (allowed "
+                f"{max_ms_loss_db:g} dB, --max-ms-loss): {lines}; choose a higher --order"
+            )
         pes = pes_loss_pp(full_fig, fig)
         if not pes <= max_pes_loss_pct:
-            raise CodegenError(f"truncating the DO to order {order} loses {pes:.2f} percentage points of the PES "
-                               f"improvement (allowed {max_pes_loss_pct:g}, --max-pes-loss): {lines}; choose a "
-                               "higher --order")
+            raise CodegenError(
+                f"truncating the DO to order {order} loses {pes:.2f} percentage points of the PES "
+                f"improvement (allowed {max_pes_loss_pct:g}, --max-pes-loss): {lines}; choose a "
+                "higher --order"
+            )
         note = lines
     if not fig["with"]["stable"]:
-        raise CodegenError(f"the sampled-data loop with the discretized DO is unstable (spectral radius "
-                           f"{fig['with']['spectral_radius']:.6f}); the continuous DO does not survive "
-                           "discretization at this rate")
+        raise CodegenError(
+            f"the sampled-data loop with the discretized DO is unstable (spectral radius "
+            f"{fig['with']['spectral_radius']:.6f}); the continuous DO does not survive "
+            "discretization at this rate"
+        )
     return Realization(name, fs, method, Cp, DOp, P_d, err, fig, delay, full_fig, note)

@@ -17,6 +17,7 @@ The node bound is certified when it stays below the saturation limit 2^(frac) - 
 the node). A wrong coefficient or shift in the C changes the bound; one that lets a node
 reach the limit fails the certificate.
 """
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,8 @@ __all__ = ["BoundsResult", "certify_saturation", "parse_controller"]
 
 N_START = 64
 N_MAX = 8192
-Q_TAIL = 2.0 ** -40   # ||A^N||_inf of the tail bound
-TINY = 5e-324         # the smallest positive float: an upper bound of any positive underflow
+Q_TAIL = 2.0**-40  # ||A^N||_inf of the tail bound
+TINY = 5e-324  # the smallest positive float: an upper bound of any positive underflow
 FRAC = {"q31": 31, "q15": 15}
 
 
@@ -42,8 +43,8 @@ class BoundsResult:
     nodes: int
     certified: bool
     worst_node: str
-    worst_bound: float        # largest bound / saturation limit (< 1: certified)
-    horizon: int              # N of the exact partial sums
+    worst_bound: float  # largest bound / saturation limit (< 1: certified)
+    horizon: int  # N of the exact partial sums
     detail: str
 
 
@@ -70,21 +71,30 @@ def parse_controller(cdir: Path, prefix: str) -> dict:
     text = (cdir / f"{prefix}.c").read_text()
     model = json.loads((cdir / "model.json").read_text())
     tabs = _tables(text, prefix)
-    step = text[text.index(f"{prefix}_step({prefix}_t *c"):]
-    shifts = {"c": _shifts(step, "/* outer loop C */", "/* disturbance observer */"),
-              "d": _shifts(step, "/* disturbance observer */", "c->u_do = ud;")}
+    step = text[text.index(f"{prefix}_step({prefix}_t *c") :]
+    shifts = {
+        "c": _shifts(step, "/* outer loop C */", "/* disturbance observer */"),
+        "d": _shifts(step, "/* disturbance observer */", "c->u_do = ud;"),
+    }
     parts = {}
     for key, name in (("c", "C"), ("d", "DO")):
         p = model["program"][name]
         coefs, rows, base = tabs[key], [], 0
         if len(shifts[key]) != len(p["rows"]):
-            raise VerificationError(f"{prefix}.c: {len(shifts[key])} rounded rows in the {name} part, "
-                                    f"model.json has {len(p['rows'])}")
+            raise VerificationError(
+                f"{prefix}.c: {len(shifts[key])} rounded rows in the {name} part, "
+                f"model.json has {len(p['rows'])}"
+            )
         for k, r in enumerate(p["rows"]):
             m = len(r["src"])
-            rows.append((list(r["src"]), coefs[base:base + m], shifts[key][k]))
+            rows.append((list(r["src"]), coefs[base : base + m], shifts[key][k]))
             base += m
-        parts[name] = {"n": int(p["n"]), "next": list(p["next_state"]), "out": int(p["out"]), "rows": rows}
+        parts[name] = {
+            "n": int(p["n"]),
+            "next": list(p["next_state"]),
+            "out": int(p["out"]),
+            "rows": rows,
+        }
     return parts
 
 
@@ -115,7 +125,7 @@ def _up(v: int, e: int) -> float:
     sh = max(0, v.bit_length() - 53)
     if v.bit_length() - e > 1020:
         return math.inf
-    return max(math.ldexp(float((v >> sh) + 1), sh - e), TINY)   # never rounds down to 0
+    return max(math.ldexp(float((v >> sh) + 1), sh - e), TINY)  # never rounds down to 0
 
 
 def _matmul(a, b):
@@ -138,7 +148,7 @@ def _horizon(A: list[list[int]], D: int) -> tuple[int, float]:
         q = _norm_power(A, D, N)
         if q <= Q_TAIL:
             return N, q
-        if N >= N_MAX or (q >= 1.0 and q >= last):   # not decaying: unstable or marginal
+        if N >= N_MAX or (q >= 1.0 and q >= last):  # not decaying: unstable or marginal
             return 0, q
         N, last = N * 2, q
 
@@ -156,8 +166,8 @@ def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
     D = max((v.denominator.bit_length() - 1 for r in L for v in r), default=0)
     Li = _to_int(L, D)
     A = [[Li[s][j] for j in range(n)] for s in part["next"]]
-    cols = [[Li[s][n + j] for s in part["next"]] for j in range(1 + R)]   # B (y), E (rounding)
-    weight = [float(2 ** frac)] + [0.5] * R                                # |y| <= 2^frac, |e| <= 1/2
+    cols = [[Li[s][n + j] for s in part["next"]] for j in range(1 + R)]  # B (y), E (rounding)
+    weight = [float(2**frac)] + [0.5] * R  # |y| <= 2^frac, |e| <= 1/2
     nodes = list(range(n + 1, n + 1 + R))
     C = [[Li[s][j] for j in range(n)] for s in nodes]
     direct = [sum(w * _up(Li[s][n + j], D) for j, w in enumerate(weight)) for s in nodes]
@@ -172,11 +182,14 @@ def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
     acc = [0.0] * len(nodes)
     vnorm = 0.0
     for j, w in enumerate(weight):
-        v = [x << (P - D) for x in cols[j]]          # exact: b = cols / 2^D
+        v = [x << (P - D) for x in cols[j]]  # exact: b = cols / 2^D
         for m in range(N):
             # ||A^m b - v||_inf <= 2^-P sum_{i<m} ||A||^i <= 2^-P m ||A||^m
-            err = 0.0 if m == 0 else max(math.ldexp(1.0, math.ceil(math.log2(m) + m * math.log2(a_norm)) - P),
-                                          TINY)
+            err = (
+                0.0
+                if m == 0
+                else max(math.ldexp(1.0, math.ceil(math.log2(m) + m * math.log2(a_norm)) - P), TINY)
+            )
             for i, c in enumerate(C):
                 t = _up(sum(x * y for x, y in zip(c, v)), P + D) + c1[i] * err
                 acc[i] = math.nextafter(acc[i] + w * t, math.inf)
@@ -184,7 +197,9 @@ def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
             vnorm = math.nextafter(vnorm + w * vn, math.inf)
             v = [sum(x * y for x, y in zip(r, v)) >> D for r in A]
     tail_f = q / (1.0 - q) * (1 + 1e-12)
-    out = [math.nextafter(direct[i] + acc[i] + c1[i] * tail_f * vnorm, math.inf) for i in range(len(C))]
+    out = [
+        math.nextafter(direct[i] + acc[i] + c1[i] * tail_f * vnorm, math.inf) for i in range(len(C))
+    ]
     return out, N
 
 
@@ -193,22 +208,29 @@ def certify_saturation(cdir: str | Path, prefix: str, fmt: str) -> BoundsResult:
     cdir = Path(cdir)
     parts = parse_controller(cdir, prefix)
     frac = FRAC[fmt]
-    lim = (2 ** frac - 1) / 2 ** frac          # the largest value, in full-scale units
+    lim = (2**frac - 1) / 2**frac  # the largest value, in full-scale units
     res = {k: _part_bounds(p, frac) for k, p in parts.items()}
     N = max(h for _, h in res.values())
     if any(h == 0 and parts[k]["n"] for k, (_, h) in res.items()):
-        return BoundsResult(0, False, "-", math.inf, N_MAX,
-                            f"no N <= {N_MAX} with ||A^N|| <= 1/4: no certificate")
+        return BoundsResult(
+            0, False, "-", math.inf, N_MAX, f"no N <= {N_MAX} with ||A^N|| <= 1/4: no certificate"
+        )
     names, vals = [], []
     for key, (b, _) in res.items():
         for k, v in enumerate(b):
             names.append(f"{key} row {k}")
-            vals.append(v / 2 ** frac)
+            vals.append(v / 2**frac)
     # u = u_C - u_DO (the DO ramp product rounds to nearest: at most 1/2 LSB more)
     uc = res["C"][0][parts["C"]["out"] - parts["C"]["n"] - 1]
     ud = res["DO"][0][parts["DO"]["out"] - parts["DO"]["n"] - 1]
     names.append("u = u_C - u_DO")
-    vals.append((uc + ud + 0.5) / 2 ** frac)
+    vals.append((uc + ud + 0.5) / 2**frac)
     i = max(range(len(vals)), key=lambda j: vals[j])
-    return BoundsResult(len(vals), vals[i] <= lim, names[i], vals[i] / lim, N,
-                        f"largest node bound {vals[i]:.9f} of full scale ({names[i]}); limit {lim:.9f}")
+    return BoundsResult(
+        len(vals),
+        vals[i] <= lim,
+        names[i],
+        vals[i] / lim,
+        N,
+        f"largest node bound {vals[i]:.9f} of full scale ({names[i]}); limit {lim:.9f}",
+    )

@@ -8,6 +8,7 @@ build runs the step function PIL_BENCH times between two marker functions
 under ``-singlestep -d exec,nochain``: the trace gives the exact number of
 instructions executed per step (call overhead and the loop included).
 """
+
 from __future__ import annotations
 
 import re
@@ -17,22 +18,41 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from dobgen.errors import VerificationError
 from dobgen.app.resources import firmware_dir
+from dobgen.errors import VerificationError
 
 BENCH_STEPS = 64
 TIMEOUT_S = 600
 # PIL_BENCH_SET of pil_main.c: 0 random (the mean), 1 full-scale square wave, 2 l1-worst sign
 # sequence, 3 square wave with the DO switching and output limits acting (the long path)
 BENCH_SETS = {0: "random", 1: "fullscale", 2: "worst", 3: "switching + limits"}
-ENTRY_POINTS = ("init", "reset", "set_do", "set_limits", "step", "step_block", "u_do", "faults",
-                "clear_faults")
+ENTRY_POINTS = (
+    "init",
+    "reset",
+    "set_do",
+    "set_limits",
+    "step",
+    "step_block",
+    "u_do",
+    "faults",
+    "clear_faults",
+)
 
 TARGETS = {
-    "m4f": {"machine": "mps2-an386", "flags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
-            "flash": "0x400000", "ram": "0x400000", "core": "Cortex-M4F (hard float)"},
-    "m0": {"machine": "microbit", "flags": ["-mcpu=cortex-m0", "-mthumb", "-mfloat-abi=soft"],
-           "flash": "0x40000", "ram": "0x4000", "core": "Cortex-M0 (soft float)"},
+    "m4f": {
+        "machine": "mps2-an386",
+        "flags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
+        "flash": "0x400000",
+        "ram": "0x400000",
+        "core": "Cortex-M4F (hard float)",
+    },
+    "m0": {
+        "machine": "microbit",
+        "flags": ["-mcpu=cortex-m0", "-mthumb", "-mfloat-abi=soft"],
+        "flash": "0x40000",
+        "ram": "0x4000",
+        "core": "Cortex-M0 (soft float)",
+    },
 }
 
 
@@ -43,16 +63,16 @@ class PilResult:
     passed: bool
     samples: int
     mismatches: int
-    instructions_per_step: float        # mean over the random input set
+    instructions_per_step: float  # mean over the random input set
     text: int
     data: int
     bss: int
     stack_bytes: int
     console: str
-    worst_instructions: int = 0          # max over every step of every input set
+    worst_instructions: int = 0  # max over every step of every input set
     worst_set: str = ""
     mean_by_set: dict = None
-    stack_by_entry: dict = None          # bytes per API function (own frame + callees)
+    stack_by_entry: dict = None  # bytes per API function (own frame + callees)
     opt: str = "-O2"
 
 
@@ -63,18 +83,41 @@ def _run(cmd, cwd=None, timeout=TIMEOUT_S):
         raise VerificationError(f"timed out after {timeout} s: {' '.join(map(str, cmd))}") from None
 
 
-def _build(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, bench: bool,
-           opt: str = "-O2", bench_set: int = 0) -> Path:
+def _build(
+    cdir: Path,
+    prefix: str,
+    kern: str,
+    tgt: str,
+    bdir: Path,
+    bench: bool,
+    opt: str = "-O2",
+    bench_set: int = 0,
+) -> Path:
     t = TARGETS[tgt]
     FW = firmware_dir()
     bdir.mkdir(parents=True, exist_ok=True)
     elf = bdir / (f"bench{bench_set}.elf" if bench else "pil.elf")
-    cflags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", opt, "-ffunction-sections",
-              "-fdata-sections", "-fstack-usage", *t["flags"], f"-I{cdir}"]
+    cflags = [
+        "-std=c99",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-pedantic",
+        opt,
+        "-ffunction-sections",
+        "-fdata-sections",
+        "-fstack-usage",
+        *t["flags"],
+        f"-I{cdir}",
+    ]
     if bench:
         cflags += [f"-DPIL_BENCH={BENCH_STEPS}", f"-DPIL_BENCH_SET={bench_set}"]
-    srcs = [cdir / f"{prefix}.c", cdir / "pil_main.c",
-            FW / "pil" / "startup_cm.c", FW / "pil" / "semihost.c"]
+    srcs = [
+        cdir / f"{prefix}.c",
+        cdir / "pil_main.c",
+        FW / "pil" / "startup_cm.c",
+        FW / "pil" / "semihost.c",
+    ]
     objs = []
     for s in srcs:
         o = bdir / (s.stem + (f".b{bench_set}.o" if bench else ".o"))
@@ -82,19 +125,49 @@ def _build(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, bench: bool
         fl = [f for f in cflags if f != "-pedantic"] if s.name == "startup_cm.c" else cflags
         r = _run(["arm-none-eabi-gcc", *fl, "-c", str(s), "-o", str(o)], cwd=bdir)
         if r.returncode != 0:
-            raise VerificationError(f"arm-none-eabi-gcc failed on {s.name} ({tgt}):\n{r.stderr[-2000:]}")
+            raise VerificationError(
+                f"arm-none-eabi-gcc failed on {s.name} ({tgt}):\n{r.stderr[-2000:]}"
+            )
         objs.append(o)
-    r = _run(["arm-none-eabi-gcc", *t["flags"], "-nostartfiles", "-specs=nano.specs", "-specs=nosys.specs",
-              "-Wl,--gc-sections", f"-Wl,--defsym=FLASH_LEN={t['flash']}", f"-Wl,--defsym=RAM_LEN={t['ram']}",
-              "-T", str(FW / "pil" / "cortex_m.ld"), *map(str, objs), "-lm", "-o", str(elf)], cwd=bdir)
+    r = _run(
+        [
+            "arm-none-eabi-gcc",
+            *t["flags"],
+            "-nostartfiles",
+            "-specs=nano.specs",
+            "-specs=nosys.specs",
+            "-Wl,--gc-sections",
+            f"-Wl,--defsym=FLASH_LEN={t['flash']}",
+            f"-Wl,--defsym=RAM_LEN={t['ram']}",
+            "-T",
+            str(FW / "pil" / "cortex_m.ld"),
+            *map(str, objs),
+            "-lm",
+            "-o",
+            str(elf),
+        ],
+        cwd=bdir,
+    )
     if r.returncode != 0:
         raise VerificationError(f"linking the PIL image ({tgt}) failed:\n{r.stderr[-2000:]}")
     return elf
 
 
 def _qemu(tgt: str, elf: Path, trace: Path | None = None) -> tuple[int, str]:
-    cmd = ["qemu-system-arm", "-M", TARGETS[tgt]["machine"], "-nographic", "-monitor", "none", "-serial", "none",
-           "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)]
+    cmd = [
+        "qemu-system-arm",
+        "-M",
+        TARGETS[tgt]["machine"],
+        "-nographic",
+        "-monitor",
+        "none",
+        "-serial",
+        "none",
+        "-semihosting-config",
+        "enable=on,target=native",
+        "-kernel",
+        str(elf),
+    ]
     if trace is not None:
         cmd += ["-singlestep", "-d", "exec,nochain", "-D", str(trace)]
     r = _run(cmd)
@@ -148,7 +221,7 @@ def _stack_by_entry(bdir: Path, prefix: str, tgt: str) -> dict:
     calls; a C library call such as memset in init/reset adds its own, small frame)."""
     frames = {}
     f = bdir / f"{prefix}.su"
-    for line in (f.read_text().splitlines() if f.exists() else []):
+    for line in f.read_text().splitlines() if f.exists() else []:
         parts = line.split("\t")
         frames[parts[0].rsplit(":", 1)[-1]] = int(parts[1])
     dis = _run(["arm-none-eabi-objdump", "-dr", str(bdir / f"{prefix}.o")]).stdout
@@ -166,11 +239,13 @@ def _stack_by_entry(bdir: Path, prefix: str, tgt: str) -> dict:
         own = frames.get(fn, 0)
         sub = [total(g, seen + (fn,)) for g in calls.get(fn, ()) if g in frames and g not in seen]
         return own + max(sub, default=0)
+
     return {e: total(f"{prefix}_{e}") for e in ENTRY_POINTS if f"{prefix}_{e}" in frames}
 
 
 def _stack(bdir: Path, prefix: str, kern: str) -> int:
     """Worst-case stack of one step: the step function's frame (-fstack-usage; it calls nothing)."""
+
     def su(name, func):
         f = bdir / f"{name}.su"
         if not f.exists():
@@ -179,6 +254,7 @@ def _stack(bdir: Path, prefix: str, kern: str) -> int:
             if f":{func}\t" in line:
                 return int(line.split("\t")[1])
         return 0
+
     return su(prefix, f"{prefix}_step")
 
 
@@ -195,17 +271,22 @@ def _bench(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, opt: str, b
         trace = Path(td) / "trace.txt"
         rc2, con2 = _qemu(tgt, belf, trace)
         if rc2 != 0:
-            raise VerificationError(f"the PIL bench image on {tgt} failed (exit {rc2}): {con2[-1000:]}")
+            raise VerificationError(
+                f"the PIL bench image on {tgt} failed (exit {rc2}): {con2[-1000:]}"
+            )
         sy = _symbols(belf)
-        n, per = count_instructions(trace, sy["pil_begin"][0] & ~1, sy["pil_end"][0] & ~1,
-                                    sy[f"{prefix}_step"][0] & ~1)
+        n, per = count_instructions(
+            trace, sy["pil_begin"][0] & ~1, sy["pil_end"][0] & ~1, sy[f"{prefix}_step"][0] & ~1
+        )
     return n / BENCH_STEPS, max(per, default=0)
 
 
 def run_pil(cdir: str | Path, targets=("m4f", "m0"), opt: str = "-O2") -> list[PilResult]:
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm"):
         if shutil.which(tool) is None:
-            raise VerificationError(f"{tool} is required for `dobgen pil` (scripts/setup.sh installs it)")
+            raise VerificationError(
+                f"{tool} is required for `dobgen pil` (scripts/setup.sh installs it)"
+            )
     cdir = Path(cdir).resolve()
     hdr = sorted(p for p in cdir.glob("*_vectors.h"))
     if not hdr or not (cdir / "pil_main.c").exists():
@@ -225,31 +306,57 @@ def run_pil(cdir: str | Path, targets=("m4f", "m0"), opt: str = "-O2") -> list[P
         m = re.search(r"PIL total_mismatches=(\d+)", console)
         ns = re.search(r"PIL samples=(\d+)", console)
         if m is None:
-            raise VerificationError(f"the PIL image on {tgt} printed no result (qemu exit {rc}):\n{console[-2000:]}")
+            raise VerificationError(
+                f"the PIL image on {tgt} printed no result (qemu exit {rc}):\n{console[-2000:]}"
+            )
         sets = {k: _bench(cdir, prefix, kern, tgt, bdir, opt, k) for k in BENCH_SETS}
         worst = max(sets, key=lambda k: sets[k][1])
         text, data, bss = _size([bdir / f"{prefix}.o"])
-        out.append(PilResult(tgt, TARGETS[tgt]["core"], rc == 0 and int(m.group(1)) == 0,
-                             int(ns.group(1)) if ns else 0, int(m.group(1)), sets[0][0],
-                             text, data, bss, _stack(bdir, prefix, kern), console,
-                             worst_instructions=sets[worst][1], worst_set=BENCH_SETS[worst],
-                             mean_by_set={BENCH_SETS[k]: v[0] for k, v in sets.items()},
-                             stack_by_entry=_stack_by_entry(bdir, prefix, tgt), opt=opt))
+        out.append(
+            PilResult(
+                tgt,
+                TARGETS[tgt]["core"],
+                rc == 0 and int(m.group(1)) == 0,
+                int(ns.group(1)) if ns else 0,
+                int(m.group(1)),
+                sets[0][0],
+                text,
+                data,
+                bss,
+                _stack(bdir, prefix, kern),
+                console,
+                worst_instructions=sets[worst][1],
+                worst_set=BENCH_SETS[worst],
+                mean_by_set={BENCH_SETS[k]: v[0] for k, v in sets.items()},
+                stack_by_entry=_stack_by_entry(bdir, prefix, tgt),
+                opt=opt,
+            )
+        )
     return out
 
 
 def render(prefix: str, results: list[PilResult], fs_hz: float, core_hz: float = 100e6) -> str:
     """The PIL report: checks, mean and worst instructions per step (load from the worst), stack."""
     opt = results[0].opt if results else "-O2"
-    lines = [f"# PIL: {prefix}", "",
-             f"Built with arm-none-eabi-gcc {opt}. Instructions per step from QEMU's instruction trace "
-             f"(`-singlestep -d exec,nochain`), {BENCH_STEPS} steps per input set between two marker calls, "
-             "loop and call overhead included: the mean over random inputs, and the worst single step over "
-             f"every input set ({', '.join(BENCH_SETS.values())}). Core load (from the worst step) assumes "
-             "one cycle per instruction (an approximation: flash wait states, multi-cycle MAC and divide "
-             f"are not modelled) at {core_hz / 1e6:g} MHz and {fs_hz:g} Hz.", "",
-             "| target | samples checked | mismatches | instructions/step (mean) | worst step | load at fs | "
-             "fits | text | data | bss | stack (B) |", "|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|"]
+    lines = [
+        f"# PIL: {prefix}",
+        "",
+        f"Built with arm-none-eabi-gcc {opt}. Instructions per step from QEMU's instruction trace "
+        f"(`-singlestep -d exec,nochain`), {BENCH_STEPS} steps per input set between two marker "
+        "calls, "
+        "loop and call overhead included: the mean over random inputs, and the worst single step "
+        "over "
+        f"every input set ({', '.join(BENCH_SETS.values())}). Core load (from the worst step) "
+        "assumes "
+        "one cycle per instruction (an approximation: flash wait states, multi-cycle MAC and "
+        "divide "
+        f"are not modelled) at {core_hz / 1e6:g} MHz and {fs_hz:g} Hz.",
+        "",
+        "| target | samples checked | mismatches | instructions/step (mean) | worst step | load "
+        "at fs | "
+        "fits | text | data | bss | stack (B) |",
+        "|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|",
+    ]
     over = []
     for r in results:
         worst = max(r.worst_instructions, r.instructions_per_step)
@@ -257,22 +364,46 @@ def render(prefix: str, results: list[PilResult], fs_hz: float, core_hz: float =
         fits = "yes" if load < 100 else "**no**"
         if load >= 100:
             over.append(r.core)
-        lines.append(f"| {r.core} | {r.samples} | {r.mismatches} | {r.instructions_per_step:.1f} | "
-                     f"{r.worst_instructions} ({r.worst_set}) | {load:.2f} % | {fits} | {r.text} | {r.data} | "
-                     f"{r.bss} | {r.stack_bytes} |")
+        lines.append(
+            f"| {r.core} | {r.samples} | {r.mismatches} | {r.instructions_per_step:.1f} | "
+            f"{r.worst_instructions} ({r.worst_set}) | {load:.2f} % | {fits} | {r.text} | "
+            f"{r.data} | "
+            f"{r.bss} | {r.stack_bytes} |"
+        )
     if over:
-        lines += ["", f"**Does not fit:** one step takes longer than the sample period on {', '.join(over)} at "
-                  f"{core_hz / 1e6:g} MHz (load at or above 100 %); use a faster core, a cheaper realization or "
-                  "format, or a lower sample rate."]
+        lines += [
+            "",
+            "**Does not fit:** one step takes longer than the sample period on "
+            f"{', '.join(over)} at "
+            f"{core_hz / 1e6:g} MHz (load at or above 100 %); use a faster core, a cheaper "
+            "realization or "
+            "format, or a lower sample rate.",
+        ]
     if results and results[0].stack_by_entry:
         names = list(results[0].stack_by_entry)
-        lines += ["", "Stack per entry point (bytes; -fstack-usage frame plus the deepest controller "
-                  "function it calls):", "", "| target | " + " | ".join(names) + " |",
-                  "|---|" + "---:|" * len(names)]
-        lines += [f"| {r.core} | " + " | ".join(str(r.stack_by_entry.get(n, "-")) for n in names) + " |"
-                  for r in results]
-        lines += ["", "Mean instructions per step by input set:", "",
-                  "| target | " + " | ".join(BENCH_SETS.values()) + " |", "|---|" + "---:|" * len(BENCH_SETS)]
-        lines += [f"| {r.core} | " + " | ".join(f"{r.mean_by_set[v]:.1f}" for v in BENCH_SETS.values()) + " |"
-                  for r in results]
+        lines += [
+            "",
+            "Stack per entry point (bytes; -fstack-usage frame plus the deepest controller "
+            "function it calls):",
+            "",
+            "| target | " + " | ".join(names) + " |",
+            "|---|" + "---:|" * len(names),
+        ]
+        lines += [
+            f"| {r.core} | " + " | ".join(str(r.stack_by_entry.get(n, "-")) for n in names) + " |"
+            for r in results
+        ]
+        lines += [
+            "",
+            "Mean instructions per step by input set:",
+            "",
+            "| target | " + " | ".join(BENCH_SETS.values()) + " |",
+            "|---|" + "---:|" * len(BENCH_SETS),
+        ]
+        lines += [
+            f"| {r.core} | "
+            + " | ".join(f"{r.mean_by_set[v]:.1f}" for v in BENCH_SETS.values())
+            + " |"
+            for r in results
+        ]
     return "\n".join(lines) + "\n"

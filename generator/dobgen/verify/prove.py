@@ -12,6 +12,7 @@ step proven is all time, by induction from ``init``.
 The result lists the alarms (must be 0), each ACSL property with its status, and the
 assumptions the proof rests on.
 """
+
 from __future__ import annotations
 
 import csv
@@ -29,12 +30,24 @@ from dobgen.verify.bounds import BoundsResult, certify_saturation
 __all__ = ["FRAMA_C_ARGS", "Property", "ProveResult", "prove", "render"]
 
 TIMEOUT_S = 300
-FRAMA_C_ARGS = ("-machdep", "x86_32", "-warn-signed-downcast", "-warn-right-shift-negative",
-                "-eva", "-main", "dob_prove_main", "-eva-verbose", "0",
-                "-eva-auto-loop-unroll", "64", "-eva-slevel", "200")
+FRAMA_C_ARGS = (
+    "-machdep",
+    "x86_32",
+    "-warn-signed-downcast",
+    "-warn-right-shift-negative",
+    "-eva",
+    "-main",
+    "dob_prove_main",
+    "-eva-verbose",
+    "0",
+    "-eva-auto-loop-unroll",
+    "64",
+    "-eva-slevel",
+    "200",
+)
 ALARM = re.compile(r"^\[eva:alarm\] (.+?): Warning: *\n?\s*(.*)$", re.M)
 PROVEN = ("Valid",)
-NOT_COUNTED = ("Considered valid",)   # Frama-C's own library specifications (assumed)
+NOT_COUNTED = ("Considered valid",)  # Frama-C's own library specifications (assumed)
 
 
 @dataclass(frozen=True)
@@ -56,12 +69,15 @@ class ProveResult:
     seconds: float
     tool: str
     assumptions: list[str] = field(default_factory=list)
-    saturation: BoundsResult | None = None   # fixed point: the exact all-time node bounds
+    saturation: BoundsResult | None = None  # fixed point: the exact all-time node bounds
 
     @property
     def counted(self) -> list[Property]:
-        return [p for p in self.properties if p.status not in NOT_COUNTED
-                and not p.kind.startswith("precondition of Frama_C")]
+        return [
+            p
+            for p in self.properties
+            if p.status not in NOT_COUNTED and not p.kind.startswith("precondition of Frama_C")
+        ]
 
     @property
     def proven(self) -> int:
@@ -84,8 +100,10 @@ class ProveResult:
 def _controller(cdir: Path) -> tuple[str, str]:
     hdr = sorted(cdir.glob("*_vectors.h"))
     if not hdr or not (cdir / "prove_main.c").exists():
-        raise VerificationError(f"{cdir} is not a `dobgen codegen` output directory with prove_main.c "
-                                "(regenerate it with this dobgen)")
+        raise VerificationError(
+            f"{cdir} is not a `dobgen codegen` output directory with prove_main.c "
+            "(regenerate it with this dobgen)"
+        )
     prefix = hdr[0].name[: -len("_vectors.h")]
     if not (cdir / f"{prefix}.c").exists():
         raise VerificationError(f"{cdir}: {prefix}.c is missing")
@@ -98,39 +116,56 @@ def _version() -> str:
 
 
 def _assumptions(fmt: str) -> list[str]:
-    a = ["the compiler implements C99 with the <stdint.h> exact-width types (two's complement) and "
-         "converts an out-of-range unsigned value to a signed type modulo 2^N (GCC, Clang: yes); the "
-         "analysis uses the ILP32 data model of Cortex-M (-machdep x86_32)",
-         "the state is changed only through the API, starting with init, from one calling context "
-         "(the rule in the header); the contract predicate is then an invariant",
-         "output limits: each branch of the final clamp is analysed with the limits the analysis "
-         "entry lists (the limits enter only comparisons, no arithmetic); lo <= u <= hi is checked "
-         "for those pairs and for the full range"]
+    a = [
+        "the compiler implements C99 with the <stdint.h> exact-width types (two's complement) and "
+        "converts an out-of-range unsigned value to a signed type modulo 2^N (GCC, Clang: yes); "
+        "the "
+        "analysis uses the ILP32 data model of Cortex-M (-machdep x86_32)",
+        "the state is changed only through the API, starting with init, from one calling context "
+        "(the rule in the header); the contract predicate is then an invariant",
+        "output limits: each branch of the final clamp is analysed with the limits the analysis "
+        "entry lists (the limits enter only comparisons, no arithmetic); lo <= u <= hi is checked "
+        "for those pairs and for the full range",
+    ]
     if fmt == "float32":
-        a += ["IEEE-754 binary32 arithmetic, round to nearest, no FMA contraction (the .c refuses "
-              "-ffast-math and turns contraction off itself)",
-              "the input is a finite float (NaN and +-Inf inputs take the rejection branch; that "
-              "branch is checked by the Unity tests, not by this analysis)",
-              "the state boxes are the proven l1 bounds times 4: that the reset never acts for "
-              "|y| <= full scale rests on codegen's l1 analysis, not on this proof"]
+        a += [
+            "IEEE-754 binary32 arithmetic, round to nearest, no FMA contraction (the .c refuses "
+            "-ffast-math and turns contraction off itself)",
+            "the input is a finite float (NaN and +-Inf inputs take the rejection branch; that "
+            "branch is checked by the Unity tests, not by this analysis)",
+            "the state boxes are the proven l1 bounds times 4: that the reset never acts for "
+            "|y| <= full scale rests on codegen's l1 analysis, not on this proof",
+        ]
     else:
-        a += ["the box of every state is its whole integer range (saturating rounding maps it into "
-              "itself); that the saturation never acts is the separate exact certificate below "
-              "(from the reset state, every input with |y| <= full scale)"]
+        a += [
+            "the box of every state is its whole integer range (saturating rounding maps it into "
+            "itself); that the saturation never acts is the separate exact certificate above "
+            "(from the reset state, every input with |y| <= full scale)"
+        ]
     return a
 
 
 def prove(cdir: str | Path, timeout: float = TIMEOUT_S) -> ProveResult:
     """Run Frama-C EVA on the generated directory ``cdir``; the directory is not written."""
     if shutil.which("frama-c") is None:
-        raise VerificationError("frama-c is required for `dobgen prove` (scripts/setup.sh installs "
-                                "Debian's frama-c-base)")
+        raise VerificationError(
+            "frama-c is required for `dobgen prove` (scripts/setup.sh installs "
+            "Debian's frama-c-base)"
+        )
     cdir = Path(cdir).resolve()
     prefix, fmt = _controller(cdir)
     with tempfile.TemporaryDirectory() as td:
         report = Path(td) / "report.csv"
-        cmd = ["frama-c", *FRAMA_C_ARGS, str(cdir / "prove_main.c"), str(cdir / f"{prefix}.c"),
-               "-cpp-extra-args=-I" + str(cdir), "-then", "-report-csv", str(report)]
+        cmd = [
+            "frama-c",
+            *FRAMA_C_ARGS,
+            str(cdir / "prove_main.c"),
+            str(cdir / f"{prefix}.c"),
+            "-cpp-extra-args=-I" + str(cdir),
+            "-then",
+            "-report-csv",
+            str(report),
+        ]
         t0 = time.perf_counter()
         try:
             r = subprocess.run(cmd, cwd=td, capture_output=True, text=True, timeout=timeout)
@@ -139,42 +174,72 @@ def prove(cdir: str | Path, timeout: float = TIMEOUT_S) -> ProveResult:
         dt = time.perf_counter() - t0
         out = r.stdout + r.stderr
         if r.returncode != 0 or not report.exists():
-            raise VerificationError(f"frama-c failed (exit {r.returncode}) on {cdir}:\n{out[-3000:]}")
+            raise VerificationError(
+                f"frama-c failed (exit {r.returncode}) on {cdir}:\n{out[-3000:]}"
+            )
         with open(report, newline="") as f:
             rows = list(csv.DictReader(f, delimiter="\t"))
-    props = [Property(x["function"], x["property kind"], x["status"], f"{Path(x['file']).name}:{x['line']}",
-                      x["property"]) for x in rows]
+    props = [
+        Property(
+            x["function"],
+            x["property kind"],
+            x["status"],
+            f"{Path(x['file']).name}:{x['line']}",
+            x["property"],
+        )
+        for x in rows
+    ]
     alarms = [f"{m.group(1)}: {m.group(2).strip()}" for m in ALARM.finditer(out)]
     sat = None
     if fmt in ("q31", "q15"):
         t1 = time.perf_counter()
         sat = certify_saturation(cdir, prefix, fmt)
         dt += time.perf_counter() - t1
-    return ProveResult(str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt), sat)
+    return ProveResult(
+        str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt), sat
+    )
 
 
 def render(res: ProveResult) -> str:
     """The terminal text of one proof."""
-    lines = [f"# prove: {res.prefix} ({res.fmt})", "",
-             f"{res.tool}, EVA on {res.prefix}.c with prove_main.c ({' '.join(FRAMA_C_ARGS)}), "
-             f"{res.seconds:.1f} s.", "",
-             f"Run-time-error alarms: {len(res.alarms)}",
-             f"ACSL properties proven: {res.proven} / {res.total}"
-             + (f" ({len(res.unreachable)} more in helpers this controller never calls)"
-                if res.unreachable else ""), ""]
+    lines = [
+        f"# prove: {res.prefix} ({res.fmt})",
+        "",
+        f"{res.tool}, EVA on {res.prefix}.c with prove_main.c ({' '.join(FRAMA_C_ARGS)}), "
+        f"{res.seconds:.1f} s.",
+        "",
+        f"Run-time-error alarms: {len(res.alarms)}",
+        f"ACSL properties proven: {res.proven} / {res.total}"
+        + (
+            f" ({len(res.unreachable)} more in helpers this controller never calls)"
+            if res.unreachable
+            else ""
+        ),
+        "",
+    ]
     lines += [f"- alarm: {a}" for a in res.alarms]
     bad = [p for p in res.counted if p.status not in PROVEN and p not in res.unreachable]
-    lines += [f"- not proven ({p.status}): {p.function} {p.kind} at {p.where}: {p.text}" for p in bad]
+    lines += [
+        f"- not proven ({p.status}): {p.function} {p.kind} at {p.where}: {p.text}" for p in bad
+    ]
     if res.saturation is not None:
         b = res.saturation
-        lines += [f"Saturation never acts (exact dyadic arithmetic over the C's own coefficients and "
-                  f"shifts, {b.nodes} nodes, partial sums of {b.horizon} steps plus a certified tail): "
-                  + ("certified" if b.certified else "**NOT certified**") + f"; {b.detail}.", ""]
-    lines += ["What is proven: for every state admitted by the contract and every input, one step has "
-              "no run-time error (signed overflow, signed downcast, invalid shift, invalid memory "
-              "access" + (", non-finite float" if res.fmt == "float32" else "") + ") and leaves a "
-              "state admitted by the contract, with u inside the output limits: by induction from "
-              "init, for all time.", "", "Assumptions:"]
+        lines += [
+            f"Saturation never acts (exact dyadic arithmetic over the C's own coefficients and "
+            f"shifts, {b.nodes} nodes, partial sums of {b.horizon} steps plus a certified tail): "
+            + ("certified" if b.certified else "**NOT certified**")
+            + f"; {b.detail}.",
+            "",
+        ]
+    lines += [
+        "What is proven: for every state admitted by the contract and every input, one step has "
+        "no run-time error (signed overflow, signed downcast, invalid shift, invalid memory "
+        "access" + (", non-finite float" if res.fmt == "float32" else "") + ") and leaves a "
+        "state admitted by the contract, with u inside the output limits: by induction from "
+        "init, for all time.",
+        "",
+        "Assumptions:",
+    ]
     lines += [f"- {a}" for a in res.assumptions]
     lines += ["", "PROVEN" if res.passed else "NOT PROVEN"]
     return "\n".join(lines) + "\n"

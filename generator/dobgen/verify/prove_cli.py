@@ -1,4 +1,5 @@
 """The ``dobgen prove DIR`` command (registered by the CLI): see :mod:`dobgen.verify.prove`."""
+
 from __future__ import annotations
 
 import sys

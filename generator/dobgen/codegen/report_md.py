@@ -1,0 +1,195 @@
+"""codegen.md: the figures of a generated controller (loop, candidates, errors, size), Markdown."""
+
+from __future__ import annotations
+
+from dobgen.codegen.realization import pes_loss_pp
+
+__all__ = ["render_codegen_report"]
+
+
+def _fmt_loop(x: dict) -> str:
+    w = x["with"]
+    return (
+        f"{w['stable']} | {w['spectral_radius']:.6f} | {w['ms_db']:.2f} | {w['gm_db']:.2f} | "
+        f"{w['pm_deg']:.1f} | {-x['pes_improvement_pct']:+.2f} %"
+    )
+
+
+def render_codegen_report(prefix: str, f: dict) -> str:
+    s = f["sampled_float64"]
+    fixed = f["format"] != "float32"
+    unit = "LSB" if fixed else "output units"
+    lines = [
+        f"# {prefix}: generated controller",
+        "",
+        f"Format {f['format']}, realization **{f['realization']}** (requested: "
+        f"{f['realization_requested']}), "
+        f"discretization {f['discretization']}, orders C {f['order_C']} / DO {f['order_DO']}; "
+        "input full "
+        f"scale {f['y_full_scale']:g}, output full scale {f['u_full_scale']:.6g}; DO switch ramp "
+        f"{f['do_ramp_samples']} samples.",
+        "",
+        "## Sampled-data loop that runs (plant ZOH at fs, these discrete controllers in "
+        "float64, delay "
+        f'{f["delay_samples"]}, disturbance model "{f["disturbance"]}")',
+        "",
+        "| | without DO | with DO |",
+        "|---|---:|---:|",
+        f"| stable | {s['without']['stable']} | {s['with']['stable']} |",
+        f"| spectral radius | {s['without']['spectral_radius']:.6f} | "
+        f"{s['with']['spectral_radius']:.6f} |",
+        f"| Ms (dB) | {s['without']['ms_db']:.2f} | {s['with']['ms_db']:.2f} |",
+        f"| GM (dB) | {s['without']['gm_db']:.2f} | {s['with']['gm_db']:.2f} |",
+        f"| PM (deg) | {s['without']['pm_deg']:.1f} | {s['with']['pm_deg']:.1f} |",
+        f"| PES variance | {s['without']['pes_var']:.5e} | {s['with']['pes_var']:.5e} |",
+        "",
+        f"PES variance change with the DO: {-s['pes_improvement_pct']:+.2f} %.",
+    ]
+    if s["pes_improvement_pct"] < 0:
+        lines += [
+            "",
+            "**Warning:** the discretized DO makes the sampled loop *worse* than the outer loop "
+            "alone. The continuous design does not survive this discretization at this rate; try "
+            "`--discretization tustin`.",
+        ]
+    if f.get("sampled_full_DO"):
+        lines += [
+            "",
+            "### DO order reduction (the loop that runs, with the DO)",
+            "",
+            "| DO | stable | spectral radius | Ms (dB) | GM (dB) | PM (deg) | PES variance |",
+            "|---|---|---:|---:|---:|---:|---:|",
+            f"| full | {_fmt_loop(f['sampled_full_DO'])} |",
+            f"| reduced to order {f['order_DO']} | {_fmt_loop(s)} |",
+            "",
+            f"A-posteriori H-inf error of the truncation {f['truncation_error_hinf']:.4g}.",
+        ]
+        st = f.get("settings", {})
+        if "max_pes_loss_pct" in st:
+            full, red = f["sampled_full_DO"], s
+            lines += [
+                "",
+                f"Accepted: Ms change {red['with']['ms_db'] - full['with']['ms_db']:+.2f} dB "
+                "(allowed "
+                f"{st['max_ms_loss_db']['value']:g}, {st['max_ms_loss_db']['source']}); PES "
+                "improvement lost "
+                f"{pes_loss_pp(full, red):.2f} percentage points (allowed "
+                f"{st['max_pes_loss_pct']['value']:g}, {st['max_pes_loss_pct']['source']}; the "
+                "full loop's "
+                f"{full['pes_improvement_pct']:.2f} % reduction minus the reduced loop's "
+                f"{red['pes_improvement_pct']:.2f} %).",
+            ]
+    elif f.get("order_note"):
+        lines += ["", f"Note: {f['order_note']}."]
+    st = f.get("settings", {})
+    if st:
+        lines += [
+            "",
+            "## Codegen settings",
+            "",
+            "Each value and where it came from: `cli` (a command-line option), `argument` (the "
+            "Python "
+            "API), `spec` (the spec's `[codegen]` table, carried in design.json) or `default`.",
+            "",
+            "| setting | value | from |",
+            "|---|---|---|",
+        ]
+        lines += [
+            f"| {k} | {'-' if v['value'] is None else v['value']} | {v['source']} |"
+            for k, v in st.items()
+        ]
+    lines += [
+        "",
+        "Hankel singular values of the discrete DO: "
+        + ", ".join(f"{v:.4g}" for v in f["hankel_singular_values_DO"]),
+        "",
+        "## Realization candidates",
+        "",
+        "Worst-case output error bound against the exact controller for |y| <= full scale "
+        f"({unit}; "
+        + (
+            "rounding + coefficient quantization"
+            if fixed
+            else "float32 rounding incl. coefficients"
+        )
+        + "), and instructions per step predicted by the model calibrated on `dobgen pil`. "
+        + (
+            f"Error budget {f['error_budget']:.4g} {unit} ({f['error_budget_text']})."
+            if f["realization_requested"] == "auto"
+            else f"No error budget: realization {f['realization_requested']} was requested."
+        ),
+        "",
+        "| realization | error bound | rounding | coefficients | MACs | rows | states | M4F "
+        "instr | M0 instr | |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for c in f["candidates"]:
+        if not c["available"]:
+            lines.append(
+                f"| {c['structure']} | - | - | - | - | - | - | - | - | not possible: {c['why']} |"
+            )
+            continue
+        mark = (
+            "**chosen**"
+            if c["structure"] == f["realization"]
+            else ("over budget" if c["bound"] > f["error_budget"] * (1 + 1e-12) else "")
+        )
+        pi = c["predicted_instructions"]
+        lines.append(
+            f"| {c['structure']} | {c['bound']:.4g} | {c['rounding_bound']:.4g} | "
+            f"{c['coefficient_bound']:.4g} | {c['macs']} | {c['rows']} | {c['states']} | "
+            f"{pi['m4f']:.0f} | "
+            f"{pi['m0']:.0f} | {mark} |"
+        )
+    lines.append("")
+    if not fixed:
+        lines += [
+            f"Float32 against float64 (the operation-order model over the test vectors): max "
+            f"{f['err_vs_float64_max_abs']:.3g}, RMS {f['err_vs_float64_rms_abs']:.3g} (relative "
+            "to max |u|: "
+            f"{f['err_vs_float64_max_rel']:.3g}); asserted bound {f['f32_bound_abs']:.3g} + "
+            f"{f['f32_bound_rel']:.3g} |u|"
+            + ("" if f["bounded"] else " (a part is marginal: over the test horizon only)")
+            + "."
+        ]
+    else:
+        per = ", ".join(f"{k} {v:.2f}" for k, v in f["err_vs_float64_max_lsb_by_scenario"].items())
+        lines += [
+            f"Against the exact float64 controller: max {f['err_vs_float64_max_lsb']:.2f} LSB "
+            f"({per}), RMS "
+            f"{f['err_vs_float64_rms_lsb']:.3f} LSB; bound {f['predicted_error_lsb']:.2f} LSB = "
+            f"{f['rounding_bound_lsb']:.2f} rounding + {f['coefficient_bound_lsb']:.2f} "
+            "coefficient "
+            "quantization + 0.5 DO ramp.",
+            "Error-maximizing input (a search: the full-scale sign sequence of the "
+            "coefficient-error "
+            f"impulse response, then {f['err_search']['evaluations'] - 2} single sign flips kept "
+            "when "
+            f"they raise the error, over {f['err_search']['length']} samples): max "
+            f"{f['err_search']['max_lsb']:.2f} LSB found, bound {f['predicted_error_lsb']:.2f} LSB "
+            f"({100 * f['err_search']['max_lsb'] / f['predicted_error_lsb']:.0f} % of it). The "
+            '"worst" test vector is the l1-worst sign sequence of u itself (it drives |u| to its '
+            "bound), not of the error.",
+            f"Rounding alone (against float64 with the quantized coefficients): max "
+            f"{f['rounding_err_max_lsb']:.2f} LSB (bound {f['rounding_bound_lsb'] + 0.5:.2f}).",
+            "Largest node magnitude (analytic, quantized coefficients and rounding included, "
+            "|y| <= full "
+            f"scale): {f['node_peak']:.9f} of full scale, so no state saturates.",
+            "Quantized coefficients: controller spectral radius "
+            f"{f['controller_spectral_radius']:.6f}, "
+            f"frequency-response error {f['coef_freq_error_rel']:.3g} (relative), PES change "
+            "against the "
+            f"float64 discrete design {f['pes_degradation_pct']:+.4f} %.",
+        ]
+    cs = f["code_size"]
+    if cs.get("measured"):
+        lines += [
+            "",
+            "| code size (bytes, -Os) | text | data | bss |",
+            "|---|---:|---:|---:|",
+            f"| Cortex-M4F | {cs['m4f']['text']} | {cs['m4f']['data']} | {cs['m4f']['bss']} |",
+            f"| Cortex-M0 | {cs['m0']['text']} | {cs['m0']['data']} | {cs['m0']['bss']} |",
+        ]
+    else:
+        lines += ["", f"Code size not measured: {cs['why']}."]
+    return "\n".join(lines) + "\n"
