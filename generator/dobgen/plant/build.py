@@ -8,7 +8,7 @@ import numpy as np
 
 from dobgen.balance import balanced
 from dobgen.errors import DesignError
-from dobgen.lti import StateSpace, series, tf2ss
+from dobgen.lti import StateSpace, series, siso, tf2ss
 from dobgen.plant.frd import fitted_plant
 from dobgen.spec.schema import Section, Spec
 
@@ -58,9 +58,31 @@ def build_plant(spec: Spec) -> PlantModels:
         # eq. 16 needs no stable P, but the balanced realization does; keep P as given
         return PlantModels(P=P, Pn=Pn)
     try:
-        return PlantModels(P=balanced(P), Pn=Pn)
+        Pb = balanced(P)
+        why = _differs(P, Pb)
     except (np.linalg.LinAlgError, ValueError) as e:  # overflowing gains: say so, not a traceback
+        why = str(e)
+    if why:
         raise DesignError(
-            f"the plant cannot be realized numerically ({e}): its gains or frequencies are out of "
-            f"a physical range (largest |A| entry {np.max(np.abs(P.A)):.3g})"
-        ) from None
+            f"the plant cannot be realized numerically ({why}): its gains or frequencies are out "
+            f"of a physical range (largest |A| entry {np.max(np.abs(P.A)):.3g})"
+        )
+    return PlantModels(P=Pb, Pn=Pn)
+
+
+def _differs(P: StateSpace, Pb: StateSpace, rtol: float = 1e-6) -> str:
+    """Why the balanced realization ``Pb`` is not ``P`` (empty: it is, at the poles' scale).
+
+    A badly scaled plant can come out of the balancing with a response that is not the
+    plant's; the two are compared at a decade on either side of every pole frequency.
+    """
+    if not np.all(np.isfinite(Pb.A)):
+        return "the balanced realization is not finite"
+    wp = np.abs(np.linalg.eigvals(P.A))
+    wp = wp[wp > 0]
+    w = np.unique(np.concatenate([wp / 10, wp, wp * 10])) if wp.size else np.array([1.0])
+    h, hb = siso(P, w), siso(Pb, w)
+    err = np.max(np.abs(hb - h) / np.maximum(np.abs(h), 1e-300))
+    if not np.isfinite(err) or err > rtol:
+        return f"its balanced realization differs from it by {err:.3g} (relative)"
+    return ""
