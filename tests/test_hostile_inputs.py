@@ -203,15 +203,10 @@ def test_the_schemas_accept_what_dobgen_writes_and_name_their_version(built):
     assert schema("design")["properties"]["format_version"]["const"] == FORMAT_VERSION
     assert load_design_json(built / "design" / "design.json")["name"] == "dcmotor"
     m = json.loads((built / "c" / "model.json").read_text())
-    m.setdefault("format_version", MODEL_VERSION)  # written by codegen once it records the version
+    assert m["format_version"] == MODEL_VERSION
     assert check_model(m)["prefix"] == "dcmotor_q31"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="model.json carries no format_version yet (codegen/generate.py "
-    "model_d), requested from cproof",
-)
 def test_codegen_writes_a_model_json_its_readers_accept(built):
     from dobgen.pipeline.schema import load_model_json
 
@@ -253,10 +248,9 @@ MODEL_TAMPERED = {
 @pytest.mark.parametrize("case", sorted(MODEL_TAMPERED))
 def test_a_tampered_model_json_is_refused_on_read(built, tmp_path, case):
     from dobgen.errors import VerificationError
-    from dobgen.pipeline.schema import MODEL_VERSION, load_model_json
+    from dobgen.pipeline.schema import load_model_json
 
     m = json.loads((built / "c" / "model.json").read_text())
-    m.setdefault("format_version", MODEL_VERSION)
     MODEL_TAMPERED[case][0](m)
     p = write_json(tmp_path / "model.json", m)
     with pytest.raises(VerificationError) as e:
