@@ -2,6 +2,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from conftest import EXAMPLES
 
 
@@ -70,9 +72,19 @@ def test_design_outputs_are_complete_and_deterministic(tmp_path):
     )
 
 
-def test_design_json_metrics_object():
+def test_design_json_metrics_object(tmp_path):
+    out = tmp_path / "d"
     r = subprocess.run(
-        [sys.executable, "-m", "dobgen.cli", "design", str(EXAMPLES / "hdd.toml"), "--json"],
+        [
+            sys.executable,
+            "-m",
+            "dobgen.cli",
+            "design",
+            str(EXAMPLES / "hdd.toml"),
+            "--json",
+            "--out",
+            str(out),
+        ],
         capture_output=True,
         text=True,
     )
@@ -82,7 +94,16 @@ def test_design_json_metrics_object():
         assert k in m
     for side in ("without", "with"):
         assert set(m[side]) == {"fc_hz", "gm_db", "pm_deg", "fs_hz", "ms_db", "mt_db", "pes_var"}
-    assert (
-        abs(m["pes_improvement_pct"] - 100 * (1 - m["with"]["pes_var"] / m["without"]["pes_var"]))
-        < 1e-9
-    )
+    # the printed variances against the loop that runs rebuilt from design.json's systems, in
+    # their stored realization (no conditioning: another path than the design's), 1e-6 relative
+    from dobgen.loop.sampled import sampled_metrics
+    from dobgen.pipeline.design_json import system
+
+    data = json.loads((out / "design.json").read_text())
+    P_d, C_d, K_d = system(data, "P_d"), system(data, "C_d"), system(data, "C_DO_d")
+    delay = int(data["delay_samples"])
+    with_do = sampled_metrics(P_d, C_d, K_d, delay, condition=False).pes_var
+    without = sampled_metrics(P_d, C_d, None, delay, condition=False).pes_var
+    assert m["with"]["pes_var"] == pytest.approx(with_do, rel=1e-6)
+    assert m["without"]["pes_var"] == pytest.approx(without, rel=1e-6)
+    assert m["pes_improvement_pct"] == pytest.approx(100 * (1 - with_do / without), abs=1e-4)

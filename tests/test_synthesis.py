@@ -57,7 +57,18 @@ def test_do_improves_pes_and_shapes_low_frequency_sensitivity(hdd_design):
     # the idealized continuous loop (the paper's Table 2 figure) ...
     assert d.continuous_pes_improvement_pct > 10.0
     # ... while the headline is the loop that runs
-    assert d.pes_improvement_pct == d.sampled.pes_improvement_pct
+    # the headline against a time-domain run of the loop that runs (white plant-input noise,
+    # 2^17 samples, the same noise with and without the DO): statistical error well below 1.5 points
+    from dobgen.loop.sampled import simulate_loop
+
+    loop = d.loop
+    assert loop.shaping is None  # hdd.toml: plain white plant-input noise
+    w = np.random.default_rng(7).standard_normal(2**17)
+    K_d = d.sampled.K_d
+    y_with = simulate_loop(loop.P_d, loop.C_d, K_d, loop.delay, w)["y"][4096:]
+    y_without = simulate_loop(loop.P_d, loop.C_d, None, loop.delay, w)["y"][4096:]
+    sim_pct = 100 * (1 - np.var(y_with) / np.var(y_without))
+    assert abs(sim_pct - d.pes_improvement_pct) < 1.5, (sim_pct, d.pes_improvement_pct)
     assert 0.0 < d.pes_improvement_pct < d.continuous_pes_improvement_pct
     from dobgen.loop.analysis import controller_with_do
     from dobgen.loop.outer import loop_gain

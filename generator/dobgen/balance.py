@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+from dobgen.canonical import canonical_signs
 from dobgen.lti import StateSpace, similarity
 
 __all__ = [
@@ -29,8 +30,20 @@ def _psd_sqrt(M: np.ndarray) -> np.ndarray:
     return V * np.sqrt(lam)
 
 
-def balancing_transform(A, B, C, discrete: bool) -> np.ndarray:
-    """T such that the realization (T^-1 A T, T^-1 B, C T) is balanced (square-root method)."""
+def balancing_transform(A, B, C, discrete: bool, passes: int = 2) -> np.ndarray:
+    """T such that the realization (T^-1 A T, T^-1 B, C T) is balanced (square-root method).
+
+    The second pass balances the once-balanced realization again: there the gramians are
+    nearly diagonal and the Lyapunov solves well scaled, and the basis is fixed to ~1e-12
+    instead of ~1e-9 (the LMI synthesis is sensitive to non-orthogonal basis changes)."""
+    T = _balancing_pass(A, B, C, discrete)
+    for _ in range(passes - 1):
+        Ti = np.linalg.inv(T)
+        T = T @ _balancing_pass(Ti @ A @ T, Ti @ B, C @ T, discrete)
+    return T
+
+
+def _balancing_pass(A, B, C, discrete: bool) -> np.ndarray:
     if discrete:
         Wc = sla.solve_discrete_lyapunov(A, B @ B.T)
         Wo = sla.solve_discrete_lyapunov(A.T, C.T @ C)
@@ -50,8 +63,9 @@ def _gramians(A, B, C, discrete):
 
 
 def balanced(g):
-    """Balanced realization of a stable system (same transfer function)."""
-    return similarity(g, balancing_transform(g.A, g.B, g.C, bool(g.dt)))
+    """Balanced realization of a stable system (same transfer function), each state's sign
+    fixed by :func:`dobgen.canonical.canonical_signs`."""
+    return canonical_signs(similarity(g, balancing_transform(g.A, g.B, g.C, bool(g.dt))))
 
 
 def balanced_truncation(g, tol: float = 1e-9, order: int | None = None, min_keep: int = 0):
@@ -95,6 +109,7 @@ def well_conditioned(K: StateSpace, tol: float = 1e-10) -> tuple[StateSpace, dic
         try:
             Kb, hsv = balanced_truncation(K, tol, min_keep=1)
             if np.all(np.isfinite(Kb.A)) and Kb.is_stable():
+                Kb = balanced(Kb)  # refined basis, canonical signs
                 return Kb, {
                     "realization": "minimal balanced (square-root balanced truncation)",
                     "states": Kb.n,
@@ -110,7 +125,7 @@ def well_conditioned(K: StateSpace, tol: float = 1e-10) -> tuple[StateSpace, dic
             pass
     T, Z = sla.schur(K.A, output="real")
     return (
-        StateSpace(T, Z.T @ K.B, K.C @ Z, K.D, K.dt),
+        canonical_signs(StateSpace(T, Z.T @ K.B, K.C @ Z, K.D, K.dt)),
         {
             "realization": "real Schur form (controller not stable: no balanced truncation)",
             "states": K.n,

@@ -21,6 +21,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from dobgen.balance import balanced_truncation
+from dobgen.canonical import round_up
 from dobgen.hinf.conditioning import scale_plant
 from dobgen.hinf.genplant import GeneralizedPlant, close_loop
 from dobgen.hinf.lmi import Synthesis, unscale_controller
@@ -303,9 +304,16 @@ def brl_certify(
             None,
             "no solver point passed the numerical verification of the LMI",
         )
-    g = best + trunc
+    g = round_up(best + trunc, 5)  # upward: still a bound, without the solver's last digits
     note = f"verified BRL bound {g:.6g} ({solves} LMI solves, bisection on gamma"
-    note += f"; balanced-truncation bound {trunc:.2g} added)" if trunc else ")"
+    if trunc:  # a bound at roundoff level is stated as such: its digits are the kernel's
+        note += (
+            f"; balanced-truncation bound {trunc:.2g} added)"
+            if trunc >= 1e-12
+            else "; balanced-truncation bound below 1e-12 added)"
+        )
+    else:
+        note += ")"
     return BrlResult(float(g), solves, tuple(statuses), best_eig, note)
 
 

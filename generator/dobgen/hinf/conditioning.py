@@ -17,6 +17,7 @@ from dobgen.balance import (
     balancing_transform,
     minimal_balanced,
 )
+from dobgen.canonical import pow2
 from dobgen.hinf.genplant import Channel, GeneralizedPlant
 
 __all__ = [
@@ -57,7 +58,7 @@ def scale_plant(
         else:
             mags = np.abs(np.linalg.eigvals(G.A))
             mags = mags[mags > 0]
-            w0 = float(np.exp(np.mean(np.log(mags)))) if mags.size else 1.0
+            w0 = pow2(float(np.exp(np.mean(np.log(mags))))) if mags.size else 1.0
     A, B1, B2 = G.A / w0, G.B1 / w0, G.B2 / w0
     C1, C2 = G.C1, G.C2
     n = G.n
@@ -65,6 +66,7 @@ def scale_plant(
     # w and z (gramian-weighted), then balance: otherwise a plant gain of 1e9 leaves the
     # weight's states to the bottom of the Hankel spectrum and the balanced basis is singular.
     sy, su = _io_scales(A, B1, B2, C1, C2, discrete)
+    sy, su = pow2(sy), pow2(su)  # exact scalings: gramian roundoff does not move them
     B2, C2 = B2 * su, C2 / sy
     T = np.eye(n)
     if balance:
@@ -72,8 +74,8 @@ def scale_plant(
         Ti = np.linalg.inv(T)
         A, B1, B2, C1, C2 = Ti @ A @ T, Ti @ B1, Ti @ B2, C1 @ T, C2 @ T
     # a final unit normalization of the (balanced) measurement and control vectors
-    sy2 = float(np.linalg.norm(C2)) or 1.0
-    su2 = 1.0 / (float(np.linalg.norm(B2)) or 1.0)
+    sy2 = pow2(float(np.linalg.norm(C2)) or 1.0)
+    su2 = pow2(1.0 / (float(np.linalg.norm(B2)) or 1.0))
     B2, C2 = B2 * su2, C2 / sy2
     sy, su = sy * sy2, su * su2
     Gs = GeneralizedPlant(

@@ -153,7 +153,7 @@ def close_loop(G: GeneralizedPlant, K: StateSpace) -> StateSpace:
     return StateSpace(A, B, C, D, G.dt)
 
 
-def minimal_plant(G: GeneralizedPlant, tol: float = 1e-11) -> GeneralizedPlant:
+def minimal_plant(G: GeneralizedPlant, tol: float = 1e-9) -> GeneralizedPlant:
     """The generalized plant without its states that neither [w; u] reaches nor [z; y] sees
     (square-root balanced truncation of [w; u] -> [z; y] at ``tol`` times the largest Hankel
     singular value): the LMIs shrink with n^2 variables.  Unchanged when the plant carries extra

@@ -46,7 +46,9 @@ import cvxpy as cp
 import numpy as np
 
 from dobgen.balance import well_conditioned
+from dobgen.canonical import near_boundary, round_up
 from dobgen.errors import DesignError
+from dobgen.hinf import determinism
 from dobgen.hinf.conditioning import Scaling, scale_plant
 from dobgen.hinf.genplant import Channel, GeneralizedPlant, close_loop, minimal_plant
 from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
@@ -235,6 +237,58 @@ def _solve(prob, X, solver: str, discrete: bool, allow_fallback: str) -> str:
     return used
 
 
+def _constraints(Gs, X, Y, Ah, Bh, Ch, Dh, g, pole_radius=None, extra=None) -> list:
+    """The bounded-real LMIs of every channel, the pole disk and the caller's constraints."""
+    cons = [_lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g)]
+    for k, ch in enumerate(Gs.extra):  # multi-objective: shared X, Y and controller variables
+        cons.append(_lmi(Gs.channel(k), X, Y, Ah, Bh, Ch, Dh, ch.bound))
+    if pole_radius is not None:
+        cons.append(_disk(Gs, X, Y, Ah, Bh, Ch, Dh, pole_radius))
+    if extra is not None:
+        cons += extra(X, Y, Ah, Bh, Ch, Dh, g)
+    return cons
+
+
+def _centered(Gs, s2, gamma: float, xy_margin: float, pole_radius, extra, stages: list):
+    """The analytic center of the stage-2 set at the bound ``gamma``
+    (:func:`dobgen.hinf.determinism.center`): the well-determined point that replaces the
+    solver's stage-2 answer, whose controller variables the stage-2 objective leaves free.
+    Appends its record to ``stages``; returns (solution, time spent), s2 if it fails."""
+    t0 = time.perf_counter()
+    t_star = float(max(np.linalg.eigvalsh(s2.X)[-1], np.linalg.eigvalsh(s2.Y)[-1]))
+    try:
+        vals, info = determinism.center(
+            Gs.n,
+            Gs.C2.shape[0],
+            Gs.B2.shape[1],
+            lambda X, Y, Ah, Bh, Ch, Dh: _constraints(
+                Gs, X, Y, Ah, Bh, Ch, Dh, gamma, pole_radius, extra
+            ),
+            t_star,
+            max(EPS, xy_margin),
+        )
+    except (ValueError, np.linalg.LinAlgError, cp.error.SolverError) as e:
+        stages.append(
+            {
+                "stage": "stage 3 (analytic center)",
+                "status": f"failed: {e}",
+                "gamma": float("nan"),
+                "max_constraint_violation": float("nan"),
+                "iterations": 0,
+                "time_s": time.perf_counter() - t0,
+            }
+        )
+        return s2, time.perf_counter() - t0
+    dt = time.perf_counter() - t0
+    stage = (
+        f"stage 3 (analytic center of the stage-2 set: gamma <= {gamma:g}, "
+        f"X, Y <= {info['t_bound']:g} I)"
+    )
+    sol = LmiSolution(*vals, gamma, "optimal", dt, 0.0, info["newton_steps"], stage)
+    stages.append(dict(sol.record(), time_s=dt, **info))
+    return sol, dt
+
+
 def solve_lmi(
     Gs: GeneralizedPlant,
     solver: str = "CLARABEL",
@@ -260,16 +314,8 @@ def solve_lmi(
     Dh = cp.Variable((nu, ny))
     g = cp.Variable()
     I = np.eye(n)
-    cons = [
-        _lmi(Gs, X, Y, Ah, Bh, Ch, Dh, g),
-        cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n),
-    ]
-    for k, ch in enumerate(Gs.extra):  # multi-objective: shared X, Y and controller variables
-        cons.append(_lmi(Gs.channel(k), X, Y, Ah, Bh, Ch, Dh, ch.bound))
-    if pole_radius is not None:
-        cons.append(_disk(Gs, X, Y, Ah, Bh, Ch, Dh, pole_radius))
-    if extra is not None:
-        cons += extra(X, Y, Ah, Bh, Ch, Dh, g)
+    cons = _constraints(Gs, X, Y, Ah, Bh, Ch, Dh, g, pole_radius, extra)
+    cons.append(cp.bmat([[X, I], [I, Y]]) >> max(EPS, xy_margin) * np.eye(2 * n))
     if gamma_max is None:
         obj = cp.Minimize(g)
     else:
@@ -453,6 +499,13 @@ def synthesize(
     )
 
 
+def s2_bound(gamma1: float, gamma_relax: float) -> float:
+    """The stage-2 bound (1 + gamma_relax) gamma_opt rounded up to 4 significant digits: the
+    stage-1 optimum is a degenerate SDP optimum the solver fixes to ~1e-5 only (it differed by
+    1e-5 between two BLAS kernels), and its last digits must not enter the design."""
+    return round_up((1 + gamma_relax) * gamma1)
+
+
 def _stage2(Gs, solver, gamma1, gamma_relax, xy_margin, pole_radius, extra, stages):
     """Stage 2 with [[X, I], [I, Y]] >= margin I, the margin relaxed while the problem cannot give
     it; appends every attempt to ``stages``.  Returns (solution or None, margin, time spent)."""
@@ -464,7 +517,7 @@ def _stage2(Gs, solver, gamma1, gamma_relax, xy_margin, pole_radius, extra, stag
             s2 = solve_lmi(
                 Gs,
                 solver,
-                gamma_max=(1 + gamma_relax) * gamma1,
+                gamma_max=s2_bound(gamma1, gamma_relax),
                 xy_margin=margin,
                 pole_radius=pole_radius,
                 extra=extra,
@@ -541,7 +594,15 @@ def _two_stage(
         )
         total += spent
         if s2 is not None:
-            final, xy_margin = s2, margin
+            final, spent = _centered(
+                Gs, s2, s2_bound(s1.gamma, gamma_relax), margin, pole_radius, extra, stages
+            )
+            # the bound is a rounded figure: say when the solver's accuracy straddles a boundary
+            stages[-1]["bound_near_rounding_boundary"] = near_boundary(
+                (1 + gamma_relax) * s1.gamma, 1e-4
+            )
+            total += spent
+            xy_margin = margin
         else:
             regularize = False  # the stage-1 solution is returned, and the certificate says so
     Kraw, cond = reconstruct_conditioned(Gs, final)
@@ -567,7 +628,7 @@ def _two_stage(
     return Synthesis(
         K=Kf,
         gamma=final.gamma,
-        gamma_opt=s1.gamma,
+        gamma_opt=round_up(s1.gamma),  # the infimum to the digits the solver fixes
         K_opt=K1,
         regularized=regularize,
         solver=solver,
