@@ -7,6 +7,7 @@ n1, n2 standard normal, i.e. 1 % RMS relative error.
 
     python examples/make_hdd_frd.py [OUT.csv]
 """
+
 import sys
 from pathlib import Path
 
@@ -24,10 +25,18 @@ def main(out: Path = HERE / "hdd_frd.csv") -> None:
     f = np.geomspace(10.0, 30e3, 400)
     H = siso(P, 2 * np.pi * f)
     rng = np.random.default_rng(20261215)
-    H = H * (1 + 0.01 * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)) / np.sqrt(2))
-    lines = ["# HDD plant (examples/hdd.toml, eq. 18) with 1 % RMS complex noise; examples/make_hdd_frd.py",
-             "freq_hz,mag_db,phase_deg"]
-    lines += [f"{a:.10g},{20 * np.log10(abs(h)):.10g},{np.degrees(np.angle(h)):.10g}" for a, h in zip(f, H)]
+    H = H * (
+        1 + 0.01 * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)) / np.sqrt(2)
+    )
+    lines = [
+        "# HDD plant (examples/hdd.toml, eq. 18) with 1 % RMS complex noise; "
+        "examples/make_hdd_frd.py",
+        "freq_hz,mag_db,phase_deg",
+    ]
+    lines += [
+        f"{a:.10g},{20 * np.log10(abs(h)):.10g},{np.degrees(np.angle(h)):.10g}"
+        for a, h in zip(f, H)
+    ]
     Path(out).write_text("\n".join(lines) + "\n")
 
 

@@ -65,8 +65,10 @@ def one_example(name: str, work: Path) -> dict[str, str]:
             hashes[f"{name}/design/{f}"] = hashlib.sha256(p.read_bytes()).hexdigest()
     for fmt in FORMATS:
         c_dir = out / f"c_{fmt}"
-        rc = _run(["codegen", str(out / "design" / "design.json"), "--format", fmt,
-                   "--out", str(c_dir)], log)
+        rc = _run(
+            ["codegen", str(out / "design" / "design.json"), "--format", fmt, "--out", str(c_dir)],
+            log,
+        )
         hashes[f"{name}/c_{fmt}.rc"] = str(rc)
         if rc == 0:
             hashes.update(_hash_tree(c_dir, work))
@@ -91,7 +93,9 @@ def main() -> int:
     ap.add_argument("--examples", default="", help="comma-separated example names (default: all)")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
-    names = [n for n in a.examples.split(",") if n] or sorted(p.stem for p in EXAMPLES.glob("*.toml"))
+    names = [n for n in a.examples.split(",") if n] or sorted(
+        p.stem for p in EXAMPLES.glob("*.toml")
+    )
     if a.mode == "check":
         want = json.loads(a.file.read_text())
         names = [n for n in a.examples.split(",") if n] or sorted({k.split("/")[0] for k in want})

@@ -12,18 +12,21 @@ warnings.filterwarnings("ignore", category=RuntimeWarning)
 @pytest.fixture(scope="session")
 def hdd_spec():
     from dobgen.spec.parse import load_spec
+
     return load_spec(EXAMPLES / "hdd.toml")
 
 
 @pytest.fixture(scope="session")
 def hdd_design(hdd_spec):
     from dobgen.pipeline.design import design
+
     return design(hdd_spec)
 
 
 def _design(name):
     from dobgen.pipeline.design import design
     from dobgen.spec.parse import load_spec
+
     return design(load_spec(EXAMPLES / f"{name}.toml"))
 
 
@@ -57,23 +60,59 @@ def hdd_convex():
 def _run_ok(cmd, cwd, timeout=300):
     import os
     import subprocess
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    r = subprocess.run([str(c) for c in cmd], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
+
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+    }
+    r = subprocess.run(
+        [str(c) for c in cmd], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
+    )
     assert r.returncode == 0, f"{cmd}: exit {r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     return r
 
 
 @pytest.fixture(scope="session")
 def dobgen_wheel(tmp_path_factory):
-    """Built from a copy of the tree (no stale build/ directory, nothing written into the checkout)."""
+    """Built from a copy of the tree (no stale build/, nothing written into the checkout)."""
     import shutil
     import sys
+
     out = tmp_path_factory.mktemp("wheel")
     src = out / "src"
-    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", ".cache", "out", "build", "*.egg-info",
-                                                              "__pycache__", ".pytest_cache", "tests", "bench"))
-    _run_ok([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", out, src],
-            cwd=out)
+    shutil.copytree(
+        ROOT,
+        src,
+        ignore=shutil.ignore_patterns(
+            ".git",
+            ".venv",
+            ".cache",
+            "out",
+            "build",
+            "*.egg-info",
+            "__pycache__",
+            ".pytest_cache",
+            "tests",
+            "bench",
+        ),
+    )
+    _run_ok(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            out,
+            src,
+        ],
+        cwd=out,
+    )
     (whl,) = out.glob("dobgen-*.whl")
     return whl
 
@@ -83,14 +122,28 @@ def wheel_venv(dobgen_wheel, tmp_path_factory):
     """A fresh venv outside the tree with the wheel installed; deps from this venv."""
     import sys
     import sysconfig
+
     base = tmp_path_factory.mktemp("fresh")
     v = base / "venv"
     _run_ok([sys.executable, "-m", "venv", "--without-pip", v], cwd=base)
     py = v / "bin" / "python"
-    purelib = _run_ok([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=base).stdout.strip()
+    purelib = _run_ok(
+        [py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=base
+    ).stdout.strip()
     (Path(purelib) / "dobgen_test_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    _run_ok([sys.executable, "-m", "pip", "--python", py, "install", "-q", "--no-deps", "--no-index", dobgen_wheel],
-            cwd=base)
+    _run_ok(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            py,
+            "install",
+            "-q",
+            "--no-deps",
+            "--no-index",
+            dobgen_wheel,
+        ],
+        cwd=base,
+    )
     return {"py": py, "bin": v / "bin", "base": base, "purelib": Path(purelib)}
-
-
