@@ -57,12 +57,18 @@ def hdd_convex():
 # can import is the wheel's).
 
 
-def _run_ok(cmd, cwd, timeout=300):
+def _run_ok(cmd, cwd, timeout=1800):
+    """Run a build/install step hermetically (no PYTHONPATH or venv of the caller leaks into it);
+    the timeout is a hang guard, far above the step's time on a loaded machine."""
     import os
     import subprocess
 
     env = {
-        **os.environ,
+        **{
+            k: v
+            for k, v in os.environ.items()
+            if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")
+        },
         "OMP_NUM_THREADS": "1",
         "OPENBLAS_NUM_THREADS": "1",
         "MKL_NUM_THREADS": "1",
@@ -147,3 +153,27 @@ def wheel_venv(dobgen_wheel, tmp_path_factory):
         cwd=base,
     )
     return {"py": py, "bin": v / "bin", "base": base, "purelib": Path(purelib)}
+
+
+# Markers by module (pyproject.toml lists them): `pytest -m "not slow"` is the quick loop while
+# editing; scripts/test.sh and .ci/run run everything.
+_MODULE_MARKS = {
+    "test_sil": ("sil", "slow"),
+    "test_pil": ("pil", "slow"),
+    "test_package": ("wheel", "slow"),
+    "test_population": ("slow",),
+    "test_population_convex": ("slow",),
+    "test_population_robust": ("slow",),
+    "test_sweep": ("slow",),
+    "test_verify": ("slow",),
+    "test_prove": ("slow",),
+    "test_misra": ("slow",),
+    "test_multi_codegen": ("slow",),
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+        for name in _MODULE_MARKS.get(module, ()):
+            item.add_marker(getattr(pytest.mark, name))
