@@ -551,11 +551,11 @@ def test_sil_verdict_names_the_failed_phase_and_a_remote_node():
         "node_exit": "remote (on the target; its exit is not seen here)",
         "node_stderr": "",
     }
-    code, msgs = verdict(r)  # was only "phases run: ['with'] (node no exit: )"
+    code, msgs = verdict(r)  # the failed phase is named first; "phases run" lists completed ones
     assert code == 5 and msgs[0] == "d [with]: node did not acknowledge the control frame"
     assert (
         msgs[1]
-        == "d: phases run: ['with'] (node remote (on the target; its exit is not seen here))"
+        == "d: phases run: none (node remote (on the target; its exit is not seen here))"
     )
 
 
