@@ -66,8 +66,10 @@ INSTR_MODEL = {
     ("q31", "m0"): (41.60, 0.0, 5.62, 0.0),
     ("q15", "m4f"): (2.21, 5.73, 4.40, 0.0),
     ("q15", "m0"): (9.15, 5.24, 7.89, 0.0),
-    ("float32", "m4f"): (2.91, 1.31, 4.98, 0.0),
-    ("float32", "m0"): (190.91, 0.0, 54.62, 0.0),
+    # float32 refitted after the row-box checks replaced the state-sum test (hdd_discrete
+    # dense / modal / sos counts of `dobgen pil`, -O2)
+    ("float32", "m4f"): (2.33, 9.92, 3.87, 0.0),
+    ("float32", "m0"): (192.93, 28.76, 0.0, 0.0),
 }
 
 
