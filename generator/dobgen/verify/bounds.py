@@ -8,8 +8,9 @@ Reads the coefficient tables and rounding shifts from the generated ``<prefix>.c
 - each row is ``t_k = sum_j c_kj v_j / 2^s_k + e_k`` in output LSB, ``|e_k| <= 1/2`` (round to
   nearest; the saturation is what is to be shown inactive), so every node is an exact dyadic
   linear function of the past inputs and rounding errors;
-- its l1 norm ``sum_m |c A^m b|`` is summed exactly for ``m < N`` (integer vectors over the
-  common denominator 2^D), each term rounded up to a float and summed with upward rounding;
+- its l1 norm ``sum_m |c A^m b|`` is summed for ``m < N`` (integer vectors with P fractional
+  bits and a rigorous bound of their accumulated error), each term rounded up to a float and
+  summed with upward rounding;
 - the tail ``m >= N`` is bounded by ``||c||_1 q / (1 - q) sum_{m<N} ||A^m b||_inf`` with
   ``q = ||A^N||_inf < 1`` computed exactly (A^N by repeated squaring of integers).
 
@@ -133,24 +134,30 @@ def _matmul(a, b):
     return [[sum(x * y for x, y in zip(r, c)) for c in bt] for r in a]
 
 
-def _norm_power(M: list[list[int]], D: int, N: int) -> float:
-    """||(M / 2^D)^N||_inf, an upper bound as a float (N a power of two)."""
-    P, e = M, D
-    while N > 1:
-        P, e, N = _matmul(P, P), 2 * e, N // 2
-    return max((_up(sum(abs(v) for v in r), e) for r in P), default=0.0)
-
-
-def _horizon(A: list[list[int]], D: int) -> tuple[int, float]:
-    """The smallest N = 2^k >= N_START with ||A^N||_inf <= Q_TAIL, and that norm (0: none)."""
-    N, last = N_START, math.inf
+def _power_norms(M: list[list[int]], D: int, n_max: int):
+    """Yield (N, ||A^N||_inf) for N = 1, 2, 4, ... <= n_max, A = M / 2^D (upper bounds as floats),
+    with exact integer repeated squaring."""
+    P, e, N = M, D, 1
     while True:
-        q = _norm_power(A, D, N)
-        if q <= Q_TAIL:
-            return N, q
-        if N >= N_MAX or (q >= 1.0 and q >= last):  # not decaying: unstable or marginal
-            return 0, q
-        N, last = N * 2, q
+        yield N, max((_up(sum(abs(v) for v in r), e) for r in P), default=0.0)
+        if N >= n_max:
+            return
+        P, e, N = _matmul(P, P), 2 * e, 2 * N
+
+
+def _horizon(A: list[list[int]], D: int) -> tuple[int, float, float]:
+    """The smallest N = 2^k >= N_START with ||A^N||_inf <= Q_TAIL, that norm, and an upper bound
+    K of ||A^i||_inf for every i < N (the product of max(1, ||A^(2^j)||) over j, since A^i is
+    the product of the powers A^(2^j) of the binary digits of i). N = 0: no such N."""
+    K, last = 1.0, math.inf
+    for N, q in _power_norms(A, D, N_MAX):
+        if N >= N_START and q <= Q_TAIL:
+            return N, q, K
+        if N >= N_START and q >= 1.0 and q >= last:  # not decaying: unstable or marginal
+            return 0, q, K
+        K = math.nextafter(K * max(1.0, q), math.inf)
+        last = q
+    return 0, last, K
 
 
 def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
@@ -159,7 +166,8 @@ def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
 
     The impulse responses A^m b are carried with P fractional bits (floor after each product,
     an error below 2^-P per component and step); the accumulated error of step m is at most
-    2^-P sum_{i<m} ||A||^i, added to every term (P is chosen so that it is negligible)."""
+    2^-P m K (K bounds ||A^i|| for i < N, see _horizon), added to every term (P is chosen so
+    that it is negligible)."""
     n = part["n"]
     L = _affine(part)
     R = len(part["rows"])
@@ -173,23 +181,19 @@ def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
     direct = [sum(w * _up(Li[s][n + j], D) for j, w in enumerate(weight)) for s in nodes]
     if n == 0:
         return direct, 1
-    N, q = _horizon(A, D)
+    N, q, K = _horizon(A, D)
     if N == 0:
         return [], 0
-    a_norm = max(1.0, max(_up(sum(abs(v) for v in r), D) for r in A))
-    P = max(D, int(2 * math.log2(N) + N * math.log2(a_norm)) + 120)
+    P = max(D, int(math.log2(N) + math.log2(K)) + 120)
     c1 = [sum(_up(x, D) for x in c) for c in C]
     acc = [0.0] * len(nodes)
     vnorm = 0.0
     for j, w in enumerate(weight):
         v = [x << (P - D) for x in cols[j]]  # exact: b = cols / 2^D
         for m in range(N):
-            # ||A^m b - v||_inf <= 2^-P sum_{i<m} ||A||^i <= 2^-P m ||A||^m
-            err = (
-                0.0
-                if m == 0
-                else max(math.ldexp(1.0, math.ceil(math.log2(m) + m * math.log2(a_norm)) - P), TINY)
-            )
+            # ||A^m b - v||_inf <= 2^-P sum_{i<m} ||A^i||_inf <= 2^-P m K
+            lg = math.ceil(math.log2(m) + math.log2(K)) if m else 0
+            err = 0.0 if m == 0 else max(math.ldexp(1.0, lg - P), TINY)
             for i, c in enumerate(C):
                 t = _up(sum(x * y for x, y in zip(c, v)), P + D) + c1[i] * err
                 acc[i] = math.nextafter(acc[i] + w * t, math.inf)
