@@ -39,6 +39,8 @@ class Options:
     n_fir: int = 20
     repeat: int = 1
     ms_margin_db: float = 1.0
+    grid_margin_db: float = 0.05
+    cluster: int = 21
     stroke_k: float = 5.0
     effort_factor: float | None = 4.0
     fixed_point: int = 2

@@ -106,7 +106,8 @@ def _limits(p: Problem, data0, opts: Options) -> dict:
 
 def _grid(p, loops, poles, opts, extra):
     allp = np.concatenate([L.sys.poles() for L in loops] + [np.asarray(poles, complex)])
-    return np.unique(np.concatenate([freq_grid(p.ts, allp, n_log=opts.n_log), extra]))
+    w = freq_grid(p.ts, allp, n_log=opts.n_log, per=opts.cluster)
+    return np.unique(np.concatenate([w, extra]))
 
 
 def _build_data(p, loops, R, w):
@@ -164,7 +165,7 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
     poles = benchmark_poles(p.noises, p.ts, opts.n_fir, opts.repeat)
     Ab, Bb = orthonormal_basis(poles)
     limit = np.array([f.ms for f in base]) * 10 ** (opts.ms_margin_db / 20)
-    gammas = limit.copy()
+    gammas = limit * 10 ** (-opts.grid_margin_db / 20)
     extra = np.zeros(0)
     notes, theta, sol, figs = [], None, None, None
     for rnd in range(opts.refine + 1):

@@ -59,7 +59,8 @@ def mode_block(w: float, zeta: float, residue: float) -> tuple[np.ndarray, np.nd
 
 
 def modal_ss(table: ModeTable, gain: float = 1.0) -> StateSpace:
-    """Block-diagonal modal realization of ``gain * sum_i kappa_i / (s^2 + 2 zeta_i w_i s + w_i^2)``."""
+    """Block-diagonal modal realization of
+    ``gain * sum_i kappa_i / (s^2 + 2 zeta_i w_i s + w_i^2)``."""
     w = 2.0 * np.pi * np.asarray(table.f_hz, float)
     n = 2 * w.size
     A, B, C = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))

@@ -122,8 +122,8 @@ def validate(p: Problem) -> None:
     for s in p.noises:
         if s.entry not in names:
             raise SpecError(f"disturbances.{s.name}.entry",
-                            f"{s.entry!r} is neither an actuator ({', '.join(sorted(names - {'output'}))})"
-                            f" nor 'output'")
+                            f"{s.entry!r} is neither an actuator "
+                            f"({', '.join(sorted(names - {'output'}))}) nor 'output'")
         if s.filt.dt or s.filt.shape != (1, 1):
             raise SpecError(f"disturbances.{s.name}", "the filter must be continuous and SISO")
     if np.ndim(p.rro) != 1 or not np.all(np.isfinite(p.rro)):
