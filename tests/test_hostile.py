@@ -143,7 +143,7 @@ def test_a_tampered_codegen_marker_cannot_make_a_rerun_delete_a_user_file(built,
     "scratch_dir), requested from cproof",
 )
 def test_pil_never_deletes_or_writes_through_a_link_in_its_folder(built, watched):
-    cdir = copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "pil").symlink_to(watched.sentinel)
     watched.freeze()
     r = dobgen("pil", cdir, "--target", "m4f")
@@ -151,19 +151,15 @@ def test_pil_never_deletes_or_writes_through_a_link_in_its_folder(built, watched
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pil_report.md written through a link (cli.py pil_cmd: "
-    "outdir.write_file), requested from low",
-)
 @pytest.mark.slow
 def test_pil_report_is_not_written_through_a_link(built, watched):
-    cdir = copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "pil_report.md").symlink_to(watched.sentinel / "precious.txt")
     watched.freeze()
     r = dobgen("pil", cdir, "--target", "m4f", timeout=900)
-    assert r.returncode in (0, 5, 9) and "Traceback" not in r.stderr, r.stderr
+    assert r.returncode in (0, 5) and "Traceback" not in r.stderr, r.stderr
     watched.unchanged()
+    assert (cdir / "pil_report.md").is_file() and not (cdir / "pil_report.md").is_symlink()
 
 
 @pytest.mark.xfail(
@@ -172,7 +168,7 @@ def test_pil_report_is_not_written_through_a_link(built, watched):
     "outdir.checked_folder), requested from cproof",
 )
 def test_unity_build_refuses_a_link_in_the_folder(built, watched):
-    cdir = copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "build").symlink_to(watched.sentinel)
     watched.freeze()
     r = dobgen("test", cdir)
@@ -186,7 +182,7 @@ def test_unity_build_refuses_a_link_in_the_folder(built, watched):
     "(pil.py rsplit): IndexError, requested from cproof",
 )
 def test_pil_with_an_unusual_controller_file_name_is_refused(built, watched):
-    cdir = copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "dcmotor_q31_vectors.h").rename(cdir / "odd_vectors.h")
     watched.freeze()
     r = dobgen("pil", cdir, "--target", "m4f")
@@ -201,7 +197,7 @@ def test_pil_with_an_unusual_controller_file_name_is_refused(built, watched):
     "(verify/sil/run.py sil: schema.load_model_json), requested from sil",
 )
 def test_sil_refuses_a_traversing_controller_prefix(built, watched):
-    cdir = copy_codegen(built, watched.root / "c")
+    cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     evil = os.path.relpath(watched.sentinel / "evil", Path(os.environ.get("TMPDIR", "/tmp")) / "x")
     model_edit(cdir, lambda m: m.update(prefix=evil))
     watched.freeze()
