@@ -30,6 +30,7 @@ import referencing
 from jsonschema.exceptions import best_match
 
 from dobgen.errors import CodegenError, DobgenError, VerificationError
+from dobgen.spec.schema import FS_MAX_HZ, FS_MIN_HZ  # the spec's range: one definition
 
 __all__ = [
     "DESIGN_VERSION",
@@ -49,8 +50,6 @@ __all__ = [
 ]
 
 SCHEMAS = {"design": "design.schema.json", "model": "model.schema.json"}
-FS_MIN_HZ = 0.1  # below: not a sampled motion-control loop
-FS_MAX_HZ = 1e8  # above: no controller the generated C can run
 FULL_SCALE_RANGE = (1e-15, 1e15)  # y and u full scales (physical units)
 MAX_ENTRY = 1e100  # larger matrix entries overflow the realizations (see the spec's MAX_COEF)
 MAX_CORNER_RAD_S = 1e12
