@@ -255,10 +255,6 @@ def _values(n: int, scale: float) -> str:
     return ",".join(f"{scale * (k + 1):g}" for k in range(n))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="no size guard on the sweep grid (verify/sweep.py run_sweep), requested from core",
-)
 def test_a_sweep_grid_of_a_million_points_is_refused_before_work(watched):
     watched.freeze()
     r = dobgen(
@@ -298,11 +294,6 @@ def test_a_malformed_scheduler_address_is_a_usage_error(watched, address):
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the sweep spec is decoded without a check (verify/sweep.py): UnicodeDecodeError, "
-    "requested from core",
-)
 def test_a_sweep_of_a_non_utf8_spec_is_a_spec_error(watched):
     p = watched.root / "spec.toml"
     p.write_bytes(
@@ -388,11 +379,6 @@ def test_sigterm_during_design_exits_143_without_leftovers(watched):
     assert not watched.out.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the sweep spec is read without a regular-file check "
-    "(verify/sweep.py), requested from core",
-)
 def test_a_sweep_of_a_fifo_spec_is_refused_at_once(watched):
     p = special_file(watched.root, "fifo", "spec.toml")
     watched.freeze()

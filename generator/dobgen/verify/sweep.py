@@ -19,6 +19,7 @@ to one thread, or an existing Dask scheduler (``scheduler`` address).
 
 from __future__ import annotations
 
+import math
 import os
 import time
 import tomllib
@@ -34,6 +35,7 @@ from dobgen.loop.population import evaluate_member
 from dobgen.lti import StateSpace
 from dobgen.pipeline.design import design
 from dobgen.plant.population import member_at, member_count
+from dobgen.spec.reader import MAX_SPEC_BYTES, read_regular
 from dobgen.verify.grid import Axis, parse_grid, point_data, point_spec, points, population_tables
 
 __all__ = [
@@ -234,7 +236,31 @@ class SweepResult:
 
 
 SCHEDULER_TIMEOUT_S = 10.0
+MAX_GRID_POINTS = 10_000  # grid points of one sweep: each is a full design
 MAX_WORKERS_PER_CORE = 4
+
+
+SCHEMES = ("tcp", "tls", "ws", "wss", "inproc")
+
+
+def _check_address(scheduler: str) -> None:
+    """A scheduler address dobgen can hand to Dask: scheme://host:port (port 1..65535)."""
+    from urllib.parse import urlsplit
+
+    bad = UsageError(
+        "--scheduler",
+        f"{scheduler!r} is not a scheduler address: expected scheme://host:port with a scheme "
+        f"among {', '.join(SCHEMES)} and a port 1..65535 (e.g. tcp://127.0.0.1:8786)",
+    )
+    try:
+        u = urlsplit(scheduler)
+        port = u.port
+    except ValueError:
+        raise bad from None
+    if u.scheme not in SCHEMES or (u.scheme != "inproc" and (not u.hostname or port is None)):
+        raise bad
+    if u.path not in ("", "/") or u.query or u.fragment or (port is not None and port < 1):
+        raise bad
 
 
 def _connect(Client, scheduler: str, timeout_s: float = SCHEDULER_TIMEOUT_S):
@@ -246,6 +272,7 @@ def _connect(Client, scheduler: str, timeout_s: float = SCHEDULER_TIMEOUT_S):
     """
     import threading
 
+    _check_address(scheduler)
     box: dict = {}
 
     def attempt():
@@ -330,12 +357,15 @@ def _progress(label: str, total: int):
 
 def _read_base(path: Path) -> dict:
     """The spec's TOML data, its measured-data paths made absolute (relative to the spec)."""
+    raw = read_regular(path, "<file>", MAX_SPEC_BYTES)  # a FIFO or device is refused at once
     try:
-        base = tomllib.loads(path.read_text())
-    except OSError as e:
-        raise SpecError("<file>", f"cannot read {path}: {e.strerror}") from None
+        base = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise SpecError("<file>", f"{path} is not UTF-8 text (byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise SpecError("<file>", f"{path} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise SpecError("<file>", f"{path} nests tables or arrays too deeply") from None
     plant = base.get("plant")
     if isinstance(plant, dict) and isinstance(
         plant.get("frd"), str
@@ -393,6 +423,13 @@ def run_sweep(
     """Design and verify every grid point on the population, on Dask."""
     base = _read_base(Path(spec_path))
     axes = parse_grid(grid) if grid and isinstance(grid[0], str) else tuple(grid)
+    n_points = math.prod(len(a.values) for a in axes)
+    if n_points > MAX_GRID_POINTS:
+        raise UsageError(
+            "--grid",
+            f"the grid has {n_points} points (the product of its axes); at most "
+            f"{MAX_GRID_POINTS}: each point is a full design",
+        )
     pts = points(axes)
     n_mem, seed = _members_and_seed(base, pts, population_n, seed)
     chunks = [tuple(range(i, min(i + chunk, n_mem))) for i in range(0, n_mem, chunk)]
