@@ -101,9 +101,9 @@ def test_lifted_loop_equals_a_fine_step_simulation(prob):
 def test_example_controller_reproduces_the_benchmark_figures(prob):
     """README: 3 sigma 12.80-14.55 % Tp (best ~12.80 case 5, worst ~14.55 case 9), Ms about
     +5 to +6 dB.  Tolerances: 5 % on the 3 sigma figures (the target of the reproduction),
-    4.5-7 dB on the peak ("about")."""
+    4.5-7 dB on the peak ("about"); Ms by Hamiltonian level sets (exact)."""
     figs = {i: loop_figures(lift_loop(prob, prob.cases[i]), prob.rro, prob.track_pitch,
-                            prob.names) for i in (4, 8)}
+                            prob.names, grid=False) for i in (4, 8)}
     assert abs(figs[8].three_sigma_pct - 14.55) <= 0.05 * 14.55
     assert abs(figs[4].three_sigma_pct - 12.80) <= 0.05 * 12.80
     assert figs[8].three_sigma_pct > figs[4].three_sigma_pct
