@@ -100,4 +100,5 @@ def test_small_design_improves_every_case_within_its_ms_limit():
         assert f.three_sigma_pct < b.three_sigma_pct
     # the exact figure with the DO against the benchmark-structure simulation with the DO
     r = simulate(p2, p2.cases[1], do=d.do)
-    assert abs(r.three_sigma_pct - d.figures[1].three_sigma_pct) <= 0.06 * d.figures[1].three_sigma_pct
+    ref = d.figures[1].three_sigma_pct
+    assert abs(r.three_sigma_pct - ref) <= 0.06 * ref
