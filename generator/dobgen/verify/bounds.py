@@ -153,7 +153,9 @@ def _horizon(A: list[list[int]], D: int) -> tuple[int, float, float]:
     for N, q in _power_norms(A, D, N_MAX):
         if N >= N_START and q <= Q_TAIL:
             return N, q, K
-        if N >= N_START and q >= 1.0 and q >= last:  # not decaying: unstable or marginal
+        # not decaying: unstable (fast growth) or marginal (no decay by N = 1024); a stable but
+        # non-normal A may grow for a while first
+        if q >= 1e12 or (N >= 1024 and q >= 1.0 and q >= last):
             return 0, q, K
         K = math.nextafter(K * max(1.0, q), math.inf)
         last = q
@@ -217,7 +219,13 @@ def certify_saturation(cdir: str | Path, prefix: str, fmt: str) -> BoundsResult:
     N = max(h for _, h in res.values())
     if any(h == 0 and parts[k]["n"] for k, (_, h) in res.items()):
         return BoundsResult(
-            0, False, "-", math.inf, N_MAX, f"no N <= {N_MAX} with ||A^N|| <= 1/4: no certificate"
+            0,
+            False,
+            "-",
+            math.inf,
+            N_MAX,
+            f"no N <= {N_MAX} with ||A^N||_inf <= 2^-40 (a pole too close to the unit circle "
+            "for this horizon): no certificate",
         )
     names, vals = [], []
     for key, (b, _) in res.items():
