@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dobgen.app.resources import ResourceError, examples_dir
 from dobgen.errors import SpecError
 from dobgen.lti import StateSpace, tf2ss
 from dobgen.multi.modal import ModalActuator, ModeTable
@@ -21,7 +22,18 @@ __all__ = ["TS", "TRACK_PITCH", "VCM_MODES", "PZT_MODES", "KP_VCM", "FAN_TERMS",
            "benchmark_cases", "df_filter", "fan_filter", "load_controllers", "load_rro",
            "benchmark_noises", "hdd_dual_stage", "DATA_DIR"]
 
-DATA_DIR = Path("/work/shared/benchmarks/hdd_diso_2022")
+
+
+def _data_dir() -> Path:
+    """The benchmark's data (example controllers, RRO profile, their licence notice), shipped
+    with the examples as ``ieej2022_*`` files."""
+    try:
+        return examples_dir()
+    except ResourceError:
+        return Path(__file__).resolve().parent
+
+
+DATA_DIR = _data_dir()
 TS = 1.0 / (7200.0 / 60.0 * 420.0)
 TRACK_PITCH = 52.697e-9
 KP_VCM = 3.7976e7
@@ -118,9 +130,9 @@ def actuators() -> tuple:
 
 def hdd_dual_stage(data_dir: Path = DATA_DIR) -> Problem:
     """The benchmark problem, with the example controllers as the outer loop."""
-    c = load_controllers(Path(data_dir) / "example_controllers.json")
+    c = load_controllers(Path(data_dir) / "ieej2022_example_controllers.json")
     return Problem(actuators=actuators(), controllers=(c["Cd_vcm"], c["Cd_pzt"]),
                    filters=(c["Fm_vcm"], c["Fm_pzt"]), ts=TS, m=2, n_fine=20,
                    cases=benchmark_cases(), noises=benchmark_noises(),
-                   rro=load_rro(Path(data_dir) / "rro_420.csv"), track_pitch=TRACK_PITCH,
+                   rro=load_rro(Path(data_dir) / "ieej2022_rro_420.csv"), track_pitch=TRACK_PITCH,
                    nominal=1, meta={"name": "IEEJ 2022 dual-stage HDD benchmark"})

@@ -257,7 +257,9 @@ def _check_address(scheduler: str) -> None:
         port = u.port
     except ValueError:
         raise bad from None
-    if u.scheme not in SCHEMES or (u.scheme != "inproc" and (not u.hostname or port is None)):
+    if u.scheme == "inproc" and u.netloc:  # an in-process scheduler: inproc://host/pid/n
+        return
+    if u.scheme not in SCHEMES or not u.hostname or port is None:
         raise bad
     if u.path not in ("", "/") or u.query or u.fragment or (port is not None and port < 1):
         raise bad
