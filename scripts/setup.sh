@@ -10,7 +10,7 @@ SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 
 APT_PKGS="gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm qemu-system-x86
           busybox-static kmod cpio valgrind can-utils iproute2 dpkg-dev python3-venv
-          frama-c-base cppcheck clang-tidy"
+          frama-c-base cppcheck clang-tidy stress-ng"
 missing=""
 for p in $APT_PKGS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then
