@@ -13,6 +13,7 @@ the same marker calls, 64 steps.  Prints the ratios, and the fit of the instruct
 
     python bench/bench_cstep.py out/hdd_discrete/design.json [--calibrate]
 """
+
 from __future__ import annotations
 
 import json
@@ -23,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import scipy.signal as sig
 
-from dobgen.verify import pil
-from dobgen.codegen.generate import _c_float, generate
 from dobgen.app.resources import firmware_dir
+from dobgen.codegen.generate import _c_float, generate
 from dobgen.pipeline.design_json import load_design_json, system
+from dobgen.verify import pil
 
 FORMATS = ("q31", "q15", "float32")
 STEPS = pil.BENCH_STEPS
@@ -108,22 +109,34 @@ __attribute__((noinline)) %(t)s bench_step(%(t)s y)
 }
 """
 
-TYPES = {"q31": ("int32_t", "int64_t"), "q15": ("int16_t", "int32_t"), "float32": ("float", "float")}
+TYPES = {
+    "q31": ("int32_t", "int64_t"),
+    "q15": ("int16_t", "int32_t"),
+    "float32": ("float", "float"),
+}
 
 
 def _lit(fmt, v):
     if fmt == "float32":
         return _c_float(v)
     v = int(v)
-    return f"({v + 1} - 1)" if fmt == "q31" and v == -(2 ** 31) else str(v)
+    return f"({v + 1} - 1)" if fmt == "q31" and v == -(2**31) else str(v)
 
 
 def _count(srcs: list[Path], tgt: str, work: Path, inc: list[Path]) -> float:
     """Build an image from srcs with the PIL flags and count instructions per step."""
     t = pil.TARGETS[tgt]
     fw = firmware_dir()
-    cflags = ["-std=c99", "-Wall", "-Wextra", "-O2", "-ffunction-sections", "-fdata-sections", *t["flags"],
-              *[f"-I{d}" for d in inc]]
+    cflags = [
+        "-std=c99",
+        "-Wall",
+        "-Wextra",
+        "-O2",
+        "-ffunction-sections",
+        "-fdata-sections",
+        *t["flags"],
+        *[f"-I{d}" for d in inc],
+    ]
     objs = []
     for s in [*srcs, fw / "pil" / "startup_cm.c", fw / "pil" / "semihost.c"]:
         o = work / f"{s.stem}_{tgt}.o"
@@ -132,9 +145,24 @@ def _count(srcs: list[Path], tgt: str, work: Path, inc: list[Path]) -> float:
             raise RuntimeError(r.stderr)
         objs.append(o)
     elf = work / f"bench_{tgt}.elf"
-    r = pil._run(["arm-none-eabi-gcc", *t["flags"], "-nostartfiles", "-specs=nano.specs", "-specs=nosys.specs",
-                  "-Wl,--gc-sections", f"-Wl,--defsym=FLASH_LEN={t['flash']}", f"-Wl,--defsym=RAM_LEN={t['ram']}",
-                  "-T", str(fw / "pil" / "cortex_m.ld"), *map(str, objs), "-lm", "-o", str(elf)])
+    r = pil._run(
+        [
+            "arm-none-eabi-gcc",
+            *t["flags"],
+            "-nostartfiles",
+            "-specs=nano.specs",
+            "-specs=nosys.specs",
+            "-Wl,--gc-sections",
+            f"-Wl,--defsym=FLASH_LEN={t['flash']}",
+            f"-Wl,--defsym=RAM_LEN={t['ram']}",
+            "-T",
+            str(fw / "pil" / "cortex_m.ld"),
+            *map(str, objs),
+            "-lm",
+            "-o",
+            str(elf),
+        ]
+    )
     if r.returncode != 0:
         raise RuntimeError(r.stderr)
     trace = work / f"trace_{tgt}.txt"
@@ -148,8 +176,15 @@ def _count(srcs: list[Path], tgt: str, work: Path, inc: list[Path]) -> float:
 def _main_c(fmt: str, decls: str) -> str:
     t = TYPES[fmt][0]
     rng = np.random.default_rng(1)
-    ys = rng.uniform(-0.5, 0.5, 16) * (1.0 if fmt == "float32" else 2.0 ** (31 if fmt == "q31" else 15))
-    return MAIN % {"decls": decls, "t": t, "ys": ", ".join(_lit(fmt, v) for v in ys), "steps": STEPS}
+    ys = rng.uniform(-0.5, 0.5, 16) * (
+        1.0 if fmt == "float32" else 2.0 ** (31 if fmt == "q31" else 15)
+    )
+    return MAIN % {
+        "decls": decls,
+        "t": t,
+        "ys": ", ".join(_lit(fmt, v) for v in ys),
+        "steps": STEPS,
+    }
 
 
 def df1_source(design: dict, fmt: str) -> str:
@@ -169,13 +204,27 @@ def df1_source(design: dict, fmt: str) -> str:
             rows.append("{ " + ", ".join(_lit(fmt, v) for v in c) + " }")
         secs.append(rows)
     if fmt == "q31":
-        out, sub = "dob_sat_q31(acc >> 29)", "dob_sub_sat_q31(cascade(KC, sc, NC, y), cascade(KD, sd, ND, y))"
+        out, sub = (
+            "dob_sat_q31(acc >> 29)",
+            "dob_sub_sat_q31(cascade(KC, sc, NC, y), cascade(KD, sd, ND, y))",
+        )
     elif fmt == "q15":
-        out, sub = "dob_sat_q15(acc >> 13)", "dob_sub_sat_q15(cascade(KC, sc, NC, y), cascade(KD, sd, ND, y))"
+        out, sub = (
+            "dob_sat_q15(acc >> 13)",
+            "dob_sub_sat_q15(cascade(KC, sc, NC, y), cascade(KD, sd, ND, y))",
+        )
     else:
         out, sub = "acc", "cascade(KC, sc, NC, y) - cascade(KD, sd, ND, y)"
-    return DF1 % {"nc": len(secs[0]), "nd": len(secs[1]), "t": t, "acc": acc, "kc": ", ".join(secs[0]),
-                  "kd": ", ".join(secs[1]), "out": out, "sub": sub}
+    return DF1 % {
+        "nc": len(secs[0]),
+        "nd": len(secs[1]),
+        "t": t,
+        "acc": acc,
+        "kc": ", ".join(secs[0]),
+        "kd": ", ".join(secs[1]),
+        "out": out,
+        "sub": sub,
+    }
 
 
 def legacy_source(model: dict, fmt: str) -> str:
@@ -186,7 +235,7 @@ def legacy_source(model: dict, fmt: str) -> str:
     for key in ("C", "DO"):
         p = model["program"][key]
         n = p["n"]
-        rows = p["rows"]   # row 0: output [x, y]; rows 1..n: states
+        rows = p["rows"]  # row 0: output [x, y]; rows 1..n: states
         assert all(len(r["coef"]) == n + 1 for r in rows), "not a dense program"
         parts[key] = {"n": n, "cd": rows[0], "ab": rows[1:]}
     frac = {"q31": 31, "q15": 15}.get(fmt)
@@ -196,25 +245,40 @@ def legacy_source(model: dict, fmt: str) -> str:
 
     def sh(rows):
         return ", ".join(str(frac - r["rshift"]) for r in rows)
+
     nc, nd = parts["C"]["n"], parts["DO"]["n"]
     shifts = ""
     if frac:
-        shifts = (f"static const int8_t c_ab_s[] = {{ {sh(parts['C']['ab'])} }};\n"
-                  f"static const int8_t c_cd_s[] = {{ {sh([parts['C']['cd']])} }};\n"
-                  f"static const int8_t d_ab_s[] = {{ {sh(parts['DO']['ab'])} }};\n"
-                  f"static const int8_t d_cd_s[] = {{ {sh([parts['DO']['cd']])} }};")
-        calls = (f"    dob_rows_{kern}(c_cd, c_cd_s, 1, NC + 1, vc, &uc);\n"
-                 f"    dob_rows_{kern}(d_cd, d_cd_s, 1, ND + 1, vd, &ud);\n"
-                 f"    dob_rows_{kern}(c_ab, c_ab_s, NC, NC + 1, vc, xc);\n"
-                 f"    dob_rows_{kern}(d_ab, d_ab_s, ND, ND + 1, vd, xd);\n"
-                 f"    return dob_sub_sat_{fmt}(uc, ud);")
+        shifts = (
+            f"static const int8_t c_ab_s[] = {{ {sh(parts['C']['ab'])} }};\n"
+            f"static const int8_t c_cd_s[] = {{ {sh([parts['C']['cd']])} }};\n"
+            f"static const int8_t d_ab_s[] = {{ {sh(parts['DO']['ab'])} }};\n"
+            f"static const int8_t d_cd_s[] = {{ {sh([parts['DO']['cd']])} }};"
+        )
+        calls = (
+            f"    dob_rows_{kern}(c_cd, c_cd_s, 1, NC + 1, vc, &uc);\n"
+            f"    dob_rows_{kern}(d_cd, d_cd_s, 1, ND + 1, vd, &ud);\n"
+            f"    dob_rows_{kern}(c_ab, c_ab_s, NC, NC + 1, vc, xc);\n"
+            f"    dob_rows_{kern}(d_ab, d_ab_s, ND, ND + 1, vd, xd);\n"
+            f"    return dob_sub_sat_{fmt}(uc, ud);"
+        )
     else:
-        calls = ("    dob_rows_f32(c_cd, 1, NC + 1, vc, &uc);\n    dob_rows_f32(d_cd, 1, ND + 1, vd, &ud);\n"
-                 "    dob_rows_f32(c_ab, NC, NC + 1, vc, xc);\n    dob_rows_f32(d_ab, ND, ND + 1, vd, xd);\n"
-                 "    return uc - ud;")
-    return LEGACY % {"nc": nc, "nd": nd, "t": t, "c_ab": tab(parts["C"]["ab"]), "c_cd": tab([parts["C"]["cd"]]),
-                     "d_ab": tab(parts["DO"]["ab"]), "d_cd": tab([parts["DO"]["cd"]]), "shifts": shifts,
-                     "calls": calls}
+        calls = (
+            "    dob_rows_f32(c_cd, 1, NC + 1, vc, &uc);\n    dob_rows_f32(d_cd, 1, ND + 1, vd, &ud);\n"
+            "    dob_rows_f32(c_ab, NC, NC + 1, vc, xc);\n    dob_rows_f32(d_ab, ND, ND + 1, vd, xd);\n"
+            "    return uc - ud;"
+        )
+    return LEGACY % {
+        "nc": nc,
+        "nd": nd,
+        "t": t,
+        "c_ab": tab(parts["C"]["ab"]),
+        "c_cd": tab([parts["C"]["cd"]]),
+        "d_ab": tab(parts["DO"]["ab"]),
+        "d_cd": tab([parts["DO"]["cd"]]),
+        "shifts": shifts,
+        "calls": calls,
+    }
 
 
 def run(design_json: str, calibrate: bool = False) -> list[dict]:
@@ -230,17 +294,29 @@ def run(design_json: str, calibrate: bool = False) -> list[dict]:
                 r = {x.target: x.instructions_per_step for x in pil.run_pil(d, ("m4f", "m0"))}
                 c = next(c for c in g.figures["candidates"] if c["structure"] == real)
                 err = g.figures.get("err_vs_float64_max_lsb_by_scenario")
-                res[real] = {"pil": r, "pred": c["predicted_instructions"], "macs": c["macs"], "rows": c["rows"],
-                             "states": c["states"], "bound": c["bound"], "err": err}
+                res[real] = {
+                    "pil": r,
+                    "pred": c["predicted_instructions"],
+                    "macs": c["macs"],
+                    "rows": c["rows"],
+                    "states": c["states"],
+                    "bound": c["bound"],
+                    "err": err,
+                }
                 if real == "dense":
                     model = json.loads((d / "model.json").read_text())
             kern = {"float32": "f32"}.get(fmt, fmt)
             base = {}
-            for label, src in (("legacy dense", legacy_source(model, fmt)), ("hand DF1", df1_source(design, fmt))):
+            for label, src in (
+                ("legacy dense", legacy_source(model, fmt)),
+                ("hand DF1", df1_source(design, fmt)),
+            ):
                 w = td / f"{fmt}_{label.replace(' ', '_')}"
                 w.mkdir()
                 (w / "bench_step.c").write_text(src)
-                (w / "bench_main.c").write_text(_main_c(fmt, f"{TYPES[fmt][0]} bench_step({TYPES[fmt][0]} y);"))
+                (w / "bench_main.c").write_text(
+                    _main_c(fmt, f"{TYPES[fmt][0]} bench_step({TYPES[fmt][0]} y);")
+                )
                 srcs = [w / "bench_step.c", w / "bench_main.c"]
                 if label == "legacy dense":
                     srcs.append(firmware_dir() / f"dob_rows_{kern}.c")
@@ -250,33 +326,44 @@ def run(design_json: str, calibrate: bool = False) -> list[dict]:
 
 
 def report(rows: list[dict]) -> str:
-    out = ["| format | realization | MACs | M4F instr/step | M0 instr/step | vs today's dense (M4F / M0) | "
-           "vs hand DF1 (M4F / M0) | predicted M4F / M0 | max error LSB random / worst |",
-           "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    out = [
+        "| format | realization | MACs | M4F instr/step | M0 instr/step | vs today's dense (M4F / M0) | "
+        "vs hand DF1 (M4F / M0) | predicted M4F / M0 | max error LSB random / worst |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
         b = r["baselines"]
         for label in ("legacy dense", "hand DF1"):
-            out.append(f"| {r['format']} | {label} (baseline) | | {b[label]['m4f']:.1f} | {b[label]['m0']:.1f} | | | | |")
+            out.append(
+                f"| {r['format']} | {label} (baseline) | | {b[label]['m4f']:.1f} | {b[label]['m0']:.1f} | | | | |"
+            )
         for real, x in r["realizations"].items():
             p = x["pil"]
             e = x["err"]
             es = f"{e['random']:.2f} / {e['worst']:.2f}" if e else "-"
-            out.append(f"| {r['format']} | {real} | {x['macs']} | {p['m4f']:.1f} | {p['m0']:.1f} | "
-                       f"{p['m4f'] / b['legacy dense']['m4f']:.3f} / {p['m0'] / b['legacy dense']['m0']:.3f} | "
-                       f"{p['m4f'] / b['hand DF1']['m4f']:.3f} / {p['m0'] / b['hand DF1']['m0']:.3f} | "
-                       f"{x['pred']['m4f']:.0f} / {x['pred']['m0']:.0f} | {es} |")
+            out.append(
+                f"| {r['format']} | {real} | {x['macs']} | {p['m4f']:.1f} | {p['m0']:.1f} | "
+                f"{p['m4f'] / b['legacy dense']['m4f']:.3f} / {p['m0'] / b['legacy dense']['m0']:.3f} | "
+                f"{p['m4f'] / b['hand DF1']['m4f']:.3f} / {p['m0'] / b['hand DF1']['m0']:.3f} | "
+                f"{x['pred']['m4f']:.0f} / {x['pred']['m0']:.0f} | {es} |"
+            )
     return "\n".join(out)
 
 
 def calibration(rows: list[dict]) -> str:
     from scipy.optimize import nnls
+
     lines = []
     for r in rows:
         for tgt in ("m4f", "m0"):
-            X = np.array([[x["macs"], x["rows"], x["states"], 0.0] for x in r["realizations"].values()])
+            X = np.array(
+                [[x["macs"], x["rows"], x["states"], 0.0] for x in r["realizations"].values()]
+            )
             y = np.array([x["pil"][tgt] for x in r["realizations"].values()])
             sol, _ = nnls(X[:, :3], y)
-            lines.append(f'("{r["format"]}", "{tgt}"): ({sol[0]:.2f}, {sol[1]:.2f}, {sol[2]:.2f}, 0.0),')
+            lines.append(
+                f'("{r["format"]}", "{tgt}"): ({sol[0]:.2f}, {sol[1]:.2f}, {sol[2]:.2f}, 0.0),'
+            )
     return "\n".join(lines)
 
 

@@ -9,6 +9,7 @@ marked "sim" (the benchmark-structure time simulation, seeds 1..14, 1 s after 0.
 Ratios are against the example controller computed in the same process.  With --cache the
 designs are stored and reused between runs of separate stages.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,15 +49,19 @@ def _cached(cache, name, fn):
 
 def _table(p, figs, sims=None, title=""):
     print(f"\n{title}")
-    print(f"{'case':<16}{'3sig %Tp':>10}{'sim':>9}{'PES 3sig':>10}{'|y_pzt| bound nm':>18}"
-          f"{'sim max nm':>12}{'Ms dB':>8}{'stable':>8}")
+    print(
+        f"{'case':<16}{'3sig %Tp':>10}{'sim':>9}{'PES 3sig':>10}{'|y_pzt| bound nm':>18}"
+        f"{'sim max nm':>12}{'Ms dB':>8}{'stable':>8}"
+    )
     for i, (c, f) in enumerate(zip(p.cases, figs)):
         s = sims[i] if sims else None
-        print(f"{c.name:<16}{f.three_sigma_pct:>10.3f}"
-              f"{(s.three_sigma_pct if s else float('nan')):>9.3f}{f.pes_three_sigma_pct:>10.3f}"
-              f"{f.act_peak_bound.get('pzt', float('nan')) * 1e9:>18.2f}"
-              f"{(s.max_abs.get('pzt', float('nan')) * 1e9 if s else float('nan')):>12.2f}"
-              f"{f.ms_db:>8.2f}{str(f.stable):>8}")
+        print(
+            f"{c.name:<16}{f.three_sigma_pct:>10.3f}"
+            f"{(s.three_sigma_pct if s else float('nan')):>9.3f}{f.pes_three_sigma_pct:>10.3f}"
+            f"{f.act_peak_bound.get('pzt', float('nan')) * 1e9:>18.2f}"
+            f"{(s.max_abs.get('pzt', float('nan')) * 1e9 if s else float('nan')):>12.2f}"
+            f"{f.ms_db:>8.2f}{str(f.stable):>8}"
+        )
     worst = max(f.three_sigma_pct for f in figs)
     k = int(np.argmax([f.three_sigma_pct for f in figs])) + 1
     line = f"worst 3 sigma {worst:.3f} % Tp (case {k})"
@@ -71,8 +76,11 @@ def _sims(p, do=None):
     for c in p.cases:
         t = time.time()
         out.append(simulate(p, c, do=do))
-        print(f"[bench] sim {c.name}: {out[-1].three_sigma_pct:.3f} % Tp "
-              f"({time.time() - t:.1f} s)", file=sys.stderr, flush=True)
+        print(
+            f"[bench] sim {c.name}: {out[-1].three_sigma_pct:.3f} % Tp ({time.time() - t:.1f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
     return out
 
 
@@ -81,12 +89,19 @@ def _checks(p, base, figs, label):
     ok_ms = all(f.ms_db <= l + 1e-6 for f, l in zip(figs, lim))
     ok_st = all(f.stable for f in figs)
     ok_pzt = all(f.act_peak_bound["pzt"] < 50e-9 for f in figs)
-    print(f"{label}: stable {sum(f.stable for f in figs)}/{len(figs)}; Ms <= own + 1 dB on "
-          f"every case: {ok_ms}; stroke bound < 50 nm on every case: {ok_pzt}")
-    binding = [f"{c.name} ({f.ms_db - l:+.3f} dB)" for c, f, l in zip(p.cases, figs, lim)
-               if f.ms_db > l - 0.05]
-    print(f"{label}: Ms limit binding (within 0.05 dB) on: {', '.join(binding) or 'none'}; "
-          f"largest stroke bound {max(f.act_peak_bound['pzt'] for f in figs) * 1e9:.2f} nm")
+    print(
+        f"{label}: stable {sum(f.stable for f in figs)}/{len(figs)}; Ms <= own + 1 dB on "
+        f"every case: {ok_ms}; stroke bound < 50 nm on every case: {ok_pzt}"
+    )
+    binding = [
+        f"{c.name} ({f.ms_db - l:+.3f} dB)"
+        for c, f, l in zip(p.cases, figs, lim)
+        if f.ms_db > l - 0.05
+    ]
+    print(
+        f"{label}: Ms limit binding (within 0.05 dB) on: {', '.join(binding) or 'none'}; "
+        f"largest stroke bound {max(f.act_peak_bound['pzt'] for f in figs) * 1e9:.2f} nm"
+    )
     return ok_ms and ok_st and ok_pzt
 
 
@@ -127,44 +142,57 @@ def main(argv=None) -> int:
         sims = _sims(p)
         _table(p, base, sims, "Example controller (no DO)")
         best = min(f.three_sigma_pct for f in base)
-        print(f"reported: worst ~{REPORTED_WORST} (case 9), best ~{REPORTED_BEST} (case 5); exact "
-              f"worst {w0:.3f} ({100 * (w0 / REPORTED_WORST - 1):+.2f} %), best {best:.3f} "
-              f"({100 * (best / REPORTED_BEST - 1):+.2f} %); sim worst "
-              f"{max(s.three_sigma_pct for s in sims):.3f}; baseline figures {t_base:.1f} s")
+        print(
+            f"reported: worst ~{REPORTED_WORST} (case 9), best ~{REPORTED_BEST} (case 5); exact "
+            f"worst {w0:.3f} ({100 * (w0 / REPORTED_WORST - 1):+.2f} %), best {best:.3f} "
+            f"({100 * (best / REPORTED_BEST - 1):+.2f} %); sim worst "
+            f"{max(s.three_sigma_pct for s in sims):.3f}; baseline figures {t_base:.1f} s"
+        )
     if stages & {"design", "reduce"}:
         d, t_d = _cached(a.cache, "design", lambda: design(p, Options(), loops, base))
         if "design" in stages:
             sims = _sims(p, d.do)
             w = _table(p, d.figures, sims, f"With the DO (n_fir 20, order {d.do.n})")
             _checks(p, base, d.figures, "DO")
-            print(f"ratio worst 3 sigma DO / example: {w / w0:.4f} (target <= 0.55, stretch 0.5); "
-                  f"design {t_d:.1f} s, last solve {d.solution.seconds:.1f} s, "
-                  f"refinement rounds {d.rounds}; notes: {d.notes}")
+            print(
+                f"ratio worst 3 sigma DO / example: {w / w0:.4f} (target <= 0.55, stretch 0.5); "
+                f"design {t_d:.1f} s, last solve {d.solution.seconds:.1f} s, "
+                f"refinement rounds {d.rounds}; notes: {d.notes}"
+            )
         if "reduce" in stages:
             red, figs, tried, hsv = _reduce(p, loops, d)
             w = _table(p, figs, None, f"Reduced DO, order {red.n} (from {d.do.n})")
             full = max(f.three_sigma_pct for f in d.figures)
-            print(f"reduced worst {w:.3f} vs unreduced {full:.3f}: {100 * (w / full - 1):+.3f} % "
-                  f"(target within 2 %); tried {tried}")
+            print(
+                f"reduced worst {w:.3f} vs unreduced {full:.3f}: {100 * (w / full - 1):+.3f} % "
+                f"(target within 2 %); tried {tried}"
+            )
             _checks(p, base, figs, "reduced DO")
             ex = export_do(red, p.names, d.do.n)
-            print(f"export: {ex['order']} states at {ex['rate_hz']:.1f} Hz, inputs {ex['inputs']}, "
-                  f"outputs {ex['outputs']}")
+            print(
+                f"export: {ex['order']} states at {ex['rate_hz']:.1f} Hz, inputs {ex['inputs']}, "
+                f"outputs {ex['outputs']}"
+            )
     if "limit" in stages:
-        lp, t_l = _cached(a.cache, "limit", lambda: design(p, Options(n_fir=60, repeat=2),
-                                                            loops, base))
+        lp, t_l = _cached(
+            a.cache, "limit", lambda: design(p, Options(n_fir=60, repeat=2), loops, base)
+        )
         w = _table(p, lp.figures, None, "Limit of performance (n_fir 60, disturbance poles x2)")
         _checks(p, base, lp.figures, "limit")
         print(f"limit ratio worst 3 sigma / example: {w / w0:.4f}; {t_l:.1f} s")
     if "triple" in stages:
         p3 = load(ROOT / "examples" / "hdd_triple_stage.toml")
         (l3, b3), _ = _cached(a.cache, "baseline3", lambda: baseline(p3))
-        print(f"\ntriple stage (n = 3): no-DO worst {max(f.three_sigma_pct for f in b3):.3f} % Tp "
-              f"(dual-stage {w0:.3f}: the third actuator has no outer controller)")
+        print(
+            f"\ntriple stage (n = 3): no-DO worst {max(f.three_sigma_pct for f in b3):.3f} % Tp "
+            f"(dual-stage {w0:.3f}: the third actuator has no outer controller)"
+        )
         d3, t3 = _cached(a.cache, "design3", lambda: design(p3, Options(n_fir=10), l3, b3))
         w3 = _table(p3, d3.figures, None, "Triple stage with the DO (n_fir 10)")
-        print(f"triple-stage ratio: {w3 / w0:.4f}; {t3:.1f} s; max |y_ma| bound "
-              f"{max(f.act_peak_bound['ma'] for f in d3.figures) * 1e9:.2f} nm (stroke 10 nm)")
+        print(
+            f"triple-stage ratio: {w3 / w0:.4f}; {t3:.1f} s; max |y_ma| bound "
+            f"{max(f.act_peak_bound['ma'] for f in d3.figures) * 1e9:.2f} nm (stroke 10 nm)"
+        )
     return 0
 
 

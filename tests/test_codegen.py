@@ -14,6 +14,7 @@ FORMATS = ("float32", "q31", "q15")
 @pytest.fixture(scope="session")
 def design_json(tmp_path_factory, hdd_design):
     from dobgen.pipeline.design_json import write_json
+
     p = tmp_path_factory.mktemp("design") / "design.json"
     write_json(hdd_design, p)
     return p
@@ -22,6 +23,7 @@ def design_json(tmp_path_factory, hdd_design):
 @pytest.fixture(scope="session")
 def generated(tmp_path_factory, design_json):
     from dobgen.codegen.generate import generate
+
     base = tmp_path_factory.mktemp("c")
     return {f: (generate(design_json, f, base / f), base / f) for f in FORMATS}
 
@@ -30,11 +32,15 @@ def generated(tmp_path_factory, design_json):
 def test_generated_c_passes_its_unity_tests(generated, fmt):
     """C against the Python model: bit-exact for q31/q15, bounded for float32; plain and ASan/UBSan."""
     _, d = generated[fmt]
-    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "test", str(d)], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "dobgen.cli", "test", str(d)], capture_output=True, text=True
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     # 5 vector scenarios + reset, instances, switch states, bumpless, u_DO, block, limits
     # (+ non-finite input, huge input, non-finite state for float32), plain and sanitized
-    assert r.stdout.strip().splitlines()[-1] == ("32 passed, 0 failed" if fmt == "float32" else "24 passed, 0 failed")
+    assert r.stdout.strip().splitlines()[-1] == (
+        "32 passed, 0 failed" if fmt == "float32" else "24 passed, 0 failed"
+    )
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
@@ -54,6 +60,7 @@ def test_symbols_prefixed_and_no_mutable_globals(generated, fmt):
 
 def test_regeneration_is_byte_identical(generated, design_json, tmp_path):
     from dobgen.codegen.generate import generate
+
     g, d = generated["q31"]
     generate(design_json, "q31", tmp_path / "again")
     for n in g.files:
@@ -64,24 +71,25 @@ def test_fixed_model_matches_independent_python_ints(generated):
     """The integer model of the generated q31 program against plain Python integers (floor
     division, explicit clamp), replayed from model.json."""
     from dobgen.codegen.cmodel import controller_model
+
     _, d = generated["q31"]
     model = json.loads((d / "model.json").read_text())
     ctrl = controller_model(model)
     parts = model["program"]
     x = {k: [0] * p["n"] for k, p in parts.items()}
     rng = np.random.default_rng(3)
-    for y in rng.integers(-(2 ** 31), 2 ** 31, 400):
+    for y in rng.integers(-(2**31), 2**31, 400):
         out = {}
         for k, p in parts.items():
             v = x[k] + [int(y)]
             for r in p["rows"]:
                 acc = sum(int(c) * v[s] for s, c in zip(r["src"], r["coef"]))
                 s = r["rshift"]
-                v.append(max(-(2 ** 31), min(2 ** 31 - 1, (acc + (1 << (s - 1))) // (1 << s))))
+                v.append(max(-(2**31), min(2**31 - 1, (acc + (1 << (s - 1))) // (1 << s))))
             x[k] = [v[i] for i in p["next_state"]]
             out[k] = v[p["out"]]
         u, _ = ctrl.step(int(y))
-        assert u == max(-(2 ** 31), min(2 ** 31 - 1, out["C"] - out["DO"]))
+        assert u == max(-(2**31), min(2**31 - 1, out["C"] - out["DO"]))
 
 
 def test_rounding_error_within_predicted_bound(generated):
@@ -109,6 +117,7 @@ def test_cross_compiled_sizes_reported(generated):
 
 def test_bad_design_file_version(tmp_path, design_json):
     from dobgen.codegen.generate import generate
+
     d = json.loads(design_json.read_text())
     d["format_version"] = 99
     p = tmp_path / "d.json"
@@ -116,13 +125,27 @@ def test_bad_design_file_version(tmp_path, design_json):
     with pytest.raises(CodegenError, match="format_version 99"):
         generate(p, "q31", tmp_path / "c")
     assert not (tmp_path / "c").exists()
-    r = subprocess.run([sys.executable, "-m", "dobgen.cli", "codegen", str(p), "--format", "q31",
-                        "--out", str(tmp_path / "c")], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dobgen.cli",
+            "codegen",
+            str(p),
+            "--format",
+            "q31",
+            "--out",
+            str(tmp_path / "c"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 4 and "format_version" in r.stderr
 
 
 def test_order_that_breaks_loop_or_is_invalid_is_refused(tmp_path, design_json):
     from dobgen.codegen.generate import generate
+
     with pytest.raises(CodegenError, match="order must be >= 1"):
         generate(design_json, "float32", tmp_path / "c", order=0)
     # a DO whose gain is 30x too high destabilizes the sampled loop: refused, nothing written
@@ -138,6 +161,7 @@ def test_order_that_breaks_loop_or_is_invalid_is_refused(tmp_path, design_json):
 
 def test_truncation_reports_error(tmp_path, design_json):
     from dobgen.codegen.generate import generate
+
     g = generate(design_json, "float32", tmp_path / "c", order=6, method="tustin")
     f = g.figures
     assert f["order_DO"] == 6
@@ -148,8 +172,20 @@ def test_truncation_reports_error(tmp_path, design_json):
 
 def test_runtime_unity_tests():
     from dobgen.verify.unity import unity_dir
+
     for san in ("0", "1"):
-        r = subprocess.run(["make", "-s", "-C", str(ROOT / "host_tests"), "test", f"UNITY_DIR={unity_dir()}",
-                            f"SAN={san}"], capture_output=True, text=True)
+        r = subprocess.run(
+            [
+                "make",
+                "-s",
+                "-C",
+                str(ROOT / "host_tests"),
+                "test",
+                f"UNITY_DIR={unity_dir()}",
+                f"SAN={san}",
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert "11 Tests 0 Failures 0 Ignored" in r.stdout, r.stdout + r.stderr
         assert r.returncode == 0

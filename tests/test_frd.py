@@ -1,4 +1,5 @@
 """Plants from measured frequency responses: reading, vector fitting, the design on the data."""
+
 import importlib.util
 import warnings
 
@@ -10,6 +11,7 @@ from conftest import EXAMPLES
 
 def _frd():
     from dobgen.plant.frd import load_frd
+
     return load_frd(EXAMPLES / "hdd_frd.csv")
 
 
@@ -22,9 +24,10 @@ def test_example_data_is_reproduced_by_its_script(tmp_path):
 
 
 def test_vector_fit_recovers_the_model_poles_from_clean_data(hdd_spec):
-    from dobgen.plant.frd import vector_fit
     from dobgen.lti import siso
     from dobgen.plant.build import build_plant
+    from dobgen.plant.frd import vector_fit
+
     P = build_plant(hdd_spec).P
     w = 2 * np.pi * np.geomspace(10, 30e3, 300)
     fit = vector_fit(w, siso(P, w), 6)
@@ -36,12 +39,15 @@ def test_vector_fit_recovers_the_model_poles_from_clean_data(hdd_spec):
 def test_noisy_data_fit_order_error_and_refusal():
     from dobgen.errors import SpecError
     from dobgen.plant.frd import fit_order
+
     frd = _frd()
     fit = fit_order(frd, 0, 12, 0.05)
     # 1 % RMS complex noise: the smallest order within 5 % is the model's (6), its error is the noise's
     assert fit.order == 6 and fit.rel_error.shape == frd.w.shape
     assert 0.008 < fit.rms_error < 0.013 and fit.max_error < 0.05
-    with pytest.raises(SpecError, match=r"plant fit is refused: orders 1\.\.12, best order \d+ errs by .* Hz"):
+    with pytest.raises(
+        SpecError, match=r"plant fit is refused: orders 1\.\.12, best order \d+ errs by .* Hz"
+    ):
         fit_order(frd, 0, 12, 0.005)
 
 
@@ -49,11 +55,14 @@ def test_csv_npz_mat_and_column_forms_agree(tmp_path):
     from scipy.io import savemat
 
     from dobgen.plant.frd import load_frd
+
     frd = _frd()
     f, H = frd.f_hz, frd.H
     np.savez(tmp_path / "a.npz", freq_hz=f, response=H)
     savemat(tmp_path / "a.mat", {"freq_rad_s": 2 * np.pi * f, "real": H.real, "imag": H.imag})
-    rows = "\n".join(f"{float(a)!r},{float(abs(h))!r},{float(np.degrees(np.angle(h)))!r}" for a, h in zip(f, H))
+    rows = "\n".join(
+        f"{float(a)!r},{float(abs(h))!r},{float(np.degrees(np.angle(h)))!r}" for a, h in zip(f, H)
+    )
     (tmp_path / "a.csv").write_text("# absolute magnitude\nfreq_hz,mag,phase_deg\n" + rows + "\n")
     for name in ("a.npz", "a.mat", "a.csv"):
         g = load_frd(tmp_path / name)
@@ -63,10 +72,15 @@ def test_csv_npz_mat_and_column_forms_agree(tmp_path):
 def test_bad_data_files_are_refused_clearly(tmp_path):
     from dobgen.errors import SpecError
     from dobgen.plant.frd import load_frd
-    (tmp_path / "a.csv").write_text("freq_hz,mag_db\n" + "\n".join(f"{i + 1},0" for i in range(10)) + "\n")
+
+    (tmp_path / "a.csv").write_text(
+        "freq_hz,mag_db\n" + "\n".join(f"{i + 1},0" for i in range(10)) + "\n"
+    )
     with pytest.raises(SpecError, match="expected mag_db|mag with phase_deg"):
         load_frd(tmp_path / "a.csv")
-    (tmp_path / "b.csv").write_text("freq_hz,real,imag\n" + "\n".join(f"{10 - i},1,0" for i in range(10)) + "\n")
+    (tmp_path / "b.csv").write_text(
+        "freq_hz,real,imag\n" + "\n".join(f"{10 - i},1,0" for i in range(10)) + "\n"
+    )
     with pytest.raises(SpecError, match="strictly increasing"):
         load_frd(tmp_path / "b.csv")
     (tmp_path / "c.npz").write_bytes(b"not a zip")
@@ -77,21 +91,27 @@ def test_bad_data_files_are_refused_clearly(tmp_path):
 def test_spec_rejects_a_missing_file_and_two_plant_forms(tmp_path):
     from dobgen.errors import SpecError
     from dobgen.spec.parse import load_spec
+
     text = (EXAMPLES / "hdd_frd.toml").read_text()
     (tmp_path / "s.toml").write_text(text)  # hdd_frd.csv is not next to it
     with pytest.raises(SpecError, match="plant.frd.*cannot read"):
         load_spec(tmp_path / "s.toml")
-    (tmp_path / "t.toml").write_text(text.replace('frd = "hdd_frd.csv"', 'frd = "x.csv"\nstate_space = {}'))
-    with pytest.raises(SpecError, match="give one of plant.sections, plant.state_space or plant.frd"):
+    (tmp_path / "t.toml").write_text(
+        text.replace('frd = "hdd_frd.csv"', 'frd = "x.csv"\nstate_space = {}')
+    )
+    with pytest.raises(
+        SpecError, match="give one of plant.sections, plant.state_space or plant.frd"
+    ):
         load_spec(tmp_path / "t.toml")
 
 
 def test_design_from_measured_data_matches_the_model_design(hdd_design):
     import dobgen
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         d = dobgen.design(EXAMPLES / "hdd_frd.toml")
-    assert not caught, [str(w.message) for w in caught]   # warnings stay inside the API
+    assert not caught, [str(w.message) for w in caught]  # warnings stay inside the API
     a, b = hdd_design, d
     # within 1 % PES of the design from the eq. 18 model (continuous figure and the loop that runs)
     assert abs(b.with_do.pes_var / a.with_do.pes_var - 1) < 0.01
@@ -109,18 +129,26 @@ def test_design_from_measured_data_matches_the_model_design(hdd_design):
     # the outer loop was searched on the fitted plant for the spec's targets: met on the data
     assert abs(chk["without"]["fc_hz"] / 914.0 - 1) < 0.01
     from dobgen.report.design import render_report
+
     rep = render_report(d)
     assert "## On the measured data" in rep and "order 6" in rep
     assert d.metrics()["measured_data"]["fit"]["max_rel_error"] < 0.05
     from dobgen.report.plots import _plant_fit
-    fig = _plant_fit(d)   # data against the fit, and the fit error per frequency
+
+    fig = _plant_fit(d)  # data against the fit, and the fit error per frequency
     assert len(fig.axes) == 3 and fig.axes[2].lines[0].get_ydata().size == 400
 
 
 def test_unknown_plant_key_names_every_plant_form(tmp_path):
     from dobgen.errors import SpecError
     from dobgen.spec.parse import load_spec
-    (tmp_path / "s.toml").write_text((EXAMPLES / "hdd.toml").read_text().replace(
-        "input_full_scale = 1.0\n", "input_full_scale = 1.0\nmodel = 3\n", 1))
-    with pytest.raises(SpecError, match=r"plant\.model: unknown key.*plant\.state_space.*plant\.frd"):
+
+    (tmp_path / "s.toml").write_text(
+        (EXAMPLES / "hdd.toml")
+        .read_text()
+        .replace("input_full_scale = 1.0\n", "input_full_scale = 1.0\nmodel = 3\n", 1)
+    )
+    with pytest.raises(
+        SpecError, match=r"plant\.model: unknown key.*plant\.state_space.*plant\.frd"
+    ):
         load_spec(tmp_path / "s.toml")

@@ -1,9 +1,9 @@
 """The DO's building blocks against independent computations, and a small design."""
+
 import dataclasses
 
 import numpy as np
 import pytest
-import scipy.signal as ss
 
 from dobgen.lti import StateSpace, freqresp, hinf_norm
 from dobgen.multi import benchmark as bm
@@ -64,8 +64,13 @@ def test_balanced_truncation_obeys_the_twice_the_tail_bound():
     for r in (3, 6, 9):
         gr = truncate(g, r, w_in, w_out)
         assert gr.n == r and gr.is_stable()
-        err = StateSpace(np.block([[g.A, np.zeros((n, r))], [np.zeros((r, n)), gr.A]]),
-                         np.vstack([g.B, gr.B]), np.hstack([g.C, -gr.C]), g.D - gr.D, 1.0)
+        err = StateSpace(
+            np.block([[g.A, np.zeros((n, r))], [np.zeros((r, n)), gr.A]]),
+            np.vstack([g.B, gr.B]),
+            np.hstack([g.C, -gr.C]),
+            g.D - gr.D,
+            1.0,
+        )
         assert hinf_norm(err)[0] <= 2 * np.sum(hsv[r:]) * (1 + 1e-6)
 
 
@@ -90,10 +95,10 @@ def test_small_design_improves_every_case_within_its_ms_limit():
     from dobgen.multi.convex import Options
     from dobgen.multi.design import design
     from dobgen.multi.simulate import simulate
+
     p = bm.hdd_dual_stage()
     p2 = dataclasses.replace(p, cases=(p.cases[1], p.cases[8]), nominal=0)
-    d = design(p2, Options(n_fir=4, n_log=400, fixed_point=1, max_cuts=3, refine=1,
-                           verbose=False))
+    d = design(p2, Options(n_fir=4, n_log=400, fixed_point=1, max_cuts=3, refine=1, verbose=False))
     for b, f in zip(d.base, d.figures):
         assert f.stable
         assert f.ms <= b.ms * 10 ** (1 / 20) * (1 + 1e-6)

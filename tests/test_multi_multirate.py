@@ -1,5 +1,6 @@
 """The lifted multirate loop against a brute-force fine-step simulation, the exact figures
 against the time simulation, and the example controller against the benchmark's figures."""
+
 import dataclasses
 
 import numpy as np
@@ -31,7 +32,7 @@ def _zoh(A, B, h):
 def _brute_force(p, case, W, rro, inj):
     """The benchmark's loop stepped at Ts/20 with companion-form modes (tf2ss per mode)."""
     h = p.ts / p.n_fine
-    modes = []                      # (actuator, Ad, Bd, C) per mode
+    modes = []  # (actuator, Ad, Bd, C) per mode
     for a, (act, (fq, zt, g)) in enumerate(zip(p.actuators, case.factors)):
         f = np.asarray(act.modes.f_hz) * fq
         z = np.asarray(act.modes.zeta) * zt
@@ -40,7 +41,7 @@ def _brute_force(p, case, W, rro, inj):
             k = k / abs(np.sum(k / (2 * np.pi * f) ** 2))
         for fi, zi, ki in zip(f, z, k * g):
             wi = 2 * np.pi * fi
-            A, B, C, _ = ss.tf2ss([ki], [1.0, 2 * zi * wi, wi ** 2])
+            A, B, C, _ = ss.tf2ss([ki], [1.0, 2 * zi * wi, wi**2])
             modes.append((a, *_zoh(A, B, h), C))
     filt = []
     for s in p.noises:
@@ -102,8 +103,12 @@ def test_example_controller_reproduces_the_benchmark_figures(prob):
     """README: 3 sigma 12.80-14.55 % Tp (best ~12.80 case 5, worst ~14.55 case 9), Ms about
     +5 to +6 dB.  Tolerances: 5 % on the 3 sigma figures (the target of the reproduction),
     4.5-7 dB on the peak ("about"); Ms by Hamiltonian level sets (exact)."""
-    figs = {i: loop_figures(lift_loop(prob, prob.cases[i]), prob.rro, prob.track_pitch,
-                            prob.names, grid=False) for i in (4, 8)}
+    figs = {
+        i: loop_figures(
+            lift_loop(prob, prob.cases[i]), prob.rro, prob.track_pitch, prob.names, grid=False
+        )
+        for i in (4, 8)
+    }
     assert abs(figs[8].three_sigma_pct - 14.55) <= 0.05 * 14.55
     assert abs(figs[4].three_sigma_pct - 12.80) <= 0.05 * 12.80
     assert figs[8].three_sigma_pct > figs[4].three_sigma_pct
@@ -126,11 +131,11 @@ def test_exact_variance_agrees_with_the_time_simulation(prob):
 def test_rro_periodic_state_agrees_with_the_simulation(prob):
     """No noise: the simulation's steady state is the exact periodic response (deterministic;
     the 0.1 s dropped leave a transient far below the tolerance)."""
-    quiet = dataclasses.replace(prob, noises=tuple(dataclasses.replace(s, amp=0.0)
-                                                   for s in prob.noises))
+    quiet = dataclasses.replace(
+        prob, noises=tuple(dataclasses.replace(s, amp=0.0) for s in prob.noises)
+    )
     case = quiet.cases[2]
-    f = loop_figures(lift_loop(quiet, case), quiet.rro, quiet.track_pitch, quiet.names,
-                     grid=False)
+    f = loop_figures(lift_loop(quiet, case), quiet.rro, quiet.track_pitch, quiet.names, grid=False)
     r = simulate(quiet, case, seconds=0.4)
     assert abs(r.three_sigma_pct - f.three_sigma_pct) <= 1e-3 * f.three_sigma_pct
 
@@ -139,10 +144,12 @@ def test_single_stage_n1_runs(prob):
     """n = 1: the VCM alone with 0.3 x Cd_vcm (Cd_vcm alone does not stabilize it)."""
     c = prob.controllers[0]
     p1 = dataclasses.replace(
-        prob, actuators=prob.actuators[:1],
+        prob,
+        actuators=prob.actuators[:1],
         controllers=(StateSpace(c.A, c.B, 0.3 * c.C, 0.3 * c.D, c.dt),),
         filters=prob.filters[:1],
-        cases=tuple(dataclasses.replace(k, factors=k.factors[:1]) for k in prob.cases))
+        cases=tuple(dataclasses.replace(k, factors=k.factors[:1]) for k in prob.cases),
+    )
     L = lift_loop(p1, p1.cases[1])
     f = loop_figures(L, p1.rro, p1.track_pitch, p1.names, grid=False)
     assert f.stable
@@ -156,6 +163,7 @@ def test_triple_stage_without_outer_action_equals_the_dual_stage(prob):
     from pathlib import Path
 
     from dobgen.multi.spec import load
+
     p3 = load(Path(__file__).resolve().parents[1] / "examples" / "hdd_triple_stage.toml")
     case3, case2 = p3.cases[8], prob.cases[8]
     f3 = loop_figures(lift_loop(p3, case3), p3.rro, p3.track_pitch, p3.names, grid=False)

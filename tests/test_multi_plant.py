@@ -1,4 +1,5 @@
 """Sums-of-modes plants, the benchmark's nine cases, the TOML loader and bad input."""
+
 import dataclasses
 from pathlib import Path
 
@@ -18,7 +19,7 @@ needs_data = pytest.mark.skipif(not bm.DATA_DIR.exists(), reason="benchmark data
 def _sum_of_modes(f, z, k, gain, s):
     """Independent evaluation: the README's formula term by term."""
     w = 2 * np.pi * np.asarray(f, float)
-    return sum(gain * ki / (s ** 2 + 2 * zi * wi * s + wi ** 2) for wi, zi, ki in zip(w, z, k))
+    return sum(gain * ki / (s**2 + 2 * zi * wi * s + wi**2) for wi, zi, ki in zip(w, z, k))
 
 
 def test_modal_realization_matches_the_mode_sum():
@@ -26,9 +27,13 @@ def test_modal_realization_matches_the_mode_sum():
     act = bm.actuators()[0]
     for fac in ((1.0, 1.0, 1.0), (1.04, 0.8, 1.0), (0.96, 1.2, 1.0)):
         g = act.realize(*fac)
-        ref = _sum_of_modes(np.array(bm.VCM_MODES.f_hz) * fac[0],
-                            np.array(bm.VCM_MODES.zeta) * fac[1], bm.VCM_MODES.kappa,
-                            bm.KP_VCM, 1j * w)
+        ref = _sum_of_modes(
+            np.array(bm.VCM_MODES.f_hz) * fac[0],
+            np.array(bm.VCM_MODES.zeta) * fac[1],
+            bm.VCM_MODES.kappa,
+            bm.KP_VCM,
+            1j * w,
+        )
         got = freqresp(g, w)[:, 0, 0]
         assert np.max(np.abs(got - ref) / np.abs(ref)) < 1e-9
         # scaled modal blocks: entries of the order of the mode frequencies, no 1e8 spread
@@ -40,24 +45,40 @@ def test_pzt_normalised_per_temperature_before_the_gain():
     act = bm.actuators()[1]
     # README: LT PZT x1.06 and zeta x0.8, HT x0.94 and x1.2; cases 4-6 gain 1.05, 7-9 0.95
     for freq, zeta in ((1.06, 0.8), (1.0, 1.0), (0.94, 1.2)):
-        raw = _sum_of_modes(np.array(bm.PZT_MODES.f_hz) * freq,
-                            np.array(bm.PZT_MODES.zeta) * zeta, bm.PZT_MODES.kappa, 1.0, 0.0)
+        raw = _sum_of_modes(
+            np.array(bm.PZT_MODES.f_hz) * freq,
+            np.array(bm.PZT_MODES.zeta) * zeta,
+            bm.PZT_MODES.kappa,
+            1.0,
+            0.0,
+        )
         for gain in (1.0, 1.05, 0.95):
             g = act.realize(freq, zeta, gain)
             p0 = freqresp(g, np.array([0.0]))[0, 0, 0]
             assert abs(abs(p0) - gain) < 1e-12
             s = 2j * np.pi * 3000
-            ref = gain * _sum_of_modes(np.array(bm.PZT_MODES.f_hz) * freq,
-                                       np.array(bm.PZT_MODES.zeta) * zeta,
-                                       bm.PZT_MODES.kappa, 1.0, s) / abs(raw)
+            ref = (
+                gain
+                * _sum_of_modes(
+                    np.array(bm.PZT_MODES.f_hz) * freq,
+                    np.array(bm.PZT_MODES.zeta) * zeta,
+                    bm.PZT_MODES.kappa,
+                    1.0,
+                    s,
+                )
+                / abs(raw)
+            )
             assert abs(freqresp(g, np.array([3000 * 2 * np.pi]))[0, 0, 0] - ref) < 1e-9 * abs(ref)
 
 
 def test_nine_cases_as_the_readme_states():
     cases = bm.benchmark_cases()
     assert len(cases) == 9
-    temp = {"LT": ((1.04, 0.8), (1.06, 0.8)), "RT": ((1.0, 1.0), (1.0, 1.0)),
-            "HT": ((0.96, 1.2), (0.94, 1.2))}
+    temp = {
+        "LT": ((1.04, 0.8), (1.06, 0.8)),
+        "RT": ((1.0, 1.0), (1.0, 1.0)),
+        "HT": ((0.96, 1.2), (0.94, 1.2)),
+    }
     for i, c in enumerate(cases):
         t = ("LT", "RT", "HT")[i % 3]
         gain = (1.0, 1.05, 0.95)[i // 3]
@@ -108,6 +129,7 @@ def test_actuator_counts_that_disagree_are_refused():
     with pytest.raises(SpecError, match=r"one \(freq, zeta, gain\) triple per actuator"):
         dataclasses.replace(q, cases=(bm.Case("x", ((1.0, 1.0, 1.0),)),))
     import tomllib
+
     doc = tomllib.loads((EX / "hdd_dual_stage.toml").read_text())
     del doc["controllers"]["pzt"]
     with pytest.raises(SpecError, match=r"controllers.*do not match"):

@@ -553,10 +553,7 @@ def test_sil_verdict_names_the_failed_phase_and_a_remote_node():
     }
     code, msgs = verdict(r)  # the failed phase is named first; "phases run" lists completed ones
     assert code == 5 and msgs[0] == "d [with]: node did not acknowledge the control frame"
-    assert (
-        msgs[1]
-        == "d: phases run: none (node remote (on the target; its exit is not seen here))"
-    )
+    assert msgs[1] == "d: phases run: none (node remote (on the target; its exit is not seen here))"
 
 
 def test_api_codegen_order_must_be_whole(tmp_path):

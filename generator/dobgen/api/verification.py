@@ -203,6 +203,8 @@ def run_pil(generated, targets=("m4f", "m0"), core_mhz: float = 100.0) -> Verifi
         # read as a bounded regular file; its schema check (load_model_json) once codegen
         # writes model.json's format_version everywhere
         model = read_json(cdir / "model.json", VerificationError)
+        if not isinstance(model, dict):
+            raise VerificationError(f"{cdir / 'model.json'} is not a JSON object")
         text = render(model["prefix"], list(res), model["fs"], core_mhz * 1e6)
     code = EXIT_OK if res and passed == len(res) else EXIT_VERIFICATION
     return Verification("pil", passed, len(res) - passed, code, text, res)

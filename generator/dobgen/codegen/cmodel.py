@@ -12,6 +12,8 @@ import numpy as np
 from dobgen.codegen.numformat import get_format
 from dobgen.codegen.program import FixedState, Float32State, Program, QProgram, Row
 
+__all__ = ["program_to_dict", "program_from_dict", "ControllerModel", "controller_model"]
+
 
 def program_to_dict(p: Program, coef=None, rshift=None) -> dict:
     return {

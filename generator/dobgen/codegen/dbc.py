@@ -13,6 +13,8 @@ import jinja2
 from dobgen._version import __version__
 from dobgen.app.resources import sil_dir
 
+__all__ = ["FRAC", "render_dbc"]
+
 FRAC = {"q31": 31, "q15": 15}  # fraction bits of the fixed-point formats
 
 

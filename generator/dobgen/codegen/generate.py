@@ -40,10 +40,43 @@ from dobgen.codegen.program import simulate_program, slot_l1
 from dobgen.codegen.realization import realize, sampled_figures
 from dobgen.codegen.report_md import render_codegen_report
 from dobgen.codegen.structures import STRUCTURES, StructureUnavailable
-from dobgen.errors import CodegenError
+from dobgen.errors import CodegenError, SpecError
+from dobgen.loop.running import disturbance_shaping as design_shaping
 from dobgen.lti import StateSpace, freqresp
 from dobgen.pipeline.design_json import _clean, load_design_json, system
-from dobgen.spec.parse import CODEGEN_FORMATS, CODEGEN_REALIZATIONS
+from dobgen.spec.parse import (
+    CODEGEN_FORMATS,
+    CODEGEN_REALIZATIONS,
+    DisturbanceSpec,
+    parse_codegen_table,
+)
+
+__all__ = [
+    "NVEC",
+    "REALIZATIONS",
+    "FORMATS",
+    "DEFAULT_BUDGET_FACTOR",
+    "DO_RAMP_SAMPLES",
+    "MAX_PES_LOSS_PCT",
+    "UFS_MARGIN",
+    "RUNTIME_FILES",
+    "SIL_FILES",
+    "INSTR_MODEL",
+    "Generated",
+    "Candidate",
+    "predict_instructions",
+    "disturbance_shaping",
+    "build_candidate",
+    "Setting",
+    "Settings",
+    "DEFAULTS",
+    "check_given",
+    "resolve_settings",
+    "choose",
+    "generate",
+    "output_files",
+    "arm_sizes",
+]
 
 NVEC = 2500  # samples per scenario (5 scenarios)
 REALIZATIONS = CODEGEN_REALIZATIONS  # auto | dense | modal | sos
@@ -152,8 +185,6 @@ def _program_ss(p, y_scale: float, u_scale: float, dt: float) -> StateSpace:
 def disturbance_shaping(dist, fs: float) -> tuple[StateSpace | None, str]:
     """The spec's plant-input disturbance model as design.json records it (the design's own
     shaping filter, rebuilt from the recorded DisturbanceSpec) and its label."""
-    from dobgen.pipeline.design import disturbance_shaping as design_shaping
-    from dobgen.spec.parse import DisturbanceSpec
 
     if not isinstance(dist, dict) or dist.get("kind", "white") == "white":
         return None, "white"
@@ -303,8 +334,6 @@ def resolve_settings(data: dict, where: str, given: dict, given_as: str = "argum
     Raises :class:`CodegenError` for a bad value in either place (a hand-edited design.json
     included), listing the valid choices.
     """
-    from dobgen.errors import SpecError
-    from dobgen.spec.parse import parse_codegen_table
 
     check_given(given)
     block = data.get("codegen")

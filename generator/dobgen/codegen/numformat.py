@@ -29,6 +29,17 @@ from dobgen.codegen.program import (
 )
 from dobgen.errors import CodegenError
 
+__all__ = [
+    "EPS32",
+    "NODE_MARGIN_ITER",
+    "PartRun",
+    "FixedFormat",
+    "node_bounds",
+    "Float32Format",
+    "FORMATS",
+    "get_format",
+]
+
 EPS32 = float(np.finfo(np.float32).eps)
 NODE_MARGIN_ITER = 4
 

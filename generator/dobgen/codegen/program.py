@@ -22,6 +22,34 @@ import scipy.linalg as sla
 
 from dobgen.errors import CodegenError
 
+__all__ = [
+    "L1_MAX_SAMPLES",
+    "L1_BLOCK",
+    "Row",
+    "Program",
+    "L1",
+    "l1_matrix",
+    "SLOW_POLE",
+    "TailBound",
+    "ScaledProgram",
+    "slot_l1",
+    "scale_program",
+    "l2_noise_gain",
+    "error_gains",
+    "impulse",
+    "diff_l1",
+    "QProgram",
+    "MIN_SHIFT",
+    "quantize_program",
+    "EXHAUSTIVE_TERMS",
+    "ROUNDING_HORIZON",
+    "optimize_rounding",
+    "round_sat",
+    "FixedState",
+    "Float32State",
+    "simulate_program",
+]
+
 L1_MAX_SAMPLES = 1 << 21
 L1_BLOCK = 512
 

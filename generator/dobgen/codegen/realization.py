@@ -15,9 +15,22 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from dobgen.app import progress
 from dobgen.balance import balanced_truncation
 from dobgen.errors import CodegenError
+from dobgen.loop.sampled import sampled_metrics
 from dobgen.lti import StateSpace, c2d, hinf_norm
+
+__all__ = [
+    "MINIMAL_TOL",
+    "Part",
+    "Realization",
+    "balance_discrete",
+    "realize_part",
+    "sampled_figures",
+    "pes_loss_pp",
+    "realize",
+]
 
 MINIMAL_TOL = 1e-9  # relative Hankel singular value below which a state is dropped
 
@@ -89,7 +102,6 @@ def sampled_figures(
 ) -> dict:
     """Stability, margins and PES of the loop that runs, without and with the DO (PES for
     unit white noise through ``shaping``, the spec's disturbance model; None: white)."""
-    from dobgen.loop.sampled import sampled_metrics
 
     out = {}
     for label, K in (("without", None), ("with", DO)):
@@ -146,7 +158,6 @@ def realize(
     than ``max_pes_loss_pct`` percentage points of the full loop's PES-variance improvement
     (:func:`pes_loss_pp`).
     """
-    from dobgen.app import progress
 
     if method not in ("zoh", "tustin"):
         raise CodegenError(f"unknown discretization {method!r}; valid: zoh, tustin")

@@ -21,8 +21,29 @@ import scipy.signal as sig
 
 from dobgen.balance import balancing_transform
 from dobgen.canonical import canonical_roots, rounded
-from dobgen.codegen.program import Program, Row
+from dobgen.codegen.program import (
+    Program,
+    Row,
+    diff_l1,
+    error_gains,
+    l2_noise_gain,
+    quantize_program,
+    scale_program,
+    slot_l1,
+)
 from dobgen.lti import StateSpace
+
+__all__ = [
+    "MODAL_MAX_COND",
+    "SOS_MAX_REL_ERR",
+    "MAX_PERMUTED",
+    "L1_FINALISTS",
+    "StructureUnavailable",
+    "Dense",
+    "Modal",
+    "Sos",
+    "STRUCTURES",
+]
 
 MODAL_MAX_COND = 1e8
 SOS_MAX_REL_ERR = 1e-7
@@ -262,14 +283,6 @@ class Sos:
         noise gain (fast), the best few compared by the l1 bound the code generator uses
         (rounding plus coefficient quantization, both in units of the format's LSB, which
         scale alike for q31 and q15)."""
-        from dobgen.codegen.program import (
-            diff_l1,
-            error_gains,
-            l2_noise_gain,
-            quantize_program,
-            scale_program,
-            slot_l1,
-        )
 
         if g.n == 0:
             return Dense().build(g, fs)

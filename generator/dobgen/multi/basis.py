@@ -7,6 +7,7 @@ matrix, and so has their cascade; hence ``A A' + B B' = I``: the states are orth
 H2 (the Takenaka-Malmquist / generalized orthonormal basis), whatever the poles, and the
 realization is as well conditioned as possible.  Q(z) = theta_0 + Theta (zI - A)^-1 B.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,7 +30,7 @@ def allpass_section(p: complex) -> tuple[np.ndarray, ...]:
     re, r2 = float(np.real(p)), float(abs(p) ** 2)
     A, B, C, D = ss.tf2ss([r2, -2 * re, 1.0], [1.0, -2 * re, r2])
     P = sla.solve_discrete_lyapunov(A, B @ B.T)
-    T = np.linalg.cholesky(P)               # x = T x~ gives the identity Gramian
+    T = np.linalg.cholesky(P)  # x = T x~ gives the identity Gramian
     Ti = np.linalg.inv(T)
     A, B, C = Ti @ A @ T, Ti @ B, C @ T
     return A, B, C, D
@@ -42,7 +43,7 @@ def orthonormal_basis(poles) -> tuple[np.ndarray, np.ndarray]:
     n = sum(b[0].shape[0] for b in blocks)
     A, B = np.zeros((n, n)), np.zeros((n, 1))
     # the input of section k is the all-pass output of sections 0..k-1: y_k = C_k x_k + D_k u_k
-    c_in = np.zeros((1, n))   # how the current section's input depends on the states so far
+    c_in = np.zeros((1, n))  # how the current section's input depends on the states so far
     d_in = 1.0
     off = 0
     for Ak, Bk, Ck, Dk in blocks:
@@ -76,10 +77,10 @@ def basis_response(A: np.ndarray, B: np.ndarray, w: np.ndarray, dt: float) -> np
             H, U = sla.hessenberg(A, calc_q=True)
             Ub = U.T @ B
             for i in range(0, len(z), 256):
-                zc = z[i:i + 256]
+                zc = z[i : i + 256]
                 M = zc[:, None, None] * np.eye(nb)[None] - H[None]
                 X = np.linalg.solve(M, np.broadcast_to(Ub.astype(complex), (len(zc), nb, 1)))
-                out[i:i + 256, 1:] = (U[None] @ X)[..., 0]
+                out[i : i + 256, 1:] = (U[None] @ X)[..., 0]
     return out
 
 

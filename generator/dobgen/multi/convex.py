@@ -16,6 +16,7 @@ from :mod:`freqdata`):
 * stroke: ``k^2 var(y_act) <= stroke^2`` (k = PEAK_K) for every actuator with a limit;
 * effort: ``var(v_a) <= effort_factor * var(v_a without the DO)`` per actuator.
 """
+
 from __future__ import annotations
 
 import sys
@@ -28,8 +29,16 @@ import numpy as np
 from dobgen.errors import DesignError
 from dobgen.multi.basis import basis_response
 
-__all__ = ["Options", "Solution", "quadratic", "ms_rows", "solve", "sensitivity", "column_scale",
-           "local_peaks"]
+__all__ = [
+    "Options",
+    "Solution",
+    "quadratic",
+    "ms_rows",
+    "solve",
+    "sensitivity",
+    "column_scale",
+    "local_peaks",
+]
 
 
 @dataclass(frozen=True)
@@ -55,9 +64,9 @@ class Options:
 
 @dataclass
 class Solution:
-    theta: np.ndarray            # (n, 1 + nb)
-    worst: float                 # the solver's worst-case objective (normalized)
-    per_case: np.ndarray         # the normalized objective per case
+    theta: np.ndarray  # (n, 1 + nb)
+    worst: float  # the solver's worst-case objective (normalized)
+    per_case: np.ndarray  # the normalized objective per case
     status: str
     binding: list = field(default_factory=list)
     seconds: float = 0.0
@@ -76,7 +85,7 @@ def quadratic(g, Phi: np.ndarray, s: np.ndarray, n: int) -> tuple[np.ndarray, np
     for a in range(n):
         for c in range(n):
             blk = Phi.conj().T @ ((cw * g.M[:, a, c])[:, None] * Phi)
-            H[a * nb:(a + 1) * nb, c * nb:(c + 1) * nb] = blk.real
+            H[a * nb : (a + 1) * nb, c * nb : (c + 1) * nb] = blk.real
     H = 0.5 * (H + H.T)
     f = np.concatenate([(Phi.T @ (g.wt * s * g.g0[:, a])).real for a in range(n)])
     return H, f, float(np.sum(g.wt * g.a0))
@@ -103,7 +112,7 @@ def ms_rows(cd, Phi_ms: np.ndarray, n: int):
 def _s_factor(g, Phi, theta):
     if theta is None:
         return np.ones(len(Phi), complex)
-    q = Phi @ theta.T                                       # (K, n)
+    q = Phi @ theta.T  # (K, n)
     return 1.0 / (1.0 - np.sum(g.delta * q, axis=1))
 
 
@@ -121,12 +130,23 @@ def column_scale(data, Phi_ms: np.ndarray, n: int) -> np.ndarray:
     out = []
     for a in range(n):
         mag = np.abs(cd.a_pes[:, a] * cd.b_rro)[:, None] * np.abs(Phi_ms)
-        out.append(1.0 / np.maximum(np.sqrt(np.mean(mag ** 2, axis=0)), 1e-300))
+        out.append(1.0 / np.maximum(np.sqrt(np.mean(mag**2, axis=0)), 1e-300))
     return np.concatenate(out)
 
 
-def solve(data: list, Phi: np.ndarray, Phi_ms: np.ndarray, gammas, n: int, norm: float,
-          limits: dict, opts: Options, theta_prev=None, active=None, scale=None) -> Solution:
+def solve(
+    data: list,
+    Phi: np.ndarray,
+    Phi_ms: np.ndarray,
+    gammas,
+    n: int,
+    norm: float,
+    limits: dict,
+    opts: Options,
+    theta_prev=None,
+    active=None,
+    scale=None,
+) -> Solution:
     """One convex problem: ``data`` per case, ``gammas`` the Ms limits (absolute), ``norm``
     the objective's normalization, ``limits``: group name -> absolute variance cap,
     ``active[i]``: the Ms grid indices constrained for case i (all if None), ``scale``: the
@@ -161,11 +181,13 @@ def solve(data: list, Phi: np.ndarray, Phi_ms: np.ndarray, gammas, n: int, norm:
     except cp.error.SolverError as exc:
         raise DesignError(f"the convex DO problem could not be solved: {exc}") from None
     if prob.status not in ("optimal", "optimal_inaccurate") or th.value is None:
-        return Solution(np.zeros((n, nb)), float("nan"), np.array([]), prob.status,
-                        seconds=time.time() - t0)
+        return Solution(
+            np.zeros((n, nb)), float("nan"), np.array([]), prob.status, seconds=time.time() - t0
+        )
     vals = np.array([float(e.value) for e in per])
-    return Solution((D * th.value).reshape(n, nb), float(t.value), vals, prob.status,
-                    seconds=time.time() - t0)
+    return Solution(
+        (D * th.value).reshape(n, nb), float(t.value), vals, prob.status, seconds=time.time() - t0
+    )
 
 
 def local_peaks(x: np.ndarray, top: int) -> np.ndarray:

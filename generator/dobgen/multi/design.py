@@ -9,6 +9,7 @@
    unstable or over its Ms limit, grid points are added around the offending frequency and
    that case's gamma is tightened by the excess, and the problem is solved again.
 """
+
 from __future__ import annotations
 
 import time
@@ -19,9 +20,16 @@ import numpy as np
 from dobgen.errors import DesignError
 from dobgen.lti import StateSpace
 from dobgen.multi.basis import basis_response, benchmark_poles, orthonormal_basis
-from dobgen.multi.convex import (Options, Solution, column_scale, local_peaks, log, sensitivity,
-                                 solve)
-from dobgen.multi.figures import Figures, loop_figures
+from dobgen.multi.convex import (
+    Options,
+    Solution,
+    column_scale,
+    local_peaks,
+    log,
+    sensitivity,
+    solve,
+)
+from dobgen.multi.figures import loop_figures
 from dobgen.multi.freqdata import case_data, freq_grid
 from dobgen.multi.multirate import Lifted, lift_loop, lift_plant
 from dobgen.multi.observer import close_do, do_block, residual_generator
@@ -51,12 +59,14 @@ class Design:
 def baseline(p: Problem) -> tuple[list, list]:
     """(lifted loops, exact figures) of every case with the given controllers."""
     loops, figs = [], []
-    for i, c in enumerate(p.cases):
+    for c in p.cases:
         L = lift_loop(p, c)
         f = loop_figures(L, p.rro, p.track_pitch, p.names)
         if not f.stable:
-            raise DesignError(f"the given controllers do not stabilize case {c.name} "
-                              f"(spectral radius {f.radius:.6f})")
+            raise DesignError(
+                f"the given controllers do not stabilize case {c.name} "
+                f"(spectral radius {f.radius:.6f})"
+            )
         loops.append(L)
         figs.append(f)
     return loops, figs
@@ -71,8 +81,9 @@ def closed_with_do(L: Lifted, do: StateSpace) -> Lifted:
     return Lifted(cl, {"w": L.inputs["w"], "rro": L.inputs["rro"]}, L.outputs, L.noise_var)
 
 
-def figures_with_do(p: Problem, loops, do: StateSpace, grid: bool = True,
-                    verbose: bool = False) -> list:
+def figures_with_do(
+    p: Problem, loops, do: StateSpace, grid: bool = True, verbose: bool = False
+) -> list:
     """Exact figures of every case's loop with the DO."""
     out = []
     for L, c in zip(loops, p.cases):
@@ -100,7 +111,8 @@ def _limits(p: Problem, data0, opts: Options) -> dict:
         if opts.effort_factor:
             g = data0.groups[f"effort_{act.name}"]
             out[f"effort_{act.name}"] = opts.effort_factor * max(
-                max(float(np.sum(g.wt * g.a0)) for _ in [0]), 1e-300)
+                max(float(np.sum(g.wt * g.a0)) for _ in [0]), 1e-300
+            )
     return out
 
 
@@ -120,15 +132,27 @@ def _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts):
     constrains the active points; the violated local maxima of |S_i| (or points where
     Re(1 - Delta q) <= 0) over the whole grid join the active set."""
     scale = column_scale(data, Phi_ms, p.n)
-    active = [set(local_peaks(np.abs(cd.s0), 40)) | set(range(0, len(Phi_ms), 40))
-              for cd in data]
+    active = [set(local_peaks(np.abs(cd.s0), 40)) | set(range(0, len(Phi_ms), 40)) for cd in data]
     theta_prev, sol = None, None
     for it in range(opts.fixed_point + opts.max_cuts):
-        sol = solve(data, Phi, Phi_ms, gammas, p.n, norm, limits, opts, theta_prev,
-                    [sorted(a) for a in active], scale)
+        sol = solve(
+            data,
+            Phi,
+            Phi_ms,
+            gammas,
+            p.n,
+            norm,
+            limits,
+            opts,
+            theta_prev,
+            [sorted(a) for a in active],
+            scale,
+        )
         if sol.status not in ("optimal", "optimal_inaccurate"):
-            raise DesignError(f"the DO problem is {sol.status} (Ms limits +{opts.ms_margin_db}"
-                              f" dB, stroke k={opts.stroke_k}, effort x{opts.effort_factor})")
+            raise DesignError(
+                f"the DO problem is {sol.status} (Ms limits +{opts.ms_margin_db}"
+                f" dB, stroke k={opts.stroke_k}, effort x{opts.effort_factor})"
+            )
         added = 0
         for i, cd in enumerate(data):
             S, re = sensitivity(cd, Phi_ms, sol.theta)
@@ -137,8 +161,11 @@ def _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts):
             new = set(cand) - active[i]
             active[i] |= new
             added += len(new)
-        log(f"  solve {it}: {sol.status}, worst normalized variance {sol.worst:.4f}, "
-            f"{added} Ms points added ({sol.seconds:.1f} s)", opts.verbose)
+        log(
+            f"  solve {it}: {sol.status}, worst normalized variance {sol.worst:.4f}, "
+            f"{added} Ms points added ({sol.seconds:.1f} s)",
+            opts.verbose,
+        )
         theta_prev = sol.theta
         if not added and it >= opts.fixed_point - 1:
             break
@@ -179,8 +206,11 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
         theta = sol.theta
         do = do_block(R, Ab, Bb, theta)
         figs, bad = _check(p, loops, do, limit, v)
-        log(f"  exact check: worst 3 sigma {max(f.three_sigma_pct for f in figs):.3f} % Tp, "
-            f"violations {[p.cases[i].name for i in bad]}", v)
+        log(
+            f"  exact check: worst 3 sigma {max(f.three_sigma_pct for f in figs):.3f} % Tp, "
+            f"violations {[p.cases[i].name for i in bad]}",
+            v,
+        )
         if not bad:
             break
         for i in bad:
@@ -189,16 +219,23 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
                 gammas[i] *= limit[i] / f.ms
                 wp = 2 * np.pi * f.ms_hz
                 extra = np.concatenate([extra, wp * (1 + np.linspace(-0.02, 0.02, 41))])
-                notes.append(f"round {rnd}: {p.cases[i].name} Ms {f.ms_db:.3f} dB over its "
-                             f"limit {20 * np.log10(limit[i]):.3f} dB at {f.ms_hz:.0f} Hz")
+                notes.append(
+                    f"round {rnd}: {p.cases[i].name} Ms {f.ms_db:.3f} dB over its "
+                    f"limit {20 * np.log10(limit[i]):.3f} dB at {f.ms_hz:.0f} Hz"
+                )
             else:
                 gammas[i] *= 0.97
-                notes.append(f"round {rnd}: {p.cases[i].name} unstable "
-                             f"(radius {f.radius:.6f}); gamma tightened")
+                notes.append(
+                    f"round {rnd}: {p.cases[i].name} unstable "
+                    f"(radius {f.radius:.6f}); gamma tightened"
+                )
     else:
         if opts.strict:
-            raise DesignError("no DO met every Ms limit and stability after "
-                              f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases):]))
+            raise DesignError(
+                "no DO met every Ms limit and stability after "
+                f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases) :])
+            )
         notes.append("NOT MET after the last refinement (strict = False): see the figures")
-    return Design(do, theta, (Ab, Bb), R, base, figs, gammas, sol, rnd, time.time() - t_start,
-                  notes)
+    return Design(
+        do, theta, (Ab, Bb), R, base, figs, gammas, sol, rnd, time.time() - t_start, notes
+    )

@@ -10,6 +10,7 @@ sensitivity peak, stability.
 * Ms: the peak of |S| (RRO -> PES at the PES rate) by Hamiltonian level sets (exact), cross-
   checked on a log grid packed around every lightly damped pole and refined around peaks.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,8 +21,15 @@ import scipy.linalg as sla
 from dobgen.lti import StateSpace, freqresp, hinf_norm, hinf_norm_grid
 from dobgen.multi.multirate import Lifted
 
-__all__ = ["Figures", "state_covariance", "noise_covariance", "rro_response", "loop_figures",
-           "sensitivity_peak", "PEAK_K"]
+__all__ = [
+    "Figures",
+    "state_covariance",
+    "noise_covariance",
+    "rro_response",
+    "loop_figures",
+    "sensitivity_peak",
+    "PEAK_K",
+]
 
 #: the stroke bound: max |y| <= max |periodic part| + PEAK_K * sigma(noise part)
 PEAK_K = 5.0
@@ -90,8 +98,9 @@ def sensitivity_peak(L: Lifted, grid: bool = True) -> tuple[float, float]:
     return float(val), float(w / (2 * np.pi))
 
 
-def loop_figures(L: Lifted, rro: np.ndarray, track_pitch: float, names,
-                 grid: bool = True) -> Figures:
+def loop_figures(
+    L: Lifted, rro: np.ndarray, track_pitch: float, names, grid: bool = True
+) -> Figures:
     """All figures of one lifted loop (see the module docstring); ``grid``: see
     :func:`sensitivity_peak`."""
     radius = float(np.max(np.abs(L.sys.poles())))
@@ -114,5 +123,15 @@ def loop_figures(L: Lifted, rro: np.ndarray, track_pitch: float, names,
         act_s[nme] = np.sqrt(sig2(sl))
         act_pk[nme] = float(np.max(np.abs(per[sl])) + PEAK_K * np.sqrt(np.max(cov[sl])))
     ms, hz = sensitivity_peak(L, grid)
-    return Figures(3 * s_fine, 300 * s_fine / track_pitch, 300 * s_pes / track_pitch, act_s,
-                   act_pk, ms, 20 * np.log10(ms), hz, radius, True)
+    return Figures(
+        3 * s_fine,
+        300 * s_fine / track_pitch,
+        300 * s_pes / track_pitch,
+        act_s,
+        act_pk,
+        ms,
+        20 * np.log10(ms),
+        hz,
+        radius,
+        True,
+    )

@@ -14,6 +14,7 @@ at the quadrature frequencies (noise, weight for (1/pi) int_0^pi) and at the RRO
 (weight |RRO_k|^2 / N^2 with its multiplicity), plus S0, the PES <- injection row, Tr(rro)
 and Delta on the Ms grid.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -33,11 +34,11 @@ CHUNK = 400
 class Group:
     """Quadratic-form data of one output group (e.g. the fine position error)."""
 
-    a0: np.ndarray     # (K,) ||T0||_F^2 times the group weight
-    g0: np.ndarray     # (K, n) Tr T0^H Tw times the group weight
-    M: np.ndarray      # (K, n, n) Tw^H Tw times the group weight
-    tr2: np.ndarray    # (K,) ||Tr||^2
-    wt: np.ndarray     # (K,) quadrature / harmonic weights
+    a0: np.ndarray  # (K,) ||T0||_F^2 times the group weight
+    g0: np.ndarray  # (K, n) Tr T0^H Tw times the group weight
+    M: np.ndarray  # (K, n, n) Tw^H Tw times the group weight
+    tr2: np.ndarray  # (K,) ||Tr||^2
+    wt: np.ndarray  # (K,) quadrature / harmonic weights
     delta: np.ndarray  # (K, n) Delta at the same frequencies
 
 
@@ -46,11 +47,11 @@ class CaseData:
     """Per case: the groups, and the Ms data on the Ms grid (w_ms, rad/s)."""
 
     groups: dict
-    w: np.ndarray        # objective frequencies (noise grid then RRO harmonics), rad/s
-    w_ms: np.ndarray     # the Ms grid (the noise grid)
-    s0: np.ndarray       # (Kms,) S0
-    a_pes: np.ndarray    # (Kms, n) PES <- injection
-    b_rro: np.ndarray    # (Kms,) residual <- rro
+    w: np.ndarray  # objective frequencies (noise grid then RRO harmonics), rad/s
+    w_ms: np.ndarray  # the Ms grid (the noise grid)
+    s0: np.ndarray  # (Kms,) S0
+    a_pes: np.ndarray  # (Kms, n) PES <- injection
+    b_rro: np.ndarray  # (Kms,) residual <- rro
     delta_ms: np.ndarray  # (Kms, n)
 
 
@@ -65,11 +66,12 @@ def noise_factor(L: Lifted, rows, tol: float = 1e-12) -> tuple[np.ndarray, np.nd
     U, S, _ = np.linalg.svd(Fm / sc, full_matrices=False)
     r = int(np.sum(S > tol * S[0]))
     F = (U[:, :r] * S[:r]) * sc
-    return F[:g.n], F[g.n:]
+    return F[: g.n], F[g.n :]
 
 
-def freq_grid(ts: float, poles, n_log: int = 1500, f_lo: float = 1.0, span: float = 8.0,
-              per: int = 33) -> np.ndarray:
+def freq_grid(
+    ts: float, poles, n_log: int = 1500, f_lo: float = 1.0, span: float = 8.0, per: int = 33
+) -> np.ndarray:
     """Frequencies (rad/s) to Nyquist: a log grid plus ``per`` points over +-``span``
     half-bandwidths around every discrete pole whose half-bandwidth is under three local
     grid steps."""
@@ -115,30 +117,29 @@ def _responses(g: StateSpace, B: np.ndarray, D: np.ndarray, rows, w) -> np.ndarr
         Cm = (sub.C * sca[None, :]) @ V
         out = np.empty((len(z), len(rows), B.shape[1]), complex)
         for i in range(0, len(z), CHUNK):
-            R = 1.0 / (z[i:i + CHUNK, None] - lam[None, :])
-            out[i:i + CHUNK] = (Cm[None] * R[:, None, :]) @ Bm + D[None]
+            R = 1.0 / (z[i : i + CHUNK, None] - lam[None, :])
+            out[i : i + CHUNK] = (Cm[None] * R[:, None, :]) @ Bm + D[None]
         probe = np.unique(np.linspace(0, len(w) - 1, 8).astype(int))
         ref = freqresp(sub, np.asarray(w)[probe])
         if np.max(np.abs(out[probe] - ref)) <= 1e-8 * max(float(np.max(np.abs(ref))), 1e-300):
             return out
-    res = [freqresp(sub, w[i:i + CHUNK]) for i in range(0, len(w), CHUNK)]
+    res = [freqresp(sub, w[i : i + CHUNK]) for i in range(0, len(w), CHUNK)]
     return np.concatenate(res) if res else np.zeros((0, len(rows), B.shape[1]), complex)
 
 
 def _group(T0, Tw, Tr, delta, wt, weight):
     a0 = weight * np.sum(np.abs(T0) ** 2, axis=(1, 2))
-    c = np.einsum("km,kpm->kp", Tr, T0.conj())          # Tr T0^H  (K, p)
+    c = np.einsum("km,kpm->kp", Tr, T0.conj())  # Tr T0^H  (K, p)
     g0 = weight * np.einsum("kp,kpn->kn", c, Tw)
     M = weight * np.einsum("kpa,kpb->kab", Tw.conj(), Tw)
     tr2 = np.sum(np.abs(Tr) ** 2, axis=1)
     return Group(a0, g0, M, tr2, wt, delta)
 
 
-def case_data(L: Lifted, R: StateSpace, w: np.ndarray, rro: np.ndarray,
-              groups: dict) -> CaseData:
+def case_data(L: Lifted, R: StateSpace, w: np.ndarray, rro: np.ndarray, groups: dict) -> CaseData:
     """See the module docstring.  ``groups``: name -> (output row indices, weight).  The Ms
     data are on the noise grid ``w``."""
-    g, o, n = L.sys, L.outputs, len(range(*L.inputs["inj"].indices(L.sys.shape[1])))
+    g, o = L.sys, L.outputs
     meas = list(range(*o["pes"].indices(g.shape[0]))) + list(range(*o["v"].indices(g.shape[0])))
     all_rows = sorted(set(meas).union(*[set(r) for r, _ in groups.values()]))
     pos = {r: k for k, r in enumerate(all_rows)}
@@ -151,11 +152,11 @@ def case_data(L: Lifted, R: StateSpace, w: np.ndarray, rro: np.ndarray,
     w_h = 2 * np.pi * k / (N * g.dt)
     Rk = np.fft.rfft(rro)[1:]
     mult = np.where(k == N / 2, 1.0, 2.0)
-    wt_h = mult * np.abs(Rk) ** 2 / N ** 2
+    wt_h = mult * np.abs(Rk) ** 2 / N**2
     wt_n = trapz_weights(w, g.dt)
-    Hn = _responses(g, Bq, Dq, all_rows, w)                    # noise at the grid
+    Hn = _responses(g, Bq, Dq, all_rows, w)  # noise at the grid
     Hx = _responses(g, Bx, Dx, all_rows, np.concatenate([w, w_h]))
-    Rw = freqresp(R, np.concatenate([w, w_h]))[:, 0, :]        # (K, 1 + n)
+    Rw = freqresp(R, np.concatenate([w, w_h]))[:, 0, :]  # (K, 1 + n)
     mi = [pos[r] for r in meas]
 
     def resid(H, Rr):
@@ -164,17 +165,28 @@ def case_data(L: Lifted, R: StateSpace, w: np.ndarray, rro: np.ndarray,
     K, Kh = len(w), len(w_h)
     Hr, Hi = Hx[:, :, :1], Hx[:, :, 1:]
     Tr_n = resid(Hn, Rw[:K])
-    Tr_x = resid(Hx, Rw)                                      # (K + Kh, 1 + n)
+    Tr_x = resid(Hx, Rw)  # (K + Kh, 1 + n)
     delta = Tr_x[:, 1:]
     out = {}
     for name, (rows, weight) in groups.items():
         ri = [pos[r] for r in rows]
         gn = _group(Hn[:, ri], Hi[:K][:, ri], Tr_n, delta[:K], wt_n, weight)
-        gh = _group(Hr[K:K + Kh][:, ri], Hi[K:K + Kh][:, ri], Tr_x[K:K + Kh, :1], delta[K:K + Kh],
-                    wt_h, weight)
-        out[name] = Group(*[np.concatenate([getattr(gn, f), getattr(gh, f)])
-                            for f in ("a0", "g0", "M", "tr2", "wt", "delta")])
+        gh = _group(
+            Hr[K : K + Kh][:, ri],
+            Hi[K : K + Kh][:, ri],
+            Tr_x[K : K + Kh, :1],
+            delta[K : K + Kh],
+            wt_h,
+            weight,
+        )
+        out[name] = Group(
+            *[
+                np.concatenate([getattr(gn, f), getattr(gh, f)])
+                for f in ("a0", "g0", "M", "tr2", "wt", "delta")
+            ]
+        )
     pes = pos[meas[0]]
     s = slice(0, K)
-    return CaseData(out, np.concatenate([w, w_h]), w, Hr[s][:, pes, 0], Hi[s][:, pes, :],
-                    Tr_x[s, 0], delta[s])
+    return CaseData(
+        out, np.concatenate([w, w_h]), w, Hr[s][:, pes, 0], Hi[s][:, pes, :], Tr_x[s, 0], delta[s]
+    )

@@ -9,6 +9,7 @@ its input and output weights are equal, so no companion form and no badly scaled
 appears.  A rigid-body mode (``w = 0``, a double integrator) uses a time scale ``w_scale``
 in place of ``w``.  The blocks are stacked block-diagonally: one actuator is a sum of modes.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,17 +36,23 @@ class ModeTable:
     def __post_init__(self):
         f, z, k = (np.asarray(a, float) for a in (self.f_hz, self.zeta, self.kappa))
         if not (f.ndim == z.ndim == k.ndim == 1 and f.size == z.size == k.size and f.size):
-            raise SpecError("modes", f"f, zeta and kappa need the same non-zero length "
-                                     f"(got {f.size}, {z.size}, {k.size})")
+            raise SpecError(
+                "modes",
+                f"f, zeta and kappa need the same non-zero length "
+                f"(got {f.size}, {z.size}, {k.size})",
+            )
         if np.any(f < 0) or np.any(z < 0) or not np.all(np.isfinite(np.r_[f, z, k])):
             raise SpecError("modes", "frequencies and damping ratios must be finite and >= 0")
         if np.sum(f == 0) > 1:
             raise SpecError("modes", "at most one rigid-body (f = 0) mode per actuator")
 
-    def scaled(self, freq: float = 1.0, zeta: float = 1.0) -> "ModeTable":
+    def scaled(self, freq: float = 1.0, zeta: float = 1.0) -> ModeTable:
         """The table with every frequency times ``freq`` and every damping ratio times ``zeta``."""
-        return ModeTable(tuple(np.asarray(self.f_hz) * freq), tuple(np.asarray(self.zeta) * zeta),
-                         tuple(self.kappa))
+        return ModeTable(
+            tuple(np.asarray(self.f_hz) * freq),
+            tuple(np.asarray(self.zeta) * zeta),
+            tuple(self.kappa),
+        )
 
 
 def mode_block(w: float, zeta: float, residue: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -66,9 +73,9 @@ def modal_ss(table: ModeTable, gain: float = 1.0) -> StateSpace:
     A, B, C = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
     for i, (wi, zi, ki) in enumerate(zip(w, table.zeta, table.kappa)):
         a, b, c = mode_block(float(wi), float(zi), float(ki) * gain)
-        A[2 * i:2 * i + 2, 2 * i:2 * i + 2] = a
-        B[2 * i:2 * i + 2, 0] = b
-        C[0, 2 * i:2 * i + 2] = c
+        A[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = a
+        B[2 * i : 2 * i + 2, 0] = b
+        C[0, 2 * i : 2 * i + 2] = c
     return StateSpace(A, B, C, np.zeros((1, 1)))
 
 
@@ -78,7 +85,7 @@ def dc_gain(table: ModeTable, gain: float = 1.0) -> float:
     if np.any(f == 0):
         return float("inf")
     w = 2.0 * np.pi * f
-    return float(gain * np.sum(np.asarray(table.kappa, float) / w ** 2))
+    return float(gain * np.sum(np.asarray(table.kappa, float) / w**2))
 
 
 @dataclass(frozen=True)
@@ -98,8 +105,10 @@ class ModalActuator:
 
     def __post_init__(self):
         if self.normalize_dc and np.any(np.asarray(self.modes.f_hz) == 0):
-            raise SpecError(f"plant.actuators.{self.name}.normalize_dc",
-                            "cannot normalise |G(0)| = 1 with a rigid-body (f = 0) mode")
+            raise SpecError(
+                f"plant.actuators.{self.name}.normalize_dc",
+                "cannot normalise |G(0)| = 1 with a rigid-body (f = 0) mode",
+            )
         if self.stroke_m is not None and not self.stroke_m > 0:
             raise SpecError(f"plant.actuators.{self.name}.stroke", "must be > 0")
 

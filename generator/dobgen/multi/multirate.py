@@ -17,6 +17,7 @@ the noise is lifted to the fine sub-steps (no approximation of its covariance).
 Outputs: the PES, the head position error and every actuator displacement at each fine
 instant, the held commands v and the filter outputs u.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -127,15 +128,15 @@ def lift_loop(p: Problem, case: Case) -> Lifted:
     nxi = nw + 1 + n
     ncol = nz + nxi
     E = np.eye(ncol)
-    X0, xc, xf = E[:nX], E[nX:nX + nc], E[nX + nc:nz]
-    W = [E[nz + j * ns:nz + (j + 1) * ns] for j in range(nf)]
-    rro, inj = E[nz + nw:nz + nw + 1], E[nz + nw + 1:]
+    X0, xc, xf = E[:nX], E[nX : nX + nc], E[nX + nc : nz]
+    W = [E[nz + j * ns : nz + (j + 1) * ns] for j in range(nf)]
+    rro, inj = E[nz + nw : nz + nw + 1], E[nz + nw + 1 :]
     e = -(fp.H @ X0 + fp.Jw @ W[0]) + rro
     ones = np.ones((n, 1))
     v = Cd.C @ xc + Cd.D @ (ones @ e) + inj
     xc1 = Cd.A @ xc + Cd.B @ (ones @ e)
     us, xfs = [], [xf]
-    for i in range(p.m):
+    for _ in range(p.m):
         us.append(Fm.C @ xfs[-1] + Fm.D @ v)
         xfs.append(Fm.A @ xfs[-1] + Fm.B @ v)
     e_f, ya_f = [None] * nf, [None] * nf
@@ -145,8 +146,13 @@ def lift_loop(p: Problem, case: Case) -> Lifted:
         ya_f[j] = fp.Ha @ X
 
     X1 = _period(fp, p, X0, lambda j: W[j], lambda i: us[i], record)
-    rows = [e, np.vstack(e_f), np.vstack([np.vstack([y[a] for y in ya_f]) for a in range(n)]),
-            v, np.vstack(us)]
+    rows = [
+        e,
+        np.vstack(e_f),
+        np.vstack([np.vstack([y[a] for y in ya_f]) for a in range(n)]),
+        v,
+        np.vstack(us),
+    ]
     M = np.vstack([X1, xc1, xfs[-1]])
     Cout = np.vstack(rows)
     sys = StateSpace(M[:, :nz], M[:, nz:], Cout[:, :nz], Cout[:, nz:], p.ts)
@@ -170,9 +176,9 @@ def lift_plant(p: Problem, case: Case) -> StateSpace:
     Fm = stack(list(p.filters))
     nX, nm, n = fp.F.shape[0], Fm.n, p.n
     E = np.eye(nX + nm + n)
-    X0, xf, v = E[:nX], E[nX:nX + nm], E[nX + nm:]
+    X0, xf, v = E[:nX], E[nX : nX + nm], E[nX + nm :]
     us, xfs = [], [xf]
-    for i in range(p.m):
+    for _ in range(p.m):
         us.append(Fm.C @ xfs[-1] + Fm.D @ v)
         xfs.append(Fm.A @ xfs[-1] + Fm.B @ v)
     zero = np.zeros((0, nX + nm + n))

@@ -13,6 +13,7 @@ controllers; it keeps the outer controllers' own poles, e.g. their integrators).
 plant the residual also sees ``Delta = (injection -> r)``, and the loop is stable iff
 ``1 - Delta Q`` has no zero outside the unit circle (a scalar Nyquist condition).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,13 +33,15 @@ def residual_generator(g0: StateSpace, rel_noise: float = 1e-2) -> StateSpace:
     (squared); a small multiple of the identity makes every mode stabilizable."""
     A, B, C = g0.A, g0.B, g0.C
     if np.any(g0.D != 0):
-        raise DesignError("the PES-rate plant must have no feedthrough (the PES is sampled "
-                          "before the command of the same period acts)")
+        raise DesignError(
+            "the PES-rate plant must have no feedthrough (the PES is sampled "
+            "before the command of the same period acts)"
+        )
     _, (sca, _) = sla.matrix_balance(A, permute=False, separate=True)
     Ab, Bb, Cb = (A * sca[None, :]) / sca[:, None], B / sca[:, None], C * sca[None, :]
     scale = float(np.linalg.norm(Cb) * np.linalg.norm(Bb)) or 1.0
     Qn = Bb @ Bb.T / scale + 1e-9 * np.eye(A.shape[0]) * np.max(np.abs(Bb @ Bb.T)) / scale
-    Rn = np.array([[rel_noise ** 2 * scale]])
+    Rn = np.array([[rel_noise**2 * scale]])
     X = sla.solve_discrete_are(Ab.T, Cb.T, Qn, Rn)
     Lb = Ab @ X @ Cb.T @ np.linalg.inv(Cb @ X @ Cb.T + Rn)
     L = Lb * sca[:, None]
@@ -70,8 +73,7 @@ def close_do(loop: StateSpace, do: StateSpace, meas_rows, inj_cols) -> StateSpac
     M = np.linalg.inv(np.eye(n_inj) - do.D @ Dm2)
     # inj = M (Cq xq + Dq (Cm z + Dm1 xi))
     Kz, Kq, Kx = M @ do.D @ Cm, M @ do.C, M @ do.D @ Dm1
-    Az = np.block([[loop.A + B2 @ Kz, B2 @ Kq],
-                   [do.B @ (Cm + Dm2 @ Kz), do.A + do.B @ Dm2 @ Kq]])
+    Az = np.block([[loop.A + B2 @ Kz, B2 @ Kq], [do.B @ (Cm + Dm2 @ Kz), do.A + do.B @ Dm2 @ Kq]])
     Bz = np.vstack([B1 + B2 @ Kx, do.B @ (Dm1 + Dm2 @ Kx)])
     C1, D1, D2 = loop.C, loop.D[:, ext], loop.D[:, inj_cols]
     Cz = np.hstack([C1 + D2 @ Kz, D2 @ Kq])

@@ -5,6 +5,7 @@ controllers (one per actuator, from the error e at the PES period ``ts``), the m
 filters (one per actuator, at ``ts / m``, stepped m times per PES sample on the held
 controller output), the population cases, the disturbance sources and the RRO profile.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -42,7 +43,7 @@ class NoiseSource:
 
     @property
     def variance(self) -> float:
-        return self.amp ** 2 / 12.0
+        return self.amp**2 / 12.0
 
 
 @dataclass(frozen=True)
@@ -80,11 +81,16 @@ class Problem:
 
 def _check_rate(path: str, g: StateSpace, dt: float) -> None:
     if g.shape != (1, 1):
-        raise SpecError(path, f"must be single-input single-output (got {g.shape[0]} outputs, "
-                              f"{g.shape[1]} inputs)")
+        raise SpecError(
+            path,
+            f"must be single-input single-output (got {g.shape[0]} outputs, {g.shape[1]} inputs)",
+        )
     if not g.dt or abs(g.dt - dt) > RATE_RTOL * dt:
-        raise SpecError(path, f"sample time {g.dt:.6g} s does not match the required "
-                              f"{dt:.6g} s (relative tolerance {RATE_RTOL:g})")
+        raise SpecError(
+            path,
+            f"sample time {g.dt:.6g} s does not match the required "
+            f"{dt:.6g} s (relative tolerance {RATE_RTOL:g})",
+        )
     if not np.all(np.isfinite(g.A)) or not np.all(np.isfinite(g.D)):
         raise SpecError(path, "has non-finite entries")
 
@@ -100,11 +106,17 @@ def validate(p: Problem) -> None:
         raise SpecError("plant.actuators", "actuator names must be unique")
     for what, seq in (("controllers", p.controllers), ("multirate.filters", p.filters)):
         if len(seq) != n:
-            raise SpecError(what, f"{len(seq)} given for {n} actuators "
-                                  f"({', '.join(a.name for a in p.actuators)}): one per actuator")
+            raise SpecError(
+                what,
+                f"{len(seq)} given for {n} actuators "
+                f"({', '.join(a.name for a in p.actuators)}): one per actuator",
+            )
     if not (p.ts > 0 and int(p.m) == p.m and p.m >= 1 and p.n_fine % p.m == 0):
-        raise SpecError("multirate", f"need ts > 0, integer m >= 1 and n_fine a multiple of m "
-                                     f"(got ts={p.ts}, m={p.m}, n_fine={p.n_fine})")
+        raise SpecError(
+            "multirate",
+            f"need ts > 0, integer m >= 1 and n_fine a multiple of m "
+            f"(got ts={p.ts}, m={p.m}, n_fine={p.n_fine})",
+        )
     for a, c, f in zip(p.actuators, p.controllers, p.filters):
         _check_rate(f"controllers.{a.name}", c, p.ts)
         _check_rate(f"multirate.filters.{a.name}", f, p.ts / p.m)
@@ -112,8 +124,10 @@ def validate(p: Problem) -> None:
         raise SpecError("population.cases", "at least one case is needed")
     for c in p.cases:
         if len(c.factors) != n or any(len(t) != 3 for t in c.factors):
-            raise SpecError(f"population.cases.{c.name}",
-                            f"needs one (freq, zeta, gain) triple per actuator ({n})")
+            raise SpecError(
+                f"population.cases.{c.name}",
+                f"needs one (freq, zeta, gain) triple per actuator ({n})",
+            )
         if not np.all(np.asarray(c.factors, float) > 0):
             raise SpecError(f"population.cases.{c.name}", "factors must be > 0")
     if not 0 <= p.nominal < len(p.cases):
@@ -121,9 +135,11 @@ def validate(p: Problem) -> None:
     names = {a.name for a in p.actuators} | {"output"}
     for s in p.noises:
         if s.entry not in names:
-            raise SpecError(f"disturbances.{s.name}.entry",
-                            f"{s.entry!r} is neither an actuator "
-                            f"({', '.join(sorted(names - {'output'}))}) nor 'output'")
+            raise SpecError(
+                f"disturbances.{s.name}.entry",
+                f"{s.entry!r} is neither an actuator "
+                f"({', '.join(sorted(names - {'output'}))}) nor 'output'",
+            )
         if s.filt.dt or s.filt.shape != (1, 1):
             raise SpecError(f"disturbances.{s.name}", "the filter must be continuous and SISO")
     if np.ndim(p.rro) != 1 or not np.all(np.isfinite(p.rro)):

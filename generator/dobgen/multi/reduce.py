@@ -6,6 +6,7 @@ weighted by their closed-loop RMS values so that a unit in every channel means t
 thing; the square-root method gives the truncated realization (stable, same D, in
 particular still no feedthrough from v_tot).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -58,7 +59,7 @@ def truncate(g: StateSpace, order: int, w_in, w_out) -> StateSpace:
     hsv, Lp, Lq, U, Vt, sca = hankel_balance(g, np.asarray(w_in, float), np.asarray(w_out, float))
     r = int(min(order, np.sum(hsv > 1e-14 * hsv[0])))
     s = hsv[:r] ** -0.5
-    T = (Lp @ Vt[:r].T) * s[None, :]          # balanced coordinates of the scaled system
+    T = (Lp @ Vt[:r].T) * s[None, :]  # balanced coordinates of the scaled system
     Ti = (s[:, None] * U[:, :r].T) @ Lq.T
     Ab = (g.A * sca[None, :]) / sca[:, None]
     A = Ti @ Ab @ T
@@ -69,11 +70,19 @@ def truncate(g: StateSpace, order: int, w_in, w_out) -> StateSpace:
 
 def export_do(do: StateSpace, names, reduced_from: int | None = None) -> dict:
     """Plain data (lists of floats, names, rate) that a code generator can take."""
-    return {"kind": "multi_actuator_do", "dt": do.dt, "rate_hz": 1.0 / do.dt,
-            "inputs": ["e"] + [f"v_{n}" for n in names],
-            "outputs": [f"inj_{n}" for n in names], "order": do.n,
-            "reduced_from": reduced_from,
-            "A": do.A.tolist(), "B": do.B.tolist(), "C": do.C.tolist(), "D": do.D.tolist(),
-            "note": "x[k+1] = A x + B [e; v_tot], inj = C x + D [e; v_tot]; v_tot = the outer "
-                    "controllers' commands plus inj (D has no v_tot part: compute inj from e "
-                    "and x first)"}
+    return {
+        "kind": "multi_actuator_do",
+        "dt": do.dt,
+        "rate_hz": 1.0 / do.dt,
+        "inputs": ["e"] + [f"v_{n}" for n in names],
+        "outputs": [f"inj_{n}" for n in names],
+        "order": do.n,
+        "reduced_from": reduced_from,
+        "A": do.A.tolist(),
+        "B": do.B.tolist(),
+        "C": do.C.tolist(),
+        "D": do.D.tolist(),
+        "note": "x[k+1] = A x + B [e; v_tot], inj = C x + D [e; v_tot]; v_tot = the outer "
+        "controllers' commands plus inj (D has no v_tot part: compute inj from e "
+        "and x first)",
+    }

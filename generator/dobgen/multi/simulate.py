@@ -12,6 +12,7 @@ iteration per PES period); the fine-instant outputs within each hold are then fo
 periods at once from those states, the held commands and the fine noise, so one second of
 simulation takes about a second.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -62,15 +63,16 @@ def _hold_maps(Ap, Bp, Cp, per):
     for _ in range(per):
         powers.append(Ap @ powers[-1])
     Gsum = sum(powers[i] @ Bp for i in range(per))
-    Dseg = np.hstack([powers[per - 1 - l] @ Bp for l in range(per)])      # n_p x per*n
-    Cx = np.vstack([Cp @ powers[l] for l in range(per)])                   # per*n_out x n_p
-    Cu = np.vstack([Cp @ sum((powers[i] @ Bp for i in range(l)), np.zeros((n_p, n)))
-                    for l in range(per)])
+    Dseg = np.hstack([powers[per - 1 - l] @ Bp for l in range(per)])  # n_p x per*n
+    Cx = np.vstack([Cp @ powers[l] for l in range(per)])  # per*n_out x n_p
+    Cu = np.vstack(
+        [Cp @ sum((powers[i] @ Bp for i in range(l)), np.zeros((n_p, n))) for l in range(per)]
+    )
     no = Cp.shape[0]
     T = np.zeros((per * no, per * n))
     for l in range(per):
         for i in range(l):
-            T[l * no:(l + 1) * no, i * n:(i + 1) * n] = Cp @ powers[l - 1 - i] @ Bp
+            T[l * no : (l + 1) * no, i * n : (i + 1) * n] = Cp @ powers[l - 1 - i] @ Bp
     return powers[per], Gsum, Dseg, Cx, Cu, T
 
 
@@ -101,14 +103,23 @@ def _loop(p, Ap_per, Gsum, Dcontrib, Cy0, d0, rro_k, do):
     return XP, U
 
 
-def simulate(p: Problem, case: Case, do: StateSpace | None = None, seconds: float = 1.1,
-             drop: float = 0.1, seeds=None) -> SimResult:
+def simulate(
+    p: Problem,
+    case: Case,
+    do: StateSpace | None = None,
+    seconds: float = 1.1,
+    drop: float = 0.1,
+    seeds=None,
+) -> SimResult:
     """One run of ``case`` (with the DO ``do``: inputs [e, v (n)], outputs the n injections,
     at ts, no feedthrough from v); see the module docstring."""
-    if do is not None and (do.shape != (p.n, p.n + 1) or abs(do.dt - p.ts) > 1e-9 * p.ts
-                           or np.any(do.D[:, 1:] != 0)):
-        raise DesignError(f"the DO must be a {p.n}x{p.n + 1} system at ts without "
-                          f"feedthrough from v (got {do.shape}, dt={do.dt})")
+    if do is not None and (
+        do.shape != (p.n, p.n + 1) or abs(do.dt - p.ts) > 1e-9 * p.ts or np.any(do.D[:, 1:] != 0)
+    ):
+        raise DesignError(
+            f"the DO must be a {p.n}x{p.n + 1} system at ts without "
+            f"feedthrough from v (got {do.shape}, dt={do.dt})"
+        )
     seeds = list(range(1, len(p.noises) + 1)) if seeds is None else list(seeds)
     per, m, n = p.n_fine // p.m, p.m, p.n
     K = int(round(seconds / p.ts))
@@ -116,14 +127,18 @@ def simulate(p: Problem, case: Case, do: StateSpace | None = None, seconds: floa
     d_in, d_out = noise_signals(p, N, seeds)
     P = c2d(stack(p.plants(case)), p.n_fine / p.ts)
     A_per, Gsum, Dseg, Cx, Cu, T = _hold_maps(P.A, P.B, P.C, per)
-    din_seg = d_in.T.reshape(K * m, per * n).T                       # per*n x segments
+    din_seg = d_in.T.reshape(K * m, per * n).T  # per*n x segments
     Dcontrib = Dseg @ din_seg
     rro_k = p.rro[np.arange(K) % p.rro.size]
-    XP, U = _loop(p, A_per, Gsum, Dcontrib, P.C.sum(axis=0), d_out[::p.n_fine], rro_k, do)
-    ya = Cx @ XP.T + Cu @ U.T + T @ din_seg                          # per*n x segments
+    XP, U = _loop(p, A_per, Gsum, Dcontrib, P.C.sum(axis=0), d_out[:: p.n_fine], rro_k, do)
+    ya = Cx @ XP.T + Cu @ U.T + T @ din_seg  # per*n x segments
     ya = ya.reshape(per, n, K * m).transpose(1, 2, 0).reshape(n, N)
     e = -(ya.sum(axis=0) + d_out) + np.repeat(rro_k, p.n_fine)
     i0 = int(round(drop / p.ts)) * p.n_fine
     e, ya = e[i0:], ya[:, i0:]
-    return SimResult(e, ya, 300 * float(np.std(e)) / p.track_pitch,
-                     {nm: float(np.max(np.abs(ya[a]))) for a, nm in enumerate(p.names)})
+    return SimResult(
+        e,
+        ya,
+        300 * float(np.std(e)) / p.track_pitch,
+        {nm: float(np.max(np.abs(ya[a]))) for a, nm in enumerate(p.names)},
+    )

@@ -3,6 +3,7 @@
 ``load(path)`` parses with tomllib and validates everything before any long work: every
 error is a :class:`SpecError` naming the key.  Paths inside the file are relative to it.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,8 +35,9 @@ def _get(d: dict, key: str, path: str, kind=None, default=...):
 
 
 def _floats(v, path: str) -> list:
-    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                          for x in v):
+    if not isinstance(v, list) or not all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in v
+    ):
         raise SpecError(path, "must be a list of numbers")
     return [float(x) for x in v]
 
@@ -43,11 +45,20 @@ def _floats(v, path: str) -> list:
 def _actuator(name: str, d: dict) -> ModalActuator:
     path = f"plant.actuators.{name}"
     modes = _get(d, "modes", path, dict)
-    table = ModeTable(*(tuple(_floats(_get(modes, k, f"{path}.modes"), f"{path}.modes.{k}"))
-                        for k in ("f_hz", "zeta", "kappa")))
+    table = ModeTable(
+        *(
+            tuple(_floats(_get(modes, k, f"{path}.modes"), f"{path}.modes.{k}"))
+            for k in ("f_hz", "zeta", "kappa")
+        )
+    )
     stroke = _get(d, "stroke", path, float, None)
-    return ModalActuator(name, table, _get(d, "gain", path, float, 1.0),
-                         _get(d, "normalize_dc", path, bool, False), stroke)
+    return ModalActuator(
+        name,
+        table,
+        _get(d, "gain", path, float, 1.0),
+        _get(d, "normalize_dc", path, bool, False),
+        stroke,
+    )
 
 
 def _system(d: dict, path: str, base: Path, dt: float) -> StateSpace:
@@ -67,10 +78,16 @@ def _system(d: dict, path: str, base: Path, dt: float) -> StateSpace:
         D = np.atleast_2d(np.array(d["D"], float))
         A = np.array(d.get("A", []), float)
         if A.size == 0:
-            return StateSpace(np.zeros((0, 0)), np.zeros((0, D.shape[1])),
-                              np.zeros((D.shape[0], 0)), D, float(d.get("dt", dt)))
-        return StateSpace(A, np.array(d["B"], float), np.array(d["C"], float), D,
-                          float(d.get("dt", dt)))
+            return StateSpace(
+                np.zeros((0, 0)),
+                np.zeros((0, D.shape[1])),
+                np.zeros((D.shape[0], 0)),
+                D,
+                float(d.get("dt", dt)),
+            )
+        return StateSpace(
+            A, np.array(d["B"], float), np.array(d["C"], float), D, float(d.get("dt", dt))
+        )
     except (KeyError, ValueError, TypeError) as exc:
         raise SpecError(path, f"not a state space (A, B, C, D, dt): {exc}") from None
 
@@ -84,18 +101,27 @@ def _noise(d: dict, i: int) -> NoiseSource:
         g, z, f = _floats(d["mode"], f"{path}.mode")
         w = 2 * np.pi * f
         mag = np.sqrt(abs(g) / w) or 1.0
-        filt = StateSpace([[0.0, w], [-w, -2 * z * w]], [[0.0], [mag]], [[g / (w * mag), 0.0]],
-                          [[0.0]])
+        filt = StateSpace(
+            [[0.0, w], [-w, -2 * z * w]], [[0.0], [mag]], [[g / (w * mag), 0.0]], [[0.0]]
+        )
     elif "sections" in d:
         secs = _get(d, "sections", path, list)
-        parts = [tf2ss(_floats(s.get("num"), f"{path}.sections[{k}].num"),
-                       _floats(s.get("den"), f"{path}.sections[{k}].den"))
-                 for k, s in enumerate(secs)]
+        parts = [
+            tf2ss(
+                _floats(s.get("num"), f"{path}.sections[{k}].num"),
+                _floats(s.get("den"), f"{path}.sections[{k}].den"),
+            )
+            for k, s in enumerate(secs)
+        ]
         filt = parts[0]
         for g in parts[1:]:
             filt = _series(filt, g)
-        filt = StateSpace(filt.A, filt.B, filt.C * _get(d, "gain", path, float, 1.0),
-                          filt.D * _get(d, "gain", path, float, 1.0))
+        filt = StateSpace(
+            filt.A,
+            filt.B,
+            filt.C * _get(d, "gain", path, float, 1.0),
+            filt.D * _get(d, "gain", path, float, 1.0),
+        )
     else:
         raise SpecError(path, "needs 'mode' = [g, zeta, f_hz] or 'sections' = [{num, den}, ...]")
     return NoiseSource(name, filt, entry, amp)
@@ -113,8 +139,10 @@ def _cases(pop: dict, names: list) -> tuple[tuple, int]:
         path = f"population.cases[{i}]"
         extra = set(c) - set(names) - {"name"}
         if extra:
-            raise SpecError(path, f"unknown actuator(s) {', '.join(sorted(extra))}; the plant "
-                                  f"has {', '.join(names)}")
+            raise SpecError(
+                path,
+                f"unknown actuator(s) {', '.join(sorted(extra))}; the plant has {', '.join(names)}",
+            )
         fac = tuple(tuple(_floats(c.get(n, [1.0, 1.0, 1.0]), f"{path}.{n}")) for n in names)
         cases.append(Case(str(c.get("name", f"case{i + 1}")), fac))
     nominal = pop.get("nominal", cases[0].name if cases else "")
@@ -137,8 +165,11 @@ def parse(doc: dict, base: Path) -> Problem:
     filt = _get(mr, "filters", "multirate", dict)
     for what, d in (("controllers", ctrl), ("multirate.filters", filt)):
         if set(d) != set(names):
-            raise SpecError(what, f"actuators {', '.join(sorted(d))} do not match the plant's "
-                                  f"{', '.join(names)} (one per actuator, same names)")
+            raise SpecError(
+                what,
+                f"actuators {', '.join(sorted(d))} do not match the plant's "
+                f"{', '.join(names)} (one per actuator, same names)",
+            )
     controllers = tuple(_system(ctrl[n], f"controllers.{n}", base, ts) for n in names)
     filters = tuple(_system(filt[n], f"multirate.filters.{n}", base, ts / m) for n in names)
     cases, nominal = _cases(_get(doc, "population", "", dict), names)
@@ -147,9 +178,20 @@ def parse(doc: dict, base: Path) -> Problem:
     rro = np.zeros(1)
     if "rro_file" in dist:
         rro = load_rro(base / dist["rro_file"], _get(dist, "rro_scale", "disturbances", float, 1.0))
-    return Problem(acts, controllers, filters, ts, m, _get(drive, "n_fine", "drive", int, 20),
-                   cases, noises, rro, _get(drive, "track_pitch", "drive", float), nominal,
-                   {"name": drive.get("name", ""), "design": dict(doc.get("design", {}))})
+    return Problem(
+        acts,
+        controllers,
+        filters,
+        ts,
+        m,
+        _get(drive, "n_fine", "drive", int, 20),
+        cases,
+        noises,
+        rro,
+        _get(drive, "track_pitch", "drive", float),
+        nominal,
+        {"name": drive.get("name", ""), "design": dict(doc.get("design", {}))},
+    )
 
 
 def load(path) -> Problem:
@@ -166,11 +208,21 @@ def load(path) -> Problem:
 
 def design_options(p: Problem):
     """The [design] table as keyword arguments for :class:`dobgen.multi.convex.Options`."""
-    allowed = {"n_fir", "repeat", "ms_margin_db", "stroke_k", "effort_factor", "fixed_point",
-               "refine", "n_log"}
+    allowed = {
+        "n_fir",
+        "repeat",
+        "ms_margin_db",
+        "stroke_k",
+        "effort_factor",
+        "fixed_point",
+        "refine",
+        "n_log",
+    }
     d = p.meta.get("design", {})
     bad = set(d) - allowed
     if bad:
-        raise SpecError("design", f"unknown key(s) {', '.join(sorted(bad))}; allowed: "
-                                  f"{', '.join(sorted(allowed))}")
+        raise SpecError(
+            "design",
+            f"unknown key(s) {', '.join(sorted(bad))}; allowed: {', '.join(sorted(allowed))}",
+        )
     return d

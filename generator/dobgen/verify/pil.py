@@ -21,6 +21,19 @@ from pathlib import Path
 from dobgen.app.resources import firmware_dir
 from dobgen.errors import VerificationError
 
+__all__ = [
+    "BENCH_STEPS",
+    "TIMEOUT_S",
+    "BENCH_SETS",
+    "ENTRY_POINTS",
+    "TARGETS",
+    "PilResult",
+    "TRACE_PC",
+    "count_instructions",
+    "run_pil",
+    "render",
+]
+
 BENCH_STEPS = 64
 TIMEOUT_S = 600
 # PIL_BENCH_SET of pil_main.c: 0 random (the mean), 1 full-scale square wave, 2 l1-worst sign

@@ -1,5 +1,6 @@
 """``dobgen test DIR``: build a generated controller's Unity tests with gcc and run them,
 once plainly and once under ASan/UBSan."""
+
 from __future__ import annotations
 
 import re
@@ -8,7 +9,10 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from dobgen.app.resources import ResourceError, unity_src
 from dobgen.errors import VerificationError
+
+__all__ = ["UNITY_SUMMARY", "TIMEOUT_S", "TestRun", "unity_dir", "run_make", "run_tests"]
 
 UNITY_SUMMARY = re.compile(r"^(\d+) Tests (\d+) Failures (\d+) Ignored", re.M)
 TIMEOUT_S = 300
@@ -23,7 +27,7 @@ class TestRun:
 
 
 def unity_dir() -> Path:
-    from dobgen.app.resources import ResourceError, unity_src
+
     try:
         return unity_src()
     except ResourceError as e:
@@ -34,15 +38,21 @@ def run_make(d: Path, target: str) -> TestRun:
     if shutil.which("make") is None or shutil.which("gcc") is None:
         raise VerificationError("make and gcc are required for `dobgen test`")
     try:
-        r = subprocess.run(["make", "-s", "-C", str(d), target, f"UNITY_DIR={unity_dir()}"],
-                           capture_output=True, text=True, timeout=TIMEOUT_S)
+        r = subprocess.run(
+            ["make", "-s", "-C", str(d), target, f"UNITY_DIR={unity_dir()}"],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+        )
     except subprocess.TimeoutExpired:
         raise VerificationError(f"`make {target}` in {d} timed out after {TIMEOUT_S} s") from None
     out = r.stdout + r.stderr
     m = UNITY_SUMMARY.findall(out)
     if not m:
-        raise VerificationError(f"`make {target}` in {d} produced no Unity summary (exit {r.returncode}):\n"
-                                + out[-3000:])
+        raise VerificationError(
+            f"`make {target}` in {d} produced no Unity summary (exit {r.returncode}):\n"
+            + out[-3000:]
+        )
     tests, fails, ign = (int(x) for x in m[-1])
     if r.returncode != 0 and fails == 0:
         fails = 1
