@@ -7,7 +7,7 @@ The design must not amplify it: every example is designed in subprocesses under 
 the DO's frequency response within 1e-9 relative, report.md and the terminal summary line by
 line (every figure at its printed precision; wall times masked, solver-path diagnostics such as
 iteration counts excluded), every generated .c/.h byte by byte.  What is not reproducible yet is
-marked xfail(strict=False) with the reason, so that it fails loudly once it is.  The helpers
+marked xfail with the reason (an unexpected pass shows as XPASS in the summary).  The helpers
 that make it so are tested here against independent constructions.
 """
 
