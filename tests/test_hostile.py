@@ -137,11 +137,6 @@ def test_a_tampered_codegen_marker_cannot_make_a_rerun_delete_a_user_file(built,
 # folders other commands build in: dobgen pil, test, sil
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pil builds in CDIR/pil/<target> through links (verify/pil.py: "
-    "scratch_dir), requested from cproof",
-)
 def test_pil_never_deletes_or_writes_through_a_link_in_its_folder(built, watched):
     cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "pil").symlink_to(watched.sentinel)
@@ -162,11 +157,6 @@ def test_pil_report_is_not_written_through_a_link(built, watched):
     assert (cdir / "pil_report.md").is_file() and not (cdir / "pil_report.md").is_symlink()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="dobgen test builds through a link (verify/unity.py run_tests: "
-    "outdir.checked_folder), requested from cproof",
-)
 def test_unity_build_refuses_a_link_in_the_folder(built, watched):
     cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "build").symlink_to(watched.sentinel)
@@ -176,11 +166,6 @@ def test_unity_build_refuses_a_link_in_the_folder(built, watched):
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a controller prefix from a tampered model.json becomes a path "
-    "(pil.py rsplit): IndexError, requested from cproof",
-)
 def test_pil_with_an_unusual_controller_file_name_is_refused(built, watched):
     cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "dcmotor_q31_vectors.h").rename(cdir / "odd_vectors.h")
@@ -191,11 +176,6 @@ def test_pil_with_an_unusual_controller_file_name_is_refused(built, watched):
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sil writes <prefix>.dbc from an unchecked model.json "
-    "(verify/sil/run.py sil: schema.load_model_json), requested from sil",
-)
 def test_sil_refuses_a_traversing_controller_prefix(built, watched):
     cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     evil = os.path.relpath(watched.sentinel / "evil", Path(os.environ.get("TMPDIR", "/tmp")) / "x")
@@ -308,7 +288,7 @@ def test_a_sweep_of_a_non_utf8_spec_is_a_spec_error(watched):
 @pytest.mark.xfail(
     strict=True,
     reason="no size guard on the convex problem at its maximum sizes "
-    "(convex/convex.py, before the solve), requested from core",
+    "(convex/convex.py, before the solve), requested from repro",
 )
 def test_the_convex_method_at_its_maximum_sizes_is_refused_before_work(watched):
     def edit(t):
@@ -390,14 +370,7 @@ def test_a_sweep_of_a_fifo_spec_is_refused_at_once(watched):
 @pytest.mark.parametrize(
     "kind",
     [
-        pytest.param(
-            "fifo",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="--population FILE opened without a regular-file check "
-                "(verify/population.py), requested from core",
-            ),
-        ),
+        "fifo",
         "non-UTF-8",
     ],
 )
@@ -415,10 +388,6 @@ def test_verify_refuses_a_population_file_that_is_not_a_regular_file(watched, ki
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="is_design_json opens a FIFO target (verify/population.py), requested from core",
-)
 def test_verify_of_a_fifo_target_is_refused_at_once(watched):
     p = special_file(watched.root, "fifo", "target")
     watched.freeze()

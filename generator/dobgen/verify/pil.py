@@ -18,8 +18,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from dobgen.app.folders import checked_folder, scratch_dir
 from dobgen.app.resources import firmware_dir
 from dobgen.errors import VerificationError
+from dobgen.pipeline.schema import load_model_json
 
 __all__ = [
     "BENCH_STEPS",
@@ -294,26 +296,40 @@ def _bench(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, opt: str, b
     return n / BENCH_STEPS, max(per, default=0)
 
 
+def _controller(cdir: str | Path) -> tuple[str, str]:
+    """The controller's prefix and kernel name from its checked model.json (never from file
+    names found in the folder): the prefix is a C identifier, so every path built from it
+    stays in the folder."""
+    cdir = Path(cdir)
+    if not (cdir / "model.json").exists() or not (cdir / "pil_main.c").exists():
+        raise VerificationError(f"{cdir} is not a `dobgen codegen` output directory")
+    model = load_model_json(cdir / "model.json")
+    prefix, fmt = model["prefix"], model["format"]
+    missing = [
+        n for n in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h") if not (cdir / n).is_file()
+    ]
+    if missing:
+        raise VerificationError(
+            f"{cdir}: {', '.join(missing)} missing (model.json names the controller {prefix!r}): "
+            f"regenerate the folder with `dobgen codegen`"
+        )
+    return prefix, {"float32": "f32"}.get(fmt, fmt)
+
+
 def run_pil(cdir: str | Path, targets=("m4f", "m0"), opt: str = "-O2") -> list[PilResult]:
+    """Build and run the controller in ``cdir`` on each target; links in the folder refused."""
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm"):
         if shutil.which(tool) is None:
             raise VerificationError(
                 f"{tool} is required for `dobgen pil` (scripts/setup.sh installs it)"
             )
-    cdir = Path(cdir).resolve()
-    hdr = sorted(p for p in cdir.glob("*_vectors.h"))
-    if not hdr or not (cdir / "pil_main.c").exists():
-        raise VerificationError(f"{cdir} is not a `dobgen codegen` output directory")
-    prefix = hdr[0].name[: -len("_vectors.h")]
-    fmt = prefix.rsplit("_", 1)[1]
-    kern = {"float32": "f32"}.get(fmt, fmt)
+    cdir = checked_folder(cdir, "the PIL folder")  # no link or special file anywhere inside
+    prefix, kern = _controller(cdir)
     out = []
     for tgt in targets:
         if tgt not in TARGETS:
             raise VerificationError(f"unknown PIL target {tgt!r}; valid: {', '.join(TARGETS)}")
-        bdir = cdir / "pil" / tgt
-        if bdir.exists():
-            shutil.rmtree(bdir)
+        bdir = scratch_dir(cdir, f"pil/{tgt}")  # emptied and created without following a link
         elf = _build(cdir, prefix, kern, tgt, bdir, bench=False, opt=opt)
         rc, console = _qemu(tgt, elf)
         m = re.search(r"PIL total_mismatches=(\d+)", console)

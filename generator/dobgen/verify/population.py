@@ -7,6 +7,9 @@ spec it was made from) and the population (the spec's, a population file, more s
 
 from __future__ import annotations
 
+import os
+import stat
+import tomllib
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +35,7 @@ from dobgen.plant.population import members
 from dobgen.spec.checks import check_variations
 from dobgen.spec.parse import load_spec
 from dobgen.spec.population import parse_population_tables, resolve_population_frd
+from dobgen.spec.reader import MAX_SPEC_BYTES, read_regular
 from dobgen.spec.schema import PopulationSpec, Spec
 
 __all__ = [
@@ -85,13 +89,16 @@ def verify_design(
 def with_population_file(spec: Spec, path: str | Path) -> Spec:
     """``spec`` with the ``[population]`` / ``[disturbance_set]`` tables of the TOML file
     ``path``."""
-    import tomllib
-
+    raw = read_regular(path, "<population file>", MAX_SPEC_BYTES)  # a FIFO: refused at once
     try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as e:
-        raise SpecError("<population file>", f"cannot read {path}: {e.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise SpecError(
+            "<population file>", f"{path} is not a UTF-8 text file (TOML is UTF-8)"
+        ) from None
+    except RecursionError:
+        raise SpecError("<population file>", f"{path} is nested too deeply") from None
+    except tomllib.TOMLDecodeError as e:
         raise SpecError("<population file>", f"{path} is not valid TOML: {e}") from None
     # measured variants (frd = "drive17.csv") are found next to the population file, like a spec's
     out = resolve_population_frd(parse_population_tables(data, spec), Path(path).resolve().parent)
@@ -160,15 +167,26 @@ def with_samples(spec: Spec, samples: int | None) -> Spec:
 
 
 def is_design_json(path: str | Path) -> bool:
-    """Whether ``path`` names a JSON file (a design.json) rather than a TOML spec."""
+    """Whether ``path`` names a JSON file (a design.json) rather than a TOML spec.
+
+    Only a regular file is looked into (opened non-blocking): a FIFO, device or directory
+    raises :class:`dobgen.errors.SpecError` at once instead of blocking the read.
+    """
     p = Path(path)
-    if p.suffix.lower() == ".json":
-        return True
     try:
-        with open(p, "rb") as f:
-            return f.read(64).lstrip().startswith(b"{")
-    except OSError:
-        return False
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as e:
+        raise SpecError("TARGET", f"cannot read {p}: {e.strerror}") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise SpecError("TARGET", f"{p} is not a regular file (a directory, FIFO or device)")
+        if p.suffix.lower() == ".json":
+            return True
+        return os.read(fd, 64).lstrip().startswith(b"{")
+    except OSError as e:
+        raise SpecError("TARGET", f"cannot read {p}: {e.strerror}") from None
+    finally:
+        os.close(fd)
 
 
 def run_verify(
@@ -181,7 +199,8 @@ def run_verify(
 ) -> PopulationReport:
     """``dobgen verify``: TARGET is a spec (designed here) or a design.json (with ``spec_path``,
     the spec it was made from, for the plant sections and the population)."""
-    if is_design_json(target):
+    as_json = is_design_json(target)
+    if as_json:
         if spec_path is None:
             raise SpecError(
                 "--spec",
@@ -202,7 +221,7 @@ def run_verify(
         raise SpecError(
             "population", "the spec has no [population] table: add one, or give --population FILE"
         )
-    if is_design_json(target):
+    if as_json:
         return verify_json(target, sp, limit, simulate)
     d = design(sp, population_check=False)  # robust search if population.design = "robust"
     return verify_design(d, sp, limit, simulate)

@@ -1,5 +1,10 @@
 """``dobgen test DIR``: build a generated controller's Unity tests with gcc and run them,
-once plainly and once under ASan/UBSan."""
+once plainly and once under ASan/UBSan.
+
+The folder is checked first (no symbolic link, FIFO or device anywhere inside it:
+:func:`dobgen.app.folders.checked_folder`) and its ``build`` directory is made afresh without
+following a link, so the tests always run on binaries built from the folder's sources.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +14,16 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from dobgen.app.folders import checked_folder, scratch_dir
 from dobgen.app.resources import ResourceError, unity_src
 from dobgen.errors import VerificationError
 
 __all__ = ["UNITY_SUMMARY", "TIMEOUT_S", "TestRun", "unity_dir", "run_make", "run_tests"]
 
 UNITY_SUMMARY = re.compile(r"^(\d+) Tests (\d+) Failures (\d+) Ignored", re.M)
-TIMEOUT_S = 300
+# one make target: a few seconds of gcc unloaded (the ASan build is the longest); 60 x that
+# leaves room for a host five times slower and busy, while a hung test binary still ends
+TIMEOUT_S = 600
 
 
 @dataclass(frozen=True)
@@ -60,7 +68,9 @@ def run_make(d: Path, target: str) -> TestRun:
 
 
 def run_tests(d: str | Path) -> list[TestRun]:
-    d = Path(d)
-    if not (d / "Makefile").exists():
+    """Run ``make test`` and ``make test-san`` in the checked folder ``d`` (a fresh build)."""
+    d = checked_folder(d, "the test folder")
+    if not (d / "Makefile").is_file():
         raise VerificationError(f"{d} has no Makefile: is it a `dobgen codegen` output directory?")
+    scratch_dir(d, "build")  # a stale or planted binary is never run
     return [run_make(d, "test"), run_make(d, "test-san")]

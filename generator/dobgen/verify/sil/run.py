@@ -12,8 +12,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from dobgen.app.folders import checked_folder, path_component
 from dobgen.app.outdir import as_output
 from dobgen.errors import UsageError, VerificationError
+from dobgen.pipeline.schema import load_model_json
 from dobgen.verify.sil import vm
 from dobgen.verify.sil.batch import run_batch
 from dobgen.verify.sil.bus import BusConfig
@@ -25,6 +27,7 @@ __all__ = [
     "MAX_STEPS",
     "native_bus",
     "build_node",
+    "checked_node",
     "run_jobs",
     "verdict",
     "report",
@@ -74,14 +77,35 @@ def native_bus(channel: str = "vcan0") -> tuple[bool, str]:
         s.close()
 
 
-def build_node(cdir: Path) -> None:
-    if not (cdir / "model.json").exists() or not (cdir / "Makefile").exists():
+BUILD_S = 600  # make sil: seconds of gcc unloaded; generous for a slow, busy host
+
+
+def checked_node(d: str | os.PathLike) -> tuple[Path, dict]:
+    """A codegen folder for a SIL node and its model.json, both checked before any build.
+
+    The folder holds no link or special file (:func:`dobgen.app.folders.checked_folder`);
+    model.json is validated by its schema and physical ranges
+    (:func:`dobgen.pipeline.schema.load_model_json`), so its prefix (which names the DBC and
+    candump files) is a C identifier: never a path.
+    """
+    cdir = checked_folder(d, "the SIL folder")
+    if not (cdir / "model.json").is_file() or not (cdir / "Makefile").is_file():
         raise VerificationError(
             f"{cdir} is not a `dobgen codegen` output directory (no model.json/Makefile)"
         )
-    r = subprocess.run(
-        ["make", "-s", "-C", str(cdir), "sil"], capture_output=True, text=True, timeout=300
-    )
+    model = load_model_json(cdir / "model.json")
+    path_component(model["prefix"], f"{cdir / 'model.json'}: prefix")
+    return cdir, model
+
+
+def build_node(cdir: Path) -> None:
+    """``make sil`` in a folder checked by :func:`checked_node`."""
+    try:
+        r = subprocess.run(
+            ["make", "-s", "-C", str(cdir), "sil"], capture_output=True, text=True, timeout=BUILD_S
+        )
+    except subprocess.TimeoutExpired:
+        raise VerificationError(f"building the SIL node in {cdir}: no end in {BUILD_S} s") from None
     if r.returncode != 0:
         raise VerificationError(f"building the SIL node in {cdir} failed:\n{r.stderr[-2000:]}")
 
@@ -383,28 +407,23 @@ def sil(
                 "--candump: candump is not installed (Debian: apt install can-utils)"
             )
     od = as_output(out, "sil") if out else None  # refuses a directory holding user files
-    cdirs = [Path(d).resolve() for d in dirs]
-    for c in cdirs:
+    nodes = [checked_node(d) for d in dirs]  # every folder and model.json before any build
+    prefixes = [m["prefix"] for _, m in nodes]
+    if len(set(prefixes)) != len(prefixes):
+        raise SilOptionError(
+            "CDIRS",
+            f"two folders hold the same controller ({', '.join(prefixes)}): one bus, "
+            "one node per controller name",
+        )
+    for c, _ in nodes:
         build_node(c)
     outp = Path(tempfile.mkdtemp(prefix="dobgen-sil-"))
-    jobs = []
-    for c in cdirs:
-        model = json.loads((c / "model.json").read_text())
-        write_dbc(outp / f"{model['prefix']}.dbc", model)
-        job = {"dir": str(c), "steps": steps, "inject": inject}
-        if candump:
-            job["candump"] = str(outp / f"{model['prefix']}.candump")
-        jobs.append(job)
-    results, used, wall = run_jobs(jobs, transport, outp, bus)
-    (outp / "sil.json").write_text(json.dumps(results))
-    text = report(results, used, wall, outp)
-    if (
-        od is not None
-    ):  # publish the report, traces, DBC and candump files; the job files stay behind
-        with od.staging() as tmp:
-            for f in outp.iterdir():
-                if f.is_file() and f.name not in ("jobs.json", "results.json"):
-                    shutil.copyfile(f, tmp / f.name)
+    try:  # the work folder (jobs, results, the VM's console) goes on success, failure, signal
+        results, used, wall, text = _run_and_report(
+            nodes, steps, inject, transport, outp, bus, candump, od
+        )
+    finally:
+        shutil.rmtree(outp, ignore_errors=True)
     codes = []
     msgs = []
     for r in results:
@@ -413,3 +432,23 @@ def sil(
         msgs += m
     code = max(codes) if codes else 5
     return code, f"dobgen sil: bus: {used}\n" + text + ("\n" + "\n".join(msgs) if msgs else "")
+
+
+def _run_and_report(nodes, steps, inject, transport, outp, bus, candump, od):
+    """Write the DBCs, run the jobs in ``outp``, write the report; publish it into ``od``."""
+    jobs = []
+    for c, model in nodes:
+        write_dbc(outp / f"{model['prefix']}.dbc", model)
+        job = {"dir": str(c), "steps": steps, "inject": inject}
+        if candump:
+            job["candump"] = str(outp / f"{model['prefix']}.candump")
+        jobs.append(job)
+    results, used, wall = run_jobs(jobs, transport, outp, bus)
+    (outp / "sil.json").write_text(json.dumps(results))
+    text = report(results, used, wall, outp)
+    if od is not None:  # publish the report, traces, DBC and candump files (not the job files)
+        with od.staging() as tmp:
+            for f in outp.iterdir():
+                if f.is_file() and f.name not in ("jobs.json", "results.json"):
+                    shutil.copyfile(f, tmp / f.name)
+    return results, used, wall, text
