@@ -277,7 +277,12 @@ def test_strict_design_names_every_doubt_and_exits_10(tmp_path):
         for k in ot["targets"]:
             assert (f"{names[k]} " in line[0]) == (k in ot["missed"]), k
         assert f"fc {ot['sampled']['fc_hz']:.1f} Hz" in line[0] or "fc_hz" not in ot["missed"]
-    doubtful = bool(ot["missed"]) or any(v != "yes" for v in verdicts)
+    loop_checks = d["metrics"]["sampled"]["checks"]
+    loop_bad = [k for k in ("ms_without", "ms_with", "pes") if loop_checks[k]["verdict"] != "yes"]
+    labels = {"ms_without": "Ms without the DO", "ms_with": "Ms with the DO", "pes": "PES variance"}
+    for k in loop_bad:  # a loop check not established is a warning line of its own
+        assert f"dobgen: warning: loop check not established: {labels[k]}" in r.stdout
+    doubtful = bool(ot["missed"]) or any(v != "yes" for v in verdicts) or bool(loop_bad)
     assert r.returncode == (EXIT_STRICT if doubtful else 0), r.stderr
     assert EXIT_STRICT == 10 and "Traceback" not in r.stderr
 

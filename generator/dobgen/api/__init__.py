@@ -199,19 +199,26 @@ def _place_models(p: dict, plant, nominal) -> None:
 # design, figures
 
 
-def design(spec):
+def design(spec, *, fast: bool = False):
     """Design the DO for a spec (the paper's LMI synthesis in the spec's domain).
 
     Parameters
     ----------
     spec : dobgen.spec.parse.Spec, str or pathlib.Path
         A spec, or the path of a TOML spec.
+    fast : bool
+        Skip the limit-of-performance solve and the time-domain check of the PES variance
+        (``dobgen design --fast``): the same DO and figures, those checks "not established
+        (skipped by --fast)" in ``warnings`` and the report.
 
     Returns
     -------
-    dobgen.design.Design
-        Immutable; ``do_ss()`` / ``controller_ss()`` give python-control systems,
-        ``metrics()`` the figures, ``certificate`` the checks.
+    dobgen.pipeline.design.Design
+        Immutable; ``loop()`` gives the loop that runs as python-control systems in
+        python-control's negative-feedback convention (``L = -P (C - K) z^-delay``, so
+        ``control.feedback(d.loop().L)`` is T), ``do_ss()`` / ``controller_ss()`` the DO and
+        C (C carries the feedback's minus sign), ``metrics()`` the figures, ``certificate``
+        the checks (``certificate.ok``), ``warnings`` every doubt the terminal prints.
 
     Raises
     ------
@@ -228,7 +235,7 @@ def design(spec):
             f"{type(spec).__name__}"
         )
     with _quiet():
-        return _design(spec)
+        return _design(spec, fast=fast)
 
 
 def design_from(
@@ -244,6 +251,7 @@ def design_from(
     delay_samples: int = 1,
     method: str = "hinf",
     name: str = "design",
+    fast: bool = False,
     **overrides,
 ):
     """Design a DO for a plant in one call: the spec is built from the arguments.
@@ -266,6 +274,8 @@ def design_from(
         Sample rate (Hz).
     crossover_hz, phase_margin_deg, gain_margin_db, sensitivity_peak_db : float
         Outer-loop targets.
+    fast : bool
+        As :func:`design`.
     **overrides
         Further spec keys, nested with double underscores (``weight__base__lower_db=-20``).
 
@@ -296,7 +306,7 @@ def design_from(
     }
     if nominal is None and not isinstance(plant, _control().FrequencyResponseData):
         nominal = plant
-    return design(spec_from(data, plant=plant, nominal=nominal, **overrides))
+    return design(spec_from(data, plant=plant, nominal=nominal, **overrides), fast=fast)
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,16 +360,15 @@ def load_design(path: str | Path) -> SavedDesign:
 
 
 def loops(d, with_do: bool = True) -> dict:
-    """The loop that runs as python-control systems, in python-control's convention.
+    """The loop that runs as python-control systems: ``d.loop(with_do).as_dict()``.
 
-    ``L`` is the open loop of negative feedback: the plant input is u = -(C - K) y with the
-    delay, and L = -P (C - K) z^-delay, so ``control.feedback(L)`` is the complementary
-    sensitivity T = L / (1 + L); ``S`` = 1 / (1 + L) (its peak is dobgen's Ms).
-    ``control.margin(L)`` gives dobgen's gain margin; its phase margin is the worst over every
-    gain crossover, dobgen's PM the one at fc, the first crossover
-    (``control.stability_margins(L, returnall=True)`` lists both).
-    (``controller_ss()`` is C, u = C y: it carries the minus sign, so ``feedback(P * C)``
-    is not this loop.)
+    Sign convention: ``L`` is the open loop of python-control's negative feedback,
+    ``L = -P (C - K) z^-delay`` (the plant input is u = (C - K) y, delayed; C carries the
+    minus sign), so ``control.feedback(L)`` is T = L / (1 + L), ``S`` = 1 / (1 + L) (its peak
+    is dobgen's Ms) and ``PS`` = P / (1 + L) (plant-input disturbance to PES).
+    ``control.stability_margins(L, method="frd")`` gives dobgen's GM and PM (the worst gain
+    crossover); see :class:`dobgen.pipeline.control_loop.LoopSystems` for why not the default
+    polynomial method.
 
     Parameters
     ----------
@@ -370,24 +379,9 @@ def loops(d, with_do: bool = True) -> dict:
     Returns
     -------
     dict of str to control.StateSpace
-        ``L``, ``S``, ``T``, discrete at the design's sample time, with named signals.
+        ``L``, ``S``, ``T``, ``PS``, discrete at the design's sample time, with named signals.
     """
-    from dobgen.loop.outer import loop_gain
-    from dobgen.loop.sampled import running_controller
-
-    control = _control()
-    s = d.sampled
-    Cu = running_controller(s.C_d, s.K_d if with_do else None, s.delay)
-    L = to_control(loop_gain(s.P_d, Cu))
-    tag = "with DO" if with_do else "without DO"
-    L = control.ss(L.A, L.B, L.C, L.D, L.dt, inputs="e", outputs="y", name=f"L ({tag})")
-    S = control.feedback(control.ss([], [], [], [[1.0]], L.dt), L)
-    T = control.feedback(L, 1)
-    return {
-        "L": L,
-        "S": control.ss(S.A, S.B, S.C, S.D, L.dt, inputs="n", outputs="e", name=f"S ({tag})"),
-        "T": control.ss(T.A, T.B, T.C, T.D, L.dt, inputs="r", outputs="y", name=f"T ({tag})"),
-    }
+    return d.loop(with_do).as_dict()
 
 
 def figures(d) -> dict:

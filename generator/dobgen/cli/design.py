@@ -17,37 +17,6 @@ from dobgen.errors import EXIT_STRICT
 __all__ = ["design", "codegen", "tradeoff_cmd", "example_cmd", "schema_cmd"]
 
 
-def _verdict_lines(d) -> tuple[list[str], list[str]]:
-    """The certificate's verdict counts and the targets missed on the loop that runs, and the
-    reasons ``--strict`` fails on (empty: every check passed and every target is met)."""
-    checks = tuple(getattr(d.do, "checks", ()) or ())
-    count = {v: sum(c.verdict == v for c in checks) for v in ("yes", "no", "not established")}
-    line = "dobgen: certificate: " + ", ".join(f"{n} {v}" for v, n in count.items())
-    doubtful = []
-    for v in ("no", "not established"):
-        names = [c.name for c in checks if c.verdict == v]
-        if names:
-            line += f"; {v}: " + ", ".join(names)
-            doubtful.append(f"{len(names)} certificate check(s) {v}")
-    lines = [line]
-    ot = (getattr(d.sampled, "checks", None) or {}).get("outer_targets")
-    if ot:
-        fmt = {"fc_hz": ("fc", "%.1f Hz"), "gm_db": ("GM", "%.2f dB"), "pm_deg": ("PM", "%.1f deg")}
-        fmt["ms_db"] = ("Ms", "%.2f dB")
-        missed = [
-            f"{fmt[k][0]} {fmt[k][1] % ot['sampled'][k]} (target {fmt[k][1] % ot['targets'][k]})"
-            for k in ot["missed"]
-        ]
-        if missed:
-            lines.append(
-                "dobgen: outer-loop targets missed on the loop that runs: " + ", ".join(missed)
-            )
-            doubtful.append(f"{len(missed)} outer-loop target(s) missed on the loop that runs")
-        else:
-            lines.append("dobgen: outer-loop targets met on the loop that runs")
-    return lines, doubtful
-
-
 @main.command()
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option(
@@ -64,11 +33,18 @@ def _verdict_lines(d) -> tuple[list[str], list[str]]:
 @click.option(
     "--strict",
     is_flag=True,
-    help=f"exit {EXIT_STRICT} when a certificate check failed or is not established, or an "
-    "outer-loop target is missed on the loop that runs (the outputs are written all the same)",
+    help=f"exit {EXIT_STRICT} on any warning the summary prints: a certificate or loop check "
+    "failed or not established, an outer-loop target missed on the loop that runs, an unstable "
+    "DO (the outputs are written all the same)",
+)
+@click.option(
+    "--fast",
+    is_flag=True,
+    help="skip the limit-of-performance solve and the time-domain check of the PES variance "
+    "(same DO and figures; those checks are reported as not established), for iterating",
 )
 @common_options
-def design(spec, out, force, as_json, compare, strict):
+def design(spec, out, force, as_json, compare, strict, fast):
     """Design the DO for SPEC (TOML) in the spec's domain (synthesis.domain)."""
 
     def body():
@@ -84,7 +60,7 @@ def design(spec, out, force, as_json, compare, strict):
 
         for n in sampling_notes(sp):
             echo(f"dobgen: note: {n}", err=True)
-        d = run_design(sp)
+        d = run_design(sp, fast=fast)
         rows = None
         if compare:
             from dobgen.pipeline.design import compare_baselines
@@ -112,11 +88,11 @@ def design(spec, out, force, as_json, compare, strict):
             from dobgen.report.design import render_report
 
             echo(render_report(d, rows))
-        lines, doubtful = _verdict_lines(d)
-        for line in lines:
+        v = d.verdicts  # the same facts as Design.warnings
+        for line in v.lines:
             echo(line, err=bool(as_json))
-        if strict and doubtful:
-            echo(f"dobgen: --strict: {'; '.join(doubtful)} (exit {EXIT_STRICT})", err=True)
+        if strict and v.warnings:
+            echo(f"dobgen: --strict: {len(v.warnings)} warning(s) (exit {EXIT_STRICT})", err=True)
             return EXIT_STRICT
         return 0
 

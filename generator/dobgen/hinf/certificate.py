@@ -25,7 +25,7 @@ from dobgen.canonical import round_up
 from dobgen.hinf.conditioning import scale_plant
 from dobgen.hinf.genplant import GeneralizedPlant, close_loop
 from dobgen.hinf.lmi import Synthesis, unscale_controller
-from dobgen.loop.method import NO, UNKNOWN, YES, Check
+from dobgen.loop.method import NO, UNKNOWN, YES, Check, checks_ok
 from dobgen.lti import StateSpace, d2c_bilinear, hinf_norm, hinf_norm_grid
 
 __all__ = [
@@ -91,8 +91,15 @@ class Certificate:
 
     @property
     def checks(self) -> tuple[str, ...]:
-        """Names of the checks that ran (whatever their verdict)."""
+        """Names of the checks that ran (whatever their verdict); the checks themselves, with
+        verdict and detail, are ``verdicts``."""
         return tuple(c.name for c in self.verdicts)
+
+    @property
+    def ok(self) -> bool:
+        """Every check ran and passed: True only when each verdict is "yes" (a check "not
+        established" or "no" makes it False; ``dobgen design`` prints the same count)."""
+        return checks_ok(self.verdicts)
 
     def verdict(self, name_start: str) -> str:
         for c in self.verdicts:

@@ -39,6 +39,7 @@ __all__ = [
     "DoResult",
     "method",
     "methods",
+    "checks_ok",
     "register",
     "synthesize",
 ]
@@ -56,6 +57,11 @@ class Check:
 
     def as_dict(self) -> dict:
         return {"check": self.name, "verdict": self.verdict, "detail": self.detail}
+
+
+def checks_ok(checks) -> bool:
+    """Every check ran and passed: each verdict is "yes" (a "not established" is not)."""
+    return all(c.verdict == YES for c in checks)
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,6 +135,11 @@ class DoResult:
     def all_passed(self) -> bool:
         """No check failed (a "not established" verdict is not a failure)."""
         return all(c.verdict != NO for c in self.checks)
+
+    @property
+    def ok(self) -> bool:
+        """Every check ran and passed (each verdict "yes")."""
+        return checks_ok(self.checks)
 
 
 @runtime_checkable

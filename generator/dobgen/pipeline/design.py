@@ -12,6 +12,7 @@ that runs (plant ZOH, discrete controllers, delay): ``Design.sampled``.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -27,18 +28,23 @@ from dobgen.loop.analysis import LoopMetrics
 from dobgen.loop.baselines import conventional_do
 from dobgen.loop.data import evaluate_on_data
 from dobgen.loop.evaluation import Sampled, evaluate, narrowband_checks
-from dobgen.loop.method import DoResult, synthesize
+from dobgen.loop.method import UNKNOWN, DoResult, synthesize
 from dobgen.loop.outer import OuterLoop
 from dobgen.loop.population import PopulationReport, verify_population
-from dobgen.loop.running import Loop, build_loop, disturbance_shaping
+from dobgen.loop.running import build_loop, disturbance_shaping
+from dobgen.loop.sampled import loop_warnings
 from dobgen.lti import StateSpace, c2d
+from dobgen.pipeline.control_loop import DesignLoop, LoopSystems
+from dobgen.pipeline.verdicts import FAST_NOTE, Verdicts, verdicts
 from dobgen.plant.build import PlantModels
 from dobgen.plant.population import members
 from dobgen.spec.schema import Spec
 
 __all__ = [
+    "FAST_SKIPS",
     "FORMAT_VERSION",
     "Design",
+    "LoopSystems",
     "Sampled",
     "SynthesisSummary",
     "compare_baselines",
@@ -48,6 +54,8 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 2
+# what ``fast`` leaves out (the figures a design reports do not depend on either)
+FAST_SKIPS = ("the limit-of-performance solve", "the time-domain check of the PES variance")
 
 
 @dataclass(frozen=True)
@@ -67,8 +75,11 @@ class Design:
     ----------
     spec : Spec
         The spec as the method used it (with the weight bandwidth a search chose).
-    loop : Loop
-        The loop that runs without the DO.
+    loop : DesignLoop
+        The loop that runs: its attributes (``P_d``, ``C_d``, ``delay``, ...) are the loop
+        without the DO; ``loop()`` gives the loop with the DO as python-control systems in
+        python-control's negative-feedback convention, ``L = -P (C - K) z^-delay``
+        (``control.feedback(d.loop().L)`` is dobgen's closed loop T).
     do : DoResult
         The DO method's result (``do.method``, ``do.K``, ``do.K_d``, ``do.checks``, ``do.detail``).
     sampled : Sampled
@@ -77,14 +88,18 @@ class Design:
         The loop that runs on every member of the spec's ``[population]``.
     frd_check : dict or None
         The loop on the measured points of ``plant.frd``.
+    fast : bool
+        Designed with ``fast``: the limit-of-performance solve and the time-domain check
+        were skipped (the PES two-ways check is "not established (skipped by --fast)").
     """
 
     spec: Spec
-    loop: Loop
+    loop: DesignLoop
     do: DoResult
     sampled: Sampled
     population: PopulationReport | None = None
     frd_check: dict | None = None
+    fast: bool = False
 
     # -- the loop and the DO ------------------------------------------------------------
 
@@ -149,11 +164,32 @@ class Design:
         """The convex synthesis record of a convex design (None for other methods)."""
         return self.do.detail if isinstance(self.do.detail, ConvexResult) else None
 
+    # -- what the design must say loudly ----------------------------------------------------
+
+    @cached_property
+    def verdicts(self) -> Verdicts:
+        """The certificate's verdict counts, the targets missed on the loop that runs and every
+        doubt: what ``dobgen design`` prints (``verdicts.lines``), computed once."""
+        skipped = FAST_SKIPS if self.fast else ()
+        return verdicts(self.do.checks, self.sampled.checks, self.sampled.K_d, skipped)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Every doubt about the design, one sentence each (empty: every check ran and
+        passed, every outer-loop target is met on the loop that runs, the DO is stable):
+        certificate checks failed or not established, loop checks not established (also
+        those ``fast`` skipped), targets missed on the loop that runs, an unstable DO.  The
+        same facts as the lines ``dobgen design`` prints (one function computes both)."""
+        return self.verdicts.warnings
+
     # -- python-control views ------------------------------------------------------------
 
     def do_ss(self, sampled: bool = False):
-        """The DO as a :class:`control.StateSpace` (plant output y -> u_DO; the plant input is u_C
-        - u_DO).
+        """The DO K as a :class:`control.StateSpace` (plant output y -> u_DO; the plant input is
+        u_C - u_DO).
+
+        Sign convention: the loop that runs is python-control's negative feedback around
+        ``L = -P (C - K) z^-delay``; ``loop()`` gives L, S, T closed that way.
 
         Parameters
         ----------
@@ -166,6 +202,11 @@ class Design:
     def controller_ss(self, sampled: bool = False):
         """The outer-loop controller C as a :class:`control.StateSpace` (y -> u_C).
 
+        Sign convention: C carries the minus sign of the feedback (u_C = C y is added to the
+        plant input), so python-control's negative-feedback open loop is ``-P C`` (with the
+        DO: ``-P (C - K) z^-delay``, ``loop().L``); ``control.feedback(P * C)`` is not this
+        loop.
+
         Parameters
         ----------
         sampled : bool
@@ -176,7 +217,9 @@ class Design:
         )
 
     def plant_ss(self, nominal: bool = False):
-        """The plant P (or the nominal model Pn) as a continuous :class:`control.StateSpace`."""
+        """The plant P (or the nominal model Pn) as a continuous :class:`control.StateSpace`
+        (plant input u -> y; the loop's sign convention is in ``controller_ss`` and
+        ``loop()``)."""
         return to_control(self.plant.Pn if nominal else self.plant.P)
 
     def __repr__(self) -> str:
@@ -238,22 +281,71 @@ class Design:
         }
 
 
-def _design(spec: Spec) -> Design:
+def _design(spec: Spec, fast: bool = False) -> Design:
     loop = build_loop(spec)
     do = synthesize(loop, spec)
     spec = do.spec if do.spec is not None else spec
     progress.stage("analysis of the loop that runs")
+    td = do.time_domain if do.time_domain is not None else (_SKIPPED_TD if fast else None)
     sampled = evaluate(
-        loop, do.K_d, spec, do.W_d, do.gamma_bound, do.time_domain, two_way_checks=do.two_way_checks
+        loop, do.K_d, spec, do.W_d, do.gamma_bound, td, two_way_checks=do.two_way_checks
     )
-    return Design(spec, loop, do, sampled)
+    if td is _SKIPPED_TD:
+        sampled = _skipped_time_domain(sampled)
+    return Design(spec, DesignLoop.of(loop, sampled.K_d, spec.name), do, sampled, fast=fast)
 
 
-def design(spec: Spec, population_check: bool = True) -> Design:
+_NAN = float("nan")
+_SKIPPED_TD = {
+    "samples": 0,
+    "period": 0,
+    "input": f"none ({FAST_NOTE})",
+    "skipped": FAST_NOTE,
+    "var_without": _NAN,
+    "var_with": _NAN,
+    "ratio": _NAN,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class _FastSampled(Sampled):
+    """The loop that runs without its time-domain check (``fast``): the PES figures are the
+    impulse-response energy alone, their two-ways check "not established" with the reason."""
+
+    @property
+    def pes_established(self) -> bool:
+        return True  # not cross-checked (the check says so), but not disputed either
+
+
+def _skipped_time_domain(s: Sampled) -> Sampled:
+    checks = dict(s.checks)
+    if "pes" in checks:
+        checks["pes"] = {
+            "verdict": UNKNOWN,
+            "skipped": True,
+            "detail": f"impulse-response energy only; the time-domain simulation was {FAST_NOTE}",
+        }
+    warnings = loop_warnings(s.without, s.with_do, checks) if s.checks else s.warnings
+    fields = {k: getattr(s, k) for k in Sampled.__dataclass_fields__}
+    return _FastSampled(**{**fields, "checks": checks, "warnings": warnings})
+
+
+def design(spec: Spec, population_check: bool = True, fast: bool = False) -> Design:
     """The design; with a ``[population]`` (and ``population_check``) also verified on every
-    member."""
+    member.
+
+    Parameters
+    ----------
+    spec : Spec
+    population_check : bool
+        Verify a ``[population]`` on every member.
+    fast : bool
+        Skip the limit-of-performance solve (report) and the time-domain check of the loop
+        that runs: the DO and every figure are the same; the PES two-ways check is "not
+        established (skipped by --fast)".
+    """
     with limited_threads():  # BLAS/OpenMP pinned for the solves (DOBGEN_THREADS; 1 by default)
-        d = _design(spec)
+        d = _design(spec, fast)
     if spec.plant_frd is not None:
         d = replace(d, frd_check=evaluate_on_data(d))
     if spec.population is None or not population_check:

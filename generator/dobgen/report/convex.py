@@ -190,6 +190,11 @@ def _certificate_lines(c: dict, weighted_cost: float) -> list[str]:
 def limit_lines(d) -> list[str]:
     """'Limit of performance' (report.md) for any design."""
     out = ["## Limit of performance", ""]
+    if getattr(d, "fast", False):
+        return out + [
+            "Not computed: skipped by --fast (the convex limit-of-performance solve).",
+            "",
+        ]
     try:
         lp = limit_of_performance(d.sampled, d.spec)
     except Exception as e:  # an informational section: it never stops a report

@@ -153,7 +153,6 @@ def _sampled(d: Design) -> list[str]:
     ]
     for k, label, fmt in SAMPLED_ROWS:
         out.append(f"| {label} | {_f(fmt, s['without'][k])} | {_f(fmt, s['with'][k])} |")
-    td = s["time_domain"]
     pes_txt = _f("{:+.2f} %", -s["pes_improvement_pct"])
     out += [
         "",
@@ -178,14 +177,7 @@ def _sampled(d: Design) -> list[str]:
         + ", ".join(f"{k} Hz: {v:+.2f} dB" for k, v in s["s_ratio_db"].items())
         + ".",
         "",
-        f"Time-domain check: a sample-by-sample simulation of the loop, {td['samples']} samples "
-        "of a "
-        f"random-phase multisine (flat spectrum, period {td['period']}; variance over the last "
-        "period) "
-        "gives a PES variance ratio "
-        f"{td['ratio']:.4f} against {d.sampled.with_do.pes_var / d.sampled.without.pes_var:.4f} "
-        "from the closed "
-        f"loop's impulse-response energy ({s['time_vs_frequency_ratio_error_pct']:+.2f} %).",
+        _time_domain_line(d, s),
         "",
     ]
     for nb in s["narrowband"]:
@@ -204,6 +196,25 @@ def _sampled(d: Design) -> list[str]:
     if s["narrowband"]:
         out.append("")
     return out
+
+
+def _time_domain_line(d: Design, s: dict) -> str:
+    td = s["time_domain"]
+    if td.get("skipped"):
+        return (
+            f"Time-domain check: not run ({td['skipped']}); the PES variance is the closed "
+            "loop's impulse-response energy alone (not established two ways)."
+        )
+    return (
+        f"Time-domain check: a sample-by-sample simulation of the loop, {td['samples']} samples "
+        "of a "
+        f"random-phase multisine (flat spectrum, period {td['period']}; variance over the last "
+        "period) "
+        "gives a PES variance ratio "
+        f"{td['ratio']:.4f} against {d.sampled.with_do.pes_var / d.sampled.without.pes_var:.4f} "
+        "from the closed "
+        f"loop's impulse-response energy ({s['time_vs_frequency_ratio_error_pct']:+.2f} %)."
+    )
 
 
 def _baselines(rows) -> list[str]:
@@ -258,6 +269,13 @@ def render_report(d: Design, baselines=None) -> str:
         "",
     ]
     out += [f"Note: {n}." for n in sampling_notes(sp)] + ([""] if sampling_notes(sp) else [])
+    if getattr(d, "fast", False):
+        out += [
+            "**Designed with --fast:** the limit-of-performance solve and the time-domain check "
+            "of the PES variance were skipped (reported below as not established); the DO and "
+            "every figure are those of a full run.",
+            "",
+        ]
     if sp.notes:
         out += ["## Model and assumptions", "", sp.notes.strip(), ""]
     if d.with_do is not None:

@@ -1,0 +1,109 @@
+"""Design.loop(): the loop that runs closed by python-control gives dobgen's figures.
+
+python-control computes Ms (peak of |S| on a dense grid), the gain and phase margins
+(``stability_margins(L, method="frd")``) and the PES variance (a discrete Lyapunov equation
+on PS) from the systems ``Design.loop()`` returns; they are compared with dobgen's own figures
+(Hamiltonian Ms, dobgen's crossing search, dobgen's Lyapunov solve on its own realization).
+Design.warnings and the certificate's ``ok`` are compared with the checks they summarize.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+control = pytest.importorskip("control")
+
+CASES = ["hdd_discrete", "hdd_convex"]
+
+
+def _dense_ms_db(S) -> float:
+    """Peak of |S(e^jwT)| (dB) on 400,000 points up to Nyquist."""
+    w = np.linspace(1e-3, np.pi / S.dt * (1 - 1e-9), 400_000)
+    return float(20 * np.log10(np.max(np.abs(np.squeeze(S(np.exp(1j * w * S.dt)))))))
+
+
+@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("with_do", [True, False])
+def test_python_control_closes_the_loop_to_dobgens_figures(request, name, with_do):
+    d = request.getfixturevalue(name)
+    m = d.sampled.with_do if with_do else d.sampled.without
+    sy = d.loop(with_do)
+    L, S, T, PS = sy.L, sy.S, sy.T, sy.PS
+    assert sy.with_do is with_do and L.dt == pytest.approx(1 / d.spec.sample_rate_hz, rel=1e-12)
+    assert (L.input_labels, L.output_labels) == (["e"], ["y"])
+    assert (S.input_labels, S.output_labels) == (["r"], ["e"])
+    assert (T.input_labels, T.output_labels) == (["r"], ["y"])
+    assert (PS.input_labels, PS.output_labels) == (["w"], ["y"])
+    assert L.name.endswith("L with DO" if with_do else "L without DO")
+    # python-control's own negative feedback is the T and S returned
+    Tpc = control.feedback(L)
+    Spc = control.feedback(control.ss([], [], [], [[1.0]], L.dt), L)
+    for f in (10.0, 300.0, 1000.0, 2180.0, 4000.0):
+        z = np.exp(2j * np.pi * f * L.dt)
+        assert abs(complex(np.squeeze(Tpc(z))) - complex(np.squeeze(T(z)))) < 1e-9
+        assert abs(complex(np.squeeze(Spc(z))) - complex(np.squeeze(S(z)))) < 1e-9
+    assert np.all(np.abs(control.poles(Tpc)) < 1)  # closed loop stable
+    # Ms: peak of |S| on a dense grid against dobgen's (Hamiltonian) Ms
+    assert abs(_dense_ms_db(S) - m.ms_db) < 0.01
+    # GM and PM from python-control's crossing search on the frequency response
+    gm, pm, _, _, wgc, _ = control.stability_margins(L, method="frd")
+    assert abs(20 * np.log10(gm) - m.gm_db) < 0.01
+    assert abs(pm - m.pm_deg) < 0.01
+    assert abs(wgc / (2 * np.pi) - m.fc_hz) < 0.05 * m.fc_hz
+    # every crossover python-control finds that way is a real one: |L| = 1 there
+    _, _, _, _, wgcs, _ = control.stability_margins(L, method="frd", returnall=True)
+    mags = np.abs(np.squeeze(L(np.exp(1j * np.atleast_1d(wgcs) * L.dt))))
+    assert np.all(np.abs(np.atleast_1d(mags) - 1) < 1e-6)
+    # PES variance under unit white plant-input noise: ||PS||_2^2 by python-control's dlyap
+    if d.sampled.shaping is None:
+        X = control.dlyap(PS.A, PS.B @ PS.B.T)
+        var = float((PS.C @ X @ PS.C.T + PS.D @ PS.D.T)[0, 0])
+        assert var == pytest.approx(m.pes_var, rel=1e-5)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_loop_attributes_are_the_loop_without_the_do(request, name):
+    """``d.loop`` is still the Loop (P_d, C_d, delay ...); ``d.loop()`` adds the DO."""
+    d = request.getfixturevalue(name)
+    assert d.loop.P_d is d.sampled.P_d and d.loop.delay == d.sampled.delay
+    assert d.loop.metrics(None).ms_db == pytest.approx(d.sampled.without.ms_db, abs=1e-9)
+    # the sign trap: python-control's feedback of P * C (C carries the minus sign) is not the
+    # loop that runs; feedback of -P * C z^-delay is
+    Cd = d.controller_ss(sampled=True)
+    Pd = control.ss(*(getattr(d.loop.P_d, k) for k in "ABCD"), d.loop.P_d.dt)
+    zinv = control.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], Pd.dt)
+    C_del = Cd * zinv if d.loop.delay else Cd
+    L = d.loop(False).L
+    z = np.exp(2j * np.pi * 500.0 * Pd.dt)
+    assert abs(complex(np.squeeze((-Pd * C_del)(z))) - complex(np.squeeze(L(z)))) < 1e-9
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_warnings_say_what_the_checks_say(request, name):
+    """Design.warnings names every certificate check that is not "yes", every missed
+    outer-loop target and every loop check not established; certificate.ok is every "yes"."""
+    d = request.getfixturevalue(name)
+    bad = [c for c in d.do.checks if c.verdict != "yes"]
+    ot = d.sampled.checks.get("outer_targets")
+    missed = ot["missed"] if ot else []
+    loop_bad = [k for k in ("ms_without", "ms_with", "pes") if
+                d.sampled.checks.get(k, {}).get("verdict", "yes") != "yes"]  # fmt: skip
+    rho = float(np.max(np.abs(np.linalg.eigvals(d.sampled.K_d.A))))
+    n_expected = len(bad) + bool(missed) + len(loop_bad) + (rho >= 1)
+    assert len(d.warnings) == n_expected, d.warnings
+    for c in bad:
+        assert any(c.name in w for w in d.warnings)
+    names = {"fc_hz": "fc", "gm_db": "GM", "pm_deg": "PM", "ms_db": "Ms"}
+    if missed:
+        (w,) = [w for w in d.warnings if "targets missed on the loop that runs" in w]
+        for k in ot["targets"]:
+            assert (f"{names[k]} " in w) == (k in missed)
+    verdicts = [c.verdict for c in d.do.checks]
+    assert d.verdicts.certificate_ok == all(v == "yes" for v in verdicts)
+    if hasattr(d.certificate, "ok"):
+        assert d.certificate.ok == all(v == "yes" for v in verdicts)
+    counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("yes", "no", "not established"))
+    assert d.verdicts.lines[0].startswith(f"dobgen: certificate: {counts}")
+    for w in d.warnings:  # every warning is on the terminal too
+        assert any(w in ln or ln.endswith(w) for ln in d.verdicts.lines) or "certificate" in w
