@@ -12,27 +12,41 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+EXAMPLES = ("hdd_discrete", "hdd_convex", "ois")
+FORMATS = ("q31", "q15", "float32")
+REALIZATIONS = ("sos", "modal", "dense")
+
+
 @pytest.fixture(scope="module")
-def design_json(tmp_path_factory, hdd_discrete):
+def generated(request, tmp_path_factory):
+    """One design per example (the session's design fixtures), its design.json written once,
+    and each format x realization generated at most once for the whole module."""
+    from dobgen.codegen.generate import generate
     from dobgen.pipeline.design_json import write_json
 
-    p = tmp_path_factory.mktemp("design") / "design.json"
-    write_json(hdd_discrete, p)
-    return p
+    base = tmp_path_factory.mktemp("prove")
+    designs, dirs = {}, {}
+    fixture = {"hdd_discrete": "hdd_discrete", "hdd_convex": "hdd_convex", "ois": "ois_design"}
 
+    def get(example, fmt, real):
+        if example not in designs:
+            p = base / example / "design.json"
+            p.parent.mkdir()
+            write_json(request.getfixturevalue(fixture[example]), p)
+            designs[example] = p
+        key = (example, fmt, real)
+        if key not in dirs:
+            out = base / example / f"{fmt}-{real}"
+            generate(designs[example], fmt, out, realization=real)
+            dirs[key] = out
+        return dirs[key]
 
-def _gen(design_json, base, fmt, real):
-    from dobgen.codegen.generate import generate
-
-    out = base / f"{fmt}-{real}"
-    generate(design_json, fmt, out, realization=real)
-    return out
+    return get
 
 
 @pytest.fixture(scope="module")
-def sos(tmp_path_factory, design_json):
-    base = tmp_path_factory.mktemp("prove")
-    return {f: _gen(design_json, base, f, "sos") for f in ("q31", "q15", "float32")}
+def sos(generated):
+    return {f: generated("hdd_discrete", f, "sos") for f in FORMATS}
 
 
 def _check_proven(d):
@@ -48,26 +62,32 @@ def _check_proven(d):
         p.function.endswith("_step") and p.kind == "postcondition" and p.status == "Valid"
         for p in r.counted
     )
+    if r.fmt != "float32":
+        b = r.saturation
+        assert b.certified and b.worst_bound < 1 and b.horizon >= 64, text
     return r
 
 
-@pytest.mark.parametrize("fmt", ["q31", "q15", "float32"])
+@pytest.mark.parametrize("fmt", FORMATS)
 def test_sos_controllers_are_proven(sos, fmt):
     _check_proven(sos[fmt])
 
 
-# hdd_discrete's DO (the analytic-centre design): in q31 dense and modal a DO node's exact
-# bound reaches full scale (1.000000000), so the saturation certificate does not hold there
-AT_FULL_SCALE = pytest.mark.xfail(
-    strict=False, reason="q31 node bound at full scale: saturation not certified"
-)
+CASES = [
+    (ex, f, r)
+    for ex in EXAMPLES
+    for f in FORMATS
+    for r in REALIZATIONS
+    if (ex, r) != ("hdd_discrete", "sos")
+]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("real", ["dense", "modal"])
-@pytest.mark.parametrize("fmt", [pytest.param("q31", marks=AT_FULL_SCALE), "q15", "float32"])
-def test_every_realization_is_proven(design_json, tmp_path, fmt, real):
-    _check_proven(_gen(design_json, tmp_path, fmt, real))
+@pytest.mark.parametrize("example,fmt,real", CASES)
+def test_every_format_and_realization_is_proven(generated, example, fmt, real):
+    """ois: DO poles at |z| 0.9977, partial sums of more than 8192 steps and the contraction
+    tail; hdd_discrete q31 dense/modal: nodes scaled with the margin below full scale."""
+    _check_proven(generated(example, fmt, real))
 
 
 def _table(text, key):
@@ -189,3 +209,64 @@ def test_not_a_generated_directory_is_refused(tmp_path):
 
     with pytest.raises(VerificationError, match="not a `dobgen codegen` output"):
         prove(tmp_path)
+
+
+def _one_part(rows, n, nxt, out):
+    return {"n": n, "next": nxt, "out": out, "rows": rows}
+
+
+def _float_l1(A, b, c, steps):
+    """Independent float64 sum of |c A^m b| over many steps (the tail beyond is negligible)."""
+    import numpy as np
+
+    x, s = np.array(b, float), 0.0
+    for _ in range(steps):
+        s += abs(float(np.dot(c, x)))
+        x = A @ x
+    return s
+
+
+def test_bound_of_one_slow_real_pole_is_the_geometric_sum():
+    """t = a x + b y, x+ = t with a = 1 - 2^-9 (slower than the ois DO's pole): the l1 norm from
+    y is |b| / (1 - a) in closed form, from the rounding error 1 / (1 - a)."""
+    from fractions import Fraction
+
+    from dobgen.verify.bounds import _part_bounds
+
+    sh = 20
+    a, b = (1 << sh) - (1 << (sh - 9)), 3 << (sh - 4)  # a = 1 - 2^-9, b = 3/16
+    part = _one_part([([0, 1], [a, b], sh)], 1, [2], 2)
+    bounds, N = _part_bounds(part, 15)
+    av, bv = Fraction(a, 1 << sh), Fraction(b, 1 << sh)
+    exact = float(bv / (1 - av)) * 2**15 + 0.5 * float(1 / (1 - av))  # in LSB, |y| <= 2^15
+    assert N > 8192  # more steps than the earlier fixed horizon allowed
+    assert exact <= bounds[0] <= exact * (1 + 1e-9)
+
+
+def test_bound_of_a_lightly_damped_pair_matches_a_float_sum():
+    """A second-order section with poles at |z| = 0.998 (a resonance): the certified l1 bound
+    from y agrees with a long float64 sum to 1e-9 and is never below it."""
+    import numpy as np
+
+    from dobgen.verify.bounds import _part_bounds
+
+    sh = 28
+    r, th = 0.998, 0.3
+    a1, a2 = round(2 * r * np.cos(th) * 2**sh), round(-(r**2) * 2**sh)
+    b0 = 1 << (sh - 6)
+    # t0 = a1 x0 + a2 x1 + b0 y ; x0+ = t0, x1+ = x0
+    part = _one_part([([0, 1, 2], [a1, a2, b0], sh)], 2, [3, 0], 3)
+    bounds, _ = _part_bounds(part, 31)
+    A = np.array([[a1, a2], [2**sh, 0]]) / 2**sh
+    s_y = _float_l1(A, [b0 / 2**sh, 0.0], [a1 / 2**sh, a2 / 2**sh], 200_000) + b0 / 2**sh
+    s_e = _float_l1(A, [1.0, 0.0], [a1 / 2**sh, a2 / 2**sh], 200_000) + 1.0
+    ref = s_y * 2**31 + 0.5 * s_e
+    assert ref * (1 - 1e-12) <= bounds[0] <= ref * (1 + 1e-9)
+
+
+def test_marginal_pole_has_no_certificate():
+    from dobgen.verify.bounds import _part_bounds
+
+    sh = 20
+    part = _one_part([([0, 1], [1 << sh, 1 << (sh - 4)], sh)], 1, [2], 2)  # an integrator
+    assert _part_bounds(part, 31) == ([], 0)

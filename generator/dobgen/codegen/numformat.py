@@ -32,6 +32,7 @@ from dobgen.errors import CodegenError
 __all__ = [
     "EPS32",
     "NODE_MARGIN_ITER",
+    "NODE_SLACK",
     "PartRun",
     "FixedFormat",
     "node_bounds",
@@ -42,6 +43,7 @@ __all__ = [
 
 EPS32 = float(np.finfo(np.float32).eps)
 NODE_MARGIN_ITER = 4
+NODE_SLACK = 1e-8  # relative slack of the float64 l1 bounds (l1_matrix: rel_tol 1e-9)
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +98,14 @@ class FixedFormat:
 
     def prepare(self, label: str, phys: Program, l1: L1, y_scale: float, u_scale: float) -> PartRun:
         """Scale every node by its l1 bound, quantize, and re-scale any node the quantized
-        coefficients plus rounding could push past full scale (so saturation never acts)."""
+        coefficients plus rounding could bring within the l1 sums' slack of full scale (so the
+        saturation never acts, with a margin an exact computation can confirm).
+
+        A node is re-scaled when its float64 bound exceeds ``1 - NODE_SLACK``; it is then
+        scaled to ``NODE_TARGET`` of full scale (after the second round: one more bit of
+        headroom, a factor 2, so the loop ends). The program is quantized again after every
+        re-scaling: the integer program, its scaling and so its error bound always belong
+        together."""
         sp = scale_program(phys, y_scale, u_scale, l1)
         if not l1.finite:
             raise CodegenError(
@@ -104,25 +113,36 @@ class FixedFormat:
                 "its impulse response does not decay)"
             )
         grow = np.ones(phys.nslots)
-        peak = np.inf
-        for _ in range(NODE_MARGIN_ITER):
+        rows = np.arange(phys.n + 1, phys.nslots)
+        slack = self.node_slack
+        for it in range(NODE_MARGIN_ITER + 1):
             q = optimize_rounding(sp, quantize_program(sp, self.frac))
             peak_nodes = node_bounds(q)
-            rows = np.arange(phys.n + 1, phys.nslots)
-            over = rows[peak_nodes[rows] > 1 - self.lsb]  # above the largest Q(frac) value
-            over = [s for s in over if s != phys.out]
             peak = float(np.max(peak_nodes[rows]))
+            over = [s for s in rows[peak_nodes[rows] > 1 - slack] if s != phys.out]
             if not over:
                 break
-            for s in over:  # target below full scale by more than the l1 sums' own slack
-                grow[s] *= peak_nodes[s] / (1 - max(16 * self.lsb, 1e-8))
-            base = scale_program(phys, y_scale, u_scale, l1)
-            sc = base.scale * grow
+            if it == NODE_MARGIN_ITER:
+                raise CodegenError(
+                    f"{label}: {len(over)} node(s) stay within {slack:.2g} of full scale after "
+                    f"{NODE_MARGIN_ITER} re-scalings (largest {peak:.9f}): no margin for "
+                    "saturation-free rounding"
+                )
+            for s in over:
+                grow[s] *= peak_nodes[s] / (1 - 4 * slack) if it < 2 else 2.0
+            sc = scale_program(phys, y_scale, u_scale, l1).scale * grow
             for _k in range(phys.n + 1):
                 for i, src in enumerate(phys.next_state):
                     sc[i] = sc[src]
             sp = _rescaled(phys, sc)
         return PartRun(label, phys, sp, q, q.dequantized(), True, peak)
+
+    @property
+    def node_slack(self) -> float:
+        """The relative slack of the float64 l1 node bounds (their tail tolerance and
+        summation error are below 1e-8), and at least 16 LSB: the margin kept below full
+        scale."""
+        return max(16 * self.lsb, NODE_SLACK)
 
     def bound_lsb(self, r: PartRun) -> tuple[float, float]:
         """(rounding, coefficient quantization) bounds of |u - u_exact| in output LSB for

@@ -3,16 +3,34 @@
 Reads the coefficient tables and rounding shifts from the generated ``<prefix>.c`` itself
 (the row structure, which slots each row sums, from ``model.json``) and bounds every node
 (row result, part output, and u = u_C - u_DO) for all time, for every input sequence with
-|y| <= full scale, from the reset state, with exact integer arithmetic:
+|y| <= full scale, from the reset state:
 
 - each row is ``t_k = sum_j c_kj v_j / 2^s_k + e_k`` in output LSB, ``|e_k| <= 1/2`` (round to
   nearest; the saturation is what is to be shown inactive), so every node is an exact dyadic
-  linear function of the past inputs and rounding errors;
-- its l1 norm ``sum_m |c A^m b|`` is summed for ``m < N`` (integer vectors with P fractional
-  bits and a rigorous bound of their accumulated error), each term rounded up to a float and
-  summed with upward rounding;
-- the tail ``m >= N`` is bounded by ``||c||_1 q / (1 - q) sum_{m<N} ||A^m b||_inf`` with
-  ``q = ||A^N||_inf < 1`` computed exactly (A^N by repeated squaring of integers).
+  linear function of the past inputs and rounding errors, with state matrix A (exact);
+- **contraction certificate** (the tail and every error term rest on it): a rational
+  symmetric P and a dyadic q < 1 with ``q^2 P - A' P A`` and P positive definite, checked
+  exactly in integer arithmetic (Bareiss elimination: every leading principal minor > 0,
+  Sylvester's criterion). Then ``||A^k x||_P <= q^k ||x||_P`` for every x and k, and
+  ``sum_{k>=0} |c A^k x| <= ||c||_{P^-1} ||x||_P / (1 - q)`` (Cauchy-Schwarz in the P inner
+  product; ``||c||_{P^-1}^2 = c P^-1 c`` from an exact bordered determinant). P comes from a
+  floating-point Lyapunov solve, but only the exact check decides: a poor P fails, it cannot
+  pass wrongly;
+- the l1 norm from y (weight: full scale) is summed exactly for m < N with integer vectors
+  (P_BITS fractional bits beyond the coefficients', floor after each product: an error below
+  one unit per component and step, propagated to the sum through the contraction bound);
+  the tail ``m >= N`` is ``||c||_{P^-1} ||A^N b||_P / (1 - q)``. N grows until that tail is
+  below 2^-40 of full scale, so a pole near z = 1 only costs more steps (no fixed horizon
+  limit, up to N_MAX);
+- the l1 norms from the rounding errors (weight 1/2 LSB) are summed in float64 for the same
+  N with a rigorous bound of every rounding (componentwise ``gamma_n |A| |w|`` per product,
+  carried to the sum by the same contraction bound) plus the same tail: those terms enter
+  at 2^-frac of the y terms, so float64 accuracy is ample there.
+
+This is sound for any stable A, including slow and non-normal ones: the only facts used are
+the exactly checked matrix inequality and the triangle inequality; floats appear only in
+terms that are rounded up (``_up``, an inflation by 2^-40 of short float expressions, each
+of relative error far below that).
 
 The node bound is certified when it stays below the saturation limit 2^(frac) - 1 (in LSB of
 the node). A wrong coefficient or shift in the C changes the bound; one that lets a node
@@ -28,13 +46,20 @@ from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
+import scipy.linalg as sla
+
 from dobgen.errors import VerificationError
 
 __all__ = ["BoundsResult", "certify_saturation", "parse_controller"]
 
 N_START = 64
-N_MAX = 8192
-Q_TAIL = 2.0**-40  # ||A^N||_inf of the tail bound
+N_MAX = 1 << 17  # longest exact partial sum (a pole at |z| = 0.9995 needs about 2^16)
+N_CHECK = 256  # steps between two evaluations of the tail bound
+TAIL = 2.0**-40  # the tail (in full-scale units) at which the partial sums stop
+P_BITS = 128  # fractional bits of the exact iterate beyond the coefficients'
+U = 2.0**-53  # unit roundoff of float64
+INFL = 1 + 2.0**-40  # inflation of a short float expression (relative error << 2^-40)
 TINY = 5e-324  # the smallest positive float: an upper bound of any positive underflow
 FRAC = {"q31": 31, "q15": 15}
 
@@ -123,9 +148,12 @@ def _up(v: int, e: int) -> float:
     v = abs(v)
     if v == 0:
         return 0.0
-    sh = max(0, v.bit_length() - 53)
     if v.bit_length() - e > 1020:
         return math.inf
+    if v.bit_length() <= 53:  # exact in binary64, unless the result is subnormal
+        r = math.ldexp(float(v), -e)
+        return r if r >= 2.0**-1000 else max(math.nextafter(r, math.inf), TINY)
+    sh = v.bit_length() - 53
     return max(math.ldexp(float((v >> sh) + 1), sh - e), TINY)  # never rounds down to 0
 
 
@@ -134,77 +162,181 @@ def _matmul(a, b):
     return [[sum(x * y for x, y in zip(r, c)) for c in bt] for r in a]
 
 
-def _power_norms(M: list[list[int]], D: int, n_max: int):
-    """Yield (N, ||A^N||_inf) for N = 1, 2, 4, ... <= n_max, A = M / 2^D (upper bounds as floats),
-    with exact integer repeated squaring."""
-    P, e, N = M, D, 1
+def _gamma(n: int) -> float:
+    """gamma_n = n u / (1 - n u), rounded up: the relative error bound of an n-term float
+    dot product (Higham, Accuracy and Stability, 3.1)."""
+    return n * U / (1 - n * U) * INFL
+
+
+def _pos_def(M: list[list[int]]) -> bool:
+    """Exactly: is the symmetric integer matrix M positive definite (fraction-free Bareiss
+    elimination; its pivots are the leading principal minors)."""
+    a = [list(r) for r in M]
+    prev = 1
+    for k in range(len(a)):
+        p = a[k][k]
+        if p <= 0:
+            return False
+        for i in range(k + 1, len(a)):
+            for j in range(k + 1, len(a)):
+                a[i][j] = (a[i][j] * p - a[i][k] * a[k][j]) // prev  # exact (Bareiss)
+        prev = p
+    return True
+
+
+def _dual_norms(Pi: list[list[int]], C: list[list[int]]) -> list[Fraction]:
+    """c P^-1 c for every row c of C, exactly: Bareiss on [[P, C'], [C, 0]] eliminates the
+    n pivots of P (P positive definite), leaving det(P) (0 - C P^-1 C') in the lower block."""
+    n = len(Pi)
+    a = [list(r) + [c[i] for c in C] for i, r in enumerate(Pi)]
+    a += [list(c) + [0] * len(C) for c in C]
+    prev = 1
+    for k in range(n):
+        p = a[k][k]
+        for i in range(k + 1, len(a)):
+            for j in range(k + 1, len(a)):
+                a[i][j] = (a[i][j] * p - a[i][k] * a[k][j]) // prev
+        prev = p
+    return [Fraction(-a[n + i][n + i], prev) for i in range(len(C))]
+
+
+@dataclass(frozen=True)
+class Contraction:
+    """``q^2 P - A' P A`` and P positive definite, checked exactly (P = ``Pi``, integers)."""
+
+    Pi: list[list[int]]
+    q: float  # dyadic, exact
+    sqrt_lmax: float  # upper bound of sqrt(lambda_max(P)) (Gershgorin)
+    cdual: list[float]  # upper bounds of ||c||_{P^-1} for every node row c
+
+
+def _sqrt_up(v: Fraction) -> float:
+    return math.sqrt(max(float(v), 0.0)) * INFL if v > 0 else 0.0
+
+
+def _contraction(A: list[list[int]], D: int, C: list[list[int]]) -> Contraction | None:
+    """A quadratic contraction certificate for A = ``A`` / 2^D, or None (not stable, or no
+    candidate P passed the exact check)."""
+    n = len(A)
+    Af = np.array([[float(Fraction(x, 1 << D)) for x in r] for r in A])
+    rho = float(np.max(np.abs(np.linalg.eigvals(Af))))
+    if not rho < 1 - 2.0**-36:
+        return None
+    for frac_q in (0.5, 0.75, 0.875):
+        qn = math.ceil((rho + frac_q * (1 - rho)) * 2**40)
+        if qn >= 2**40:
+            return None
+        try:
+            Pf = sla.solve_discrete_lyapunov(Af.T * (2**40 / qn), np.eye(n))
+        except (ValueError, np.linalg.LinAlgError):
+            return None
+        Pf = (Pf + Pf.T) / 2
+        big = float(np.max(np.abs(Pf)))
+        if not math.isfinite(big) or big <= 0:
+            return None
+        e = 60 - math.frexp(big)[1]
+        Pi = [
+            [round(math.ldexp(float(Pf[min(i, j), max(i, j)]), e)) for j in range(n)]
+            for i in range(n)
+        ]
+        PA = _matmul(Pi, A)
+        At = [list(c) for c in zip(*A)]
+        APA = _matmul(At, PA)
+        M = [
+            [qn * qn * (Pi[i][j] << 2 * D) - (APA[i][j] << 80) for j in range(n)] for i in range(n)
+        ]
+        if _pos_def(Pi) and _pos_def(M):
+            lmax = max(sum(abs(v) for v in r) for r in Pi)
+            cd = [_sqrt_up(v / (1 << 2 * D)) for v in _dual_norms(Pi, C)]
+            return Contraction(Pi, qn / 2**40, math.sqrt(lmax) * INFL, cd)
+    return None
+
+
+def _pnorm(con: Contraction, v: list[int], e: int) -> float:
+    """Upper bound of ||v / 2^e||_P (exact quadratic form)."""
+    quad = sum(x * sum(p * y for p, y in zip(r, v)) for x, r in zip(v, con.Pi))
+    return _sqrt_up(Fraction(quad, 1 << (2 * e)))
+
+
+def _y_column(A, D, C, b, con: Contraction) -> tuple[list[float], int]:
+    """Upper bounds of sum_{m>=0} |c A^m b| (every node row c, b = ``b`` / 2^D) and the
+    horizon N of the exact partial sum (then the certified tail)."""
+    P = D + P_BITS
+    Asp = [[(j, a) for j, a in enumerate(r) if a] for r in A]
+    Csp = [[(j, c) for j, c in enumerate(r) if c] for r in C]
+    v = [x << P_BITS for x in b]  # A^m b * 2^P, floored after each product
+    acc = [0] * len(C)  # sum |c v| * 2^(P + D), exact
+    w = 1.0 / (1 - con.q) * INFL
+    err_step = con.sqrt_lmax * math.sqrt(len(A)) * 2.0**-P * INFL  # ||floor error||_P per step
+    m = 0
     while True:
-        yield N, max((_up(sum(abs(v) for v in r), e) for r in P), default=0.0)
-        if N >= n_max:
-            return
-        P, e, N = _matmul(P, P), 2 * e, 2 * N
+        for i, c in enumerate(Csp):
+            acc[i] += abs(sum(x * v[j] for j, x in c))
+        v = [sum(a * v[j] for j, a in r) >> D for r in Asp]
+        m += 1
+        if m % N_CHECK == 0 or m >= N_MAX:
+            vn = _pnorm(con, v, P) + m * err_step  # ||A^m b||_P
+            tail = max(cd * w * vn for cd in con.cdual)
+            if (m >= N_START and tail <= TAIL) or m >= N_MAX:
+                break
+    out = []
+    for i, cd in enumerate(con.cdual):
+        prop = cd * w * m * err_step  # the floor errors, carried to the sum
+        out.append((_up(acc[i], P + D) + prop + cd * w * vn) * INFL)
+    return out, m
 
 
-def _horizon(A: list[list[int]], D: int) -> tuple[int, float, float]:
-    """The smallest N = 2^k >= N_START with ||A^N||_inf <= Q_TAIL, that norm, and an upper bound
-    K of ||A^i||_inf for every i < N (the product of max(1, ||A^(2^j)||) over j, since A^i is
-    the product of the powers A^(2^j) of the binary digits of i). N = 0: no such N."""
-    K, last = 1.0, math.inf
-    for N, q in _power_norms(A, D, N_MAX):
-        if N >= N_START and q <= Q_TAIL:
-            return N, q, K
-        # not decaying: unstable (fast growth) or marginal (no decay by N = 1024); a stable but
-        # non-normal A may grow for a while first
-        if q >= 1e12 or (N >= 1024 and q >= 1.0 and q >= last):
-            return 0, q, K
-        K = math.nextafter(K * max(1.0, q), math.inf)
-        last = q
-    return 0, last, K
+def _e_columns(A, D, C, E, con: Contraction, N: int) -> list[float]:
+    """Upper bounds of sum_j sum_{m>=0} |c A^m e_j| for every node row c over the columns
+    e_j (= ``E`` / 2^D), float64 partial sums of N steps with every rounding bounded."""
+    n = len(A)
+    Af = np.array([[float(Fraction(x, 1 << D)) for x in r] for r in A])
+    Cf = np.array([[float(Fraction(x, 1 << D)) for x in r] for r in C]).reshape(len(C), n)
+    W = np.array([[float(Fraction(x, 1 << D)) for x in col] for col in E]).reshape(-1, n).T
+    aA, aC = np.abs(Af), np.abs(Cf)
+    g = _gamma(n + 2)
+    S = np.zeros(len(C))
+    dsum = U * float(np.sum(np.linalg.norm(W, axis=0)))  # b converted to float64
+    for _ in range(N):
+        S += np.sum(np.abs(Cf @ W) + g * (aC @ np.abs(W)), axis=1)
+        # |fl(Af W) - A W| <= gamma_{n+1} |Af| |W| (+ underflow: n^2 2^-1074 per column)
+        dsum += (
+            float(np.sum(np.linalg.norm(g * (aA @ np.abs(W)), axis=0))) + n * n * W.shape[1] * TINY
+        )
+        W = Af @ W
+    S = S * (1 + _gamma(N + n + 4))
+    w = 1.0 / (1 - con.q) * INFL
+    wn = float(np.sum(np.linalg.norm(W, axis=0))) * INFL
+    return [
+        (float(S[i]) + cd * w * con.sqrt_lmax * (2 * dsum + wn)) * INFL
+        for i, cd in enumerate(con.cdual)
+    ]
 
 
 def _part_bounds(part: dict, frac: int) -> tuple[list[float], int]:
     """Upper bounds of |slot| (in LSB of the slot, |y| <= 2^frac) for every row slot, and the
-    horizon N used (0: no N <= N_MAX with ||A^N|| <= Q_TAIL, no bound).
-
-    The impulse responses A^m b are carried with P fractional bits (floor after each product,
-    an error below 2^-P per component and step); the accumulated error of step m is at most
-    2^-P m K (K bounds ||A^i|| for i < N, see _horizon), added to every term (P is chosen so
-    that it is negligible)."""
+    horizon N used (0: no contraction certificate, no bound)."""
     n = part["n"]
     L = _affine(part)
     R = len(part["rows"])
     D = max((v.denominator.bit_length() - 1 for r in L for v in r), default=0)
     Li = _to_int(L, D)
-    A = [[Li[s][j] for j in range(n)] for s in part["next"]]
-    cols = [[Li[s][n + j] for s in part["next"]] for j in range(1 + R)]  # B (y), E (rounding)
-    weight = [float(2**frac)] + [0.5] * R  # |y| <= 2^frac, |e| <= 1/2
     nodes = list(range(n + 1, n + 1 + R))
-    C = [[Li[s][j] for j in range(n)] for s in nodes]
+    weight = [float(2**frac)] + [0.5] * R  # |y| <= 2^frac, |e| <= 1/2
     direct = [sum(w * _up(Li[s][n + j], D) for j, w in enumerate(weight)) for s in nodes]
     if n == 0:
         return direct, 1
-    N, q, K = _horizon(A, D)
-    if N == 0:
+    A = [[Li[s][j] for j in range(n)] for s in part["next"]]
+    cols = [[Li[s][n + j] for s in part["next"]] for j in range(1 + R)]  # B (y), E (rounding)
+    C = [[Li[s][j] for j in range(n)] for s in nodes]
+    con = _contraction(A, D, C)
+    if con is None:
         return [], 0
-    P = max(D, int(math.log2(N) + math.log2(K)) + 120)
-    c1 = [sum(_up(x, D) for x in c) for c in C]
-    acc = [0.0] * len(nodes)
-    vnorm = 0.0
-    for j, w in enumerate(weight):
-        v = [x << (P - D) for x in cols[j]]  # exact: b = cols / 2^D
-        for m in range(N):
-            # ||A^m b - v||_inf <= 2^-P sum_{i<m} ||A^i||_inf <= 2^-P m K
-            lg = math.ceil(math.log2(m) + math.log2(K)) if m else 0
-            err = 0.0 if m == 0 else max(math.ldexp(1.0, lg - P), TINY)
-            for i, c in enumerate(C):
-                t = _up(sum(x * y for x, y in zip(c, v)), P + D) + c1[i] * err
-                acc[i] = math.nextafter(acc[i] + w * t, math.inf)
-            vn = max(_up(x, P) for x in v) + err
-            vnorm = math.nextafter(vnorm + w * vn, math.inf)
-            v = [sum(x * y for x, y in zip(r, v)) >> D for r in A]
-    tail_f = q / (1.0 - q) * (1 + 1e-12)
+    yb, N = _y_column(A, D, C, cols[0], con)
+    eb = _e_columns(A, D, C, cols[1:], con, N)
     out = [
-        math.nextafter(direct[i] + acc[i] + c1[i] * tail_f * vnorm, math.inf) for i in range(len(C))
+        math.nextafter((direct[i] + weight[0] * yb[i] + 0.5 * eb[i]) * INFL, math.inf)
+        for i in range(len(nodes))
     ]
     return out, N
 
@@ -223,9 +355,9 @@ def certify_saturation(cdir: str | Path, prefix: str, fmt: str) -> BoundsResult:
             False,
             "-",
             math.inf,
-            N_MAX,
-            f"no N <= {N_MAX} with ||A^N||_inf <= 2^-40 (a pole too close to the unit circle "
-            "for this horizon): no certificate",
+            0,
+            "no contraction certificate q^2 P - A' P A > 0 with q < 1 passed the exact check "
+            "(an unstable or marginal mode): no certificate",
         )
     names, vals = [], []
     for key, (b, _) in res.items():

@@ -70,6 +70,7 @@ class ProveResult:
     tool: str
     assumptions: list[str] = field(default_factory=list)
     saturation: BoundsResult | None = None  # fixed point: the exact all-time node bounds
+    eva_seconds: float = 0.0  # of ``seconds``: Frama-C alone (the rest is the certificate)
 
     @property
     def counted(self) -> list[Property]:
@@ -190,13 +191,13 @@ def prove(cdir: str | Path, timeout: float = TIMEOUT_S) -> ProveResult:
         for x in rows
     ]
     alarms = [f"{m.group(1)}: {m.group(2).strip()}" for m in ALARM.finditer(out)]
-    sat = None
+    sat, eva = None, dt
     if fmt in ("q31", "q15"):
         t1 = time.perf_counter()
         sat = certify_saturation(cdir, prefix, fmt)
         dt += time.perf_counter() - t1
     return ProveResult(
-        str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt), sat
+        str(cdir), prefix, fmt, alarms, props, dt, _version(), _assumptions(fmt), sat, eva
     )
 
 
@@ -206,7 +207,8 @@ def render(res: ProveResult) -> str:
         f"# prove: {res.prefix} ({res.fmt})",
         "",
         f"{res.tool}, EVA on {res.prefix}.c with prove_main.c ({' '.join(FRAMA_C_ARGS)}), "
-        f"{res.seconds:.1f} s.",
+        f"{res.eva_seconds:.1f} s"
+        + (f" (with the certificate {res.seconds:.1f} s)." if res.saturation else "."),
         "",
         f"Run-time-error alarms: {len(res.alarms)}",
         f"ACSL properties proven: {res.proven} / {res.total}"
@@ -225,8 +227,9 @@ def render(res: ProveResult) -> str:
     if res.saturation is not None:
         b = res.saturation
         lines += [
-            f"Saturation never acts (exact dyadic arithmetic over the C's own coefficients and "
-            f"shifts, {b.nodes} nodes, partial sums of {b.horizon} steps plus a certified tail): "
+            f"Saturation never acts (the C's own coefficients and shifts, {b.nodes} nodes: "
+            f"exact partial sums of {b.horizon} steps plus a tail from a quadratic contraction "
+            "certificate checked in integer arithmetic): "
             + ("certified" if b.certified else "**NOT certified**")
             + f"; {b.detail}.",
             "",
