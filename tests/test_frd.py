@@ -45,10 +45,67 @@ def test_noisy_data_fit_order_error_and_refusal():
     # 1 % RMS complex noise: the smallest order within 5 % is the model's (6), its error is the noise's
     assert fit.order == 6 and fit.rel_error.shape == frd.w.shape
     assert 0.008 < fit.rms_error < 0.013 and fit.max_error < 0.05
-    with pytest.raises(
-        SpecError, match=r"plant fit is refused: orders 1\.\.12, best order \d+ errs by .* Hz"
-    ):
-        fit_order(frd, 0, 12, 0.005)
+    assert 0.008 < fit.noise < 0.012  # the noise level estimated from the data alone
+    # a limit below the noise does not refuse the true model: the worst of 400 noisy points is
+    # allowed sigma sqrt(ln(100 N))
+    tight = fit_order(frd, 0, 12, 0.005)
+    assert tight.order == 6 and tight.limit == pytest.approx(
+        fit.noise * np.sqrt(np.log(100 * frd.w.size))
+    )
+    with pytest.raises(SpecError, match=r"plant fit is refused: orders 1\.\.4, none within"):
+        fit_order(frd, 0, 4, 0.05)
+
+
+def _noisy(model, sigma: float, seed: int, n: int = 400):
+    """``model`` at n log-spaced points 10 Hz..30 kHz with sigma RMS complex relative noise."""
+    from dobgen.lti import siso
+    from dobgen.plant.frd import Frd
+
+    w = 2 * np.pi * np.geomspace(10.0, 30e3, n)
+    rng = np.random.default_rng(seed)
+    e = sigma * (rng.standard_normal(n) + 1j * rng.standard_normal(n)) / np.sqrt(2)
+    return Frd(w, siso(model, w) * (1 + e)), e
+
+
+def test_two_percent_noise_is_accepted_at_the_true_order(hdd_spec):
+    """A known model (the HDD plant, order 6) with 2 % RMS noise over 400 points: accepted by
+    default (max_error 5 %) at the true order, whatever the draw; the worst single point of
+    the true model itself errs by about 5 %, so a worst-point rule at 5 % refused some draws."""
+    from dobgen.plant.build import build_plant
+    from dobgen.plant.frd import fit_order
+
+    P = build_plant(hdd_spec).P
+    assert P.n == 6
+    worst_noise = []
+    for seed in range(1, 9):
+        frd, e = _noisy(P, 0.02, seed)
+        fit = fit_order(frd, 0, 16, 0.05)
+        assert fit.order == P.n, seed
+        assert 0.017 < fit.noise < 0.023 and 0.017 < fit.rms_error < 0.023
+        assert fit.max_error <= fit.limit
+        worst_noise.append(float(np.max(np.abs(e))))
+    assert max(worst_noise) > 0.05  # some draw the old worst-point rule at 5 % refused
+
+
+def test_wrong_order_is_refused_naming_the_order_a_raise_accepts(hdd_spec):
+    """A clearly wrong order (4 for a 6th-order plant) is refused naming it; without a given
+    order, the refusal names the order that the limit it suggests then accepts."""
+    import re
+
+    from dobgen.errors import SpecError
+    from dobgen.plant.build import build_plant
+    from dobgen.plant.frd import fit_order
+
+    frd, _ = _noisy(build_plant(hdd_spec).P, 0.02, 1)
+    with pytest.raises(SpecError, match=r"order 4, none within .* closest is order 4") as ei:
+        fit_order(frd, 4, 16, 0.05)
+    assert "accepts order 4" in str(ei.value)
+    with pytest.raises(SpecError, match=r"orders 1\.\.5") as ei:
+        fit_order(frd, 0, 5, 0.05)
+    m = re.search(r"plant\.fit\.max_error = ([0-9.e+-]+) accepts order (\d+)", str(ei.value))
+    assert m, str(ei.value)
+    again = fit_order(frd, 0, 5, float(m.group(1)))  # the named limit accepts the named order
+    assert again.order == int(m.group(2))
 
 
 def test_csv_npz_mat_and_column_forms_agree(tmp_path):

@@ -16,10 +16,24 @@ Fit
     proper (no constant term: eq. 16 needs D = 0), relative weighting (each point weighted by
     1/|H|, so every decade counts), frequencies normalized, unstable poles reflected into
     the left half plane, 20 pole relocations.  The order is the one given, or the
-    smallest order 1..max_order whose largest relative error over the data is within
-    ``max_error``; a fit above ``max_error`` is refused (:class:`dobgen.errors.SpecError`
-    naming the worst frequency).  The error at every frequency is kept in
-    :class:`FrdFit` (reported in design.json).  The nominal model may be fitted too, at a
+    smallest order 1..max_order whose largest relative error over the data is within the
+    limit; a fit above it is refused (:class:`dobgen.errors.SpecError` naming the worst
+    frequency and the order the smallest sufficient raise of the limit accepts, so that the
+    refusal and the acceptance name the same order).  The error at every frequency is kept
+    in :class:`FrdFit` (reported in design.json).
+
+Noise-aware limit
+    Measured data carry noise, so even the true model errs at every point by the noise
+    itself, and the worst of N points by more.  The relative noise level sigma (RMS of
+    |H_meas / H - 1|) is estimated from the data alone: the second difference of log H
+    along the points cancels the smooth response and leaves the noise (variance 6 sigma^2
+    for independent noise), and its median absolute value is robust to the few points at a
+    sharp resonance (:func:`noise_level`).  For complex Gaussian noise the largest of N
+    values of |e| exceeds ``sigma sqrt(ln(N / p))`` with probability about p; with p = 1 %
+    the fit is accepted when its worst error is within
+    ``max(max_error, sigma sqrt(ln(100 N)))``: ``max_error`` bounds the model error beyond
+    what the noise explains (400 points with 2 % noise: the limit is about 6.5 %, the true
+    model's worst point about 5 %).  The nominal model may be fitted too, at a
     lower order below ``fit.nominal_max_hz``, or given as ``plant.nominal_state_space``.
 
 The loop figures on the measured points themselves are :mod:`dobgen.loop.data`.
@@ -48,9 +62,12 @@ __all__ = [
     "vector_fit",
     "fit_order",
     "fitted_plant",
+    "noise_level",
+    "noise_limit",
 ]
 
 ITERATIONS = 20
+NOISE_FALSE_REFUSAL = 0.01  # probability that the true model's worst point exceeds the limit
 W_RANGE = (1e-6, 1e12)  # rad/s: measured frequencies outside it are not a motion-control plant
 
 
@@ -75,6 +92,8 @@ class FrdFit:
     order: int
     rel_error: np.ndarray  # |H_fit - H| / |H| at every data frequency
     w: np.ndarray
+    noise: float = float("nan")  # estimated relative noise level of the data (RMS)
+    limit: float = float("nan")  # the worst-error limit the fit was accepted against
 
     @property
     def max_error(self) -> float:
@@ -92,6 +111,8 @@ class FrdFit:
             "rms_rel_error": self.rms_error,
             "worst_hz": float(self.w[k] / 2 / np.pi),
             "points": int(self.w.size),
+            "noise_rel_rms": self.noise,
+            "limit_rel_error": self.limit,
             "rel_error": self.rel_error.tolist(),
             "freq_hz": (self.w / 2 / np.pi).tolist(),
         }
@@ -344,12 +365,43 @@ def vector_fit(w: np.ndarray, H: np.ndarray, order: int, iterations: int = ITERA
     return FrdFit(model, order, err, w)
 
 
+def noise_level(H: np.ndarray) -> float:
+    """Relative noise level (RMS of |H_meas / H - 1|) of a response sampled densely.
+
+    The second difference of log H along the points, d_k = l_(k-1) - 2 l_k + l_(k+1), leaves
+    independent relative noise e with E|d|^2 = 6 sigma^2 (the smooth response contributes
+    (step)^2 times its curvature); for complex Gaussian noise |d| is Rayleigh with median
+    sqrt(6 ln 2) sigma.  The median ignores the few points at a resonance sharper than the
+    point spacing.
+    """
+    H = np.asarray(H, complex)
+    if H.size < 5:
+        return 0.0
+    lg = np.log(np.abs(H)) + 1j * np.unwrap(np.angle(H))
+    d = np.abs(lg[:-2] - 2 * lg[1:-1] + lg[2:])
+    return float(np.median(d) / np.sqrt(6 * np.log(2)))
+
+
+def noise_limit(H: np.ndarray, max_error: float) -> tuple[float, float]:
+    """(estimated noise level, worst-error limit): ``max(max_error, sigma sqrt(ln(N / p)))``
+    with p = :data:`NOISE_FALSE_REFUSAL` (see the module docstring)."""
+    sigma = noise_level(H)
+    return sigma, max(max_error, sigma * float(np.sqrt(np.log(H.size / NOISE_FALSE_REFUSAL))))
+
+
+def _accepts(fit: FrdFit, limit: float) -> bool:
+    return fit.max_error <= limit and bool(np.all(np.isfinite(fit.model.A)))
+
+
 def fit_order(
     frd: Frd, order: int, max_order: int, max_error: float, what: str = "plant", w_max: float = 0.0
 ) -> FrdFit:
-    """The given order, or the smallest order 1..max_order within ``max_error``.
+    """The given order, or the smallest order 1..max_order whose worst relative error is
+    within the noise-aware limit ``max(max_error, sigma sqrt(ln(100 N)))`` (sigma: the
+    estimated noise level, :func:`noise_limit`).
 
-    A fit above ``max_error`` is refused (:class:`~dobgen.errors.SpecError`).
+    A fit above the limit is refused (:class:`~dobgen.errors.SpecError`); the refusal names
+    the order a raised ``max_error`` would accept (the one named is the one accepted).
     """
     keep = frd.w <= w_max if w_max else np.ones(frd.w.size, bool)
     w, H = frd.w[keep], frd.H[keep]
@@ -357,22 +409,41 @@ def fit_order(
         raise SpecError(
             "plant.fit", f"only {w.size} data points below the nominal fit limit (need >= 8)"
         )
+    sigma, limit = noise_limit(H, max_error)
     orders = [order] if order else list(range(1, max_order + 1))
-    best = None
+    fits = []
     for n in orders:
         fit = vector_fit(w, H, n)
-        if best is None or fit.max_error < best.max_error:
-            best = fit
-        if fit.max_error <= max_error and np.all(np.isfinite(fit.model.A)):
+        fit = FrdFit(fit.model, fit.order, fit.rel_error, fit.w, sigma, limit)
+        if _accepts(fit, limit):
             return fit
-    k = int(np.argmax(best.rel_error))
+        fits.append(fit)
+    raise SpecError("plant.fit", _refusal(fits, what, order, max_order, sigma, limit))
+
+
+def _refusal(
+    fits: list[FrdFit], what: str, order: int, max_order: int, sigma: float, limit: float
+) -> str:
+    """The refusal: the best fit, and the smallest raise of max_error with the order it
+    accepts (the smallest order within it: the order a re-run with that limit returns)."""
+    finite = [f for f in fits if np.all(np.isfinite(f.model.A))] or fits
+    best = min(finite, key=lambda f: (f.max_error, f.order))
+    raise_to = float(np.ceil(best.max_error * 1e4) / 1e4)  # 0.01 % steps, at or above it
+    accepted = next(f for f in finite if f.max_error <= raise_to)  # smallest order within it
+    k = int(np.argmax(accepted.rel_error))
     tried = f"order {order}" if order else f"orders 1..{max_order}"
-    raise SpecError(
-        "plant.fit",
-        f"the {what} fit is refused: {tried}, best order {best.order} errs by "
-        f"{100 * best.max_error:.2f} % at {best.w[k] / 2 / np.pi:.1f} Hz (limit "
-        f"{100 * max_error:.2f} %; raise plant.fit.max_error or plant.fit.max_order, or check the "
-        "data)",
+    noise = (
+        f"; the data's noise level {100 * sigma:.2f} % RMS allows {100 * limit:.2f} % at the "
+        "worst point"
+        if limit > 0 and sigma > 0
+        else ""
+    )
+    return (
+        f"the {what} fit is refused: {tried}, none within {100 * limit:.2f} % at every frequency"
+        f"{noise}; the closest is order {accepted.order}, erring by "
+        f"{100 * accepted.max_error:.2f} % at {accepted.w[k] / 2 / np.pi:.1f} Hz (RMS "
+        f"{100 * accepted.rms_error:.2f} %): plant.fit.max_error = {raise_to:.4g} accepts order "
+        f"{accepted.order}; or raise plant.fit.max_order, or check the data"
     )
 
 

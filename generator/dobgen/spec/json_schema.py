@@ -104,7 +104,12 @@ def _plant() -> dict:
         "order": _int("fitted plant order (0: the smallest that fits)", 0, 40),
         "max_order": _int("largest order tried", 1, 40),
         "nominal_order": _int("fit the nominal model at this order (0: given)", 0, 8),
-        "max_error": _num("refuse a fit above this relative error", exclusiveMinimum=0, maximum=1),
+        "max_error": _num(
+            "refuse a fit whose worst relative error exceeds this or the data's noise allowance "
+            "(estimated noise x sqrt(ln(100 N))), whichever is larger",
+            exclusiveMinimum=0,
+            maximum=1,
+        ),
     } | _freq("nominal_max", "fit the nominal model below this frequency")
     unit = {"type": "string", "maxLength": 32}
     return _table(

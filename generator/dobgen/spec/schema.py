@@ -351,7 +351,7 @@ class FrdSpec:
     max_order: int = 16
     nominal_order: int = 0  # 0: nominal given as plant.nominal_state_space
     nominal_max_rad_s: float = 0.0  # fit the nominal model below this frequency (0: all)
-    max_error: float = 0.05  # refuse the fit above this relative error at any frequency
+    max_error: float = 0.05  # worst relative error allowed (or the noise allowance, if larger)
     sha256: str = ""  # of the data file (load_spec)
 
 
