@@ -36,8 +36,8 @@ REPOSITORY = {
     "sil/": "the SIL node's C (SocketCAN), the SIL VM's init and the DBC template",
     "host_tests/": "Unity tests of the firmware runtime",
     "examples/": "specs, a measured frequency response and its generator, the quickstart notebook",
-    "docs/": "the method, the convex DO, populations, the firmware API, the CLI, SIL, measured "
-    "data",
+    "docs/": "the documentation site (Sphinx, `conf.py`): the method, the convex DO, "
+    "populations, measured data, the firmware API, SIL, the CLI; the API and CLI reference",
     "bench/": "benchmarks (they print ratios, assert nothing); results in `bench/RESULTS.md`",
     "scripts/": "`setup.sh` (Debian set-up), `test.sh` (the whole suite), this table",
     "tests/": "the pytest suite",

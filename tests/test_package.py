@@ -82,6 +82,7 @@ def test_wheel_ships_data_metadata_and_every_package(dobgen_wheel):
         "control",
         "all",
         "dev",
+        "docs",
     }
 
 
