@@ -1,4 +1,4 @@
-"""Convex DO on hdd_convex: the issue's targets and the synthesis time.
+"""Convex DO on hdd_convex: the targets and the synthesis time.
 
 Prints (does not assert):
 * synthesis time (problem build + cvxpy/Clarabel solve with grid refinement and the

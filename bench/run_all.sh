@@ -10,11 +10,11 @@ trap 'rm -rf "$out"' EXIT
 .venv/bin/dobgen -q design examples/hdd_discrete.toml --out "$out/hdd" >/dev/null
 for f in float32 q31 q15; do .venv/bin/dobgen -q codegen "$out/hdd/design.json" --format $f --out "$out/hdd/c_$f" >/dev/null; done
 echo "machine: $(nproc --all) cores, $(uname -m), $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); load $(cut -d' ' -f1-3 /proc/loadavg)"
-echo "## synthesis (issue 10 item 9)"
+echo "## H-inf synthesis"
 $py bench/bench_synthesis.py 2>/dev/null
-echo "## convex DO (issue 9)"
+echo "## convex DO"
 $py bench/bench_convex.py 2>/dev/null
-echo "## C step, exact instructions on QEMU Cortex-M4F / M0 (issue 11)"
+echo "## C step, exact instructions on QEMU Cortex-M4F / M0"
 $py bench/bench_cstep.py "$out/hdd/design.json" 2>/dev/null
 echo "## reference simulation"
 $py bench/bench_sim.py 2>/dev/null
@@ -22,6 +22,6 @@ echo "## SIL"
 $py bench/bench_sil.py "$out/hdd/c_q31"
 echo "## PIL (dobgen pil, q31, realization chosen by auto)"
 .venv/bin/dobgen pil "$out/hdd/c_q31" | sed -n '/| target/,/^$/p'
-echo "## sweep on Dask (issue 13)"
+echo "## sweep on Dask"
 $py bench/bench_sweep.py 2>/dev/null
 $py bench/bench_sweep.py --targets 2>/dev/null
