@@ -251,6 +251,30 @@ DOB_INLINE int32_t dob_rnd_sat_acc_q31(dob_acc_q31_t acc, uint32_t s)
 #endif
 
 /*
+ * dob_mac_f32 - acc + k * x in float32, the product rounded before the sum (no FMA).
+ * On Cortex-M with a single-precision FPU (M4F, M7, M33) it is one VMLA.F32, which rounds
+ * the product and then the sum (the bits of a separate multiply and add), written as that
+ * one instruction so that every optimization level executes the same code: left to itself,
+ * GCC at -O2 splits each VMLA into VMUL + VADD, at -Os it does not (12 % more instructions
+ * per step at -O2 on hdd_discrete float32 sos). Elsewhere (and for the analysis) it is the
+ * plain C expression.
+ */
+#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && \
+    defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M') && !defined(__FRAMAC__)
+DOB_INLINE float dob_mac_f32(float acc, float k, float x)
+{
+    float r = acc;
+    __asm__("vmla.f32 %0, %1, %2" : "+t"(r) : "t"(k), "t"(x));
+    return r;
+}
+#else
+DOB_INLINE float dob_mac_f32(float acc, float k, float x)
+{
+    return acc + (k * x);
+}
+#endif
+
+/*
  * dob_rnd_sat_q15 - a 32-bit accumulator to Q15: floor((acc + 2^(s-1)) / 2^s), saturated.
  * Valid for 1 <= s <= 30 and any acc; the same offset scheme as dob_rnd_sat_q31 (offset
  * 2^(s+15); the sum wraps modulo 2^32 only for s == 16 and acc >= 2^31 - 2^15). Here a

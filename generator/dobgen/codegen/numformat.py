@@ -194,7 +194,10 @@ class Float32Format:
     frac: int | None = None
 
     def c_mac(self, first: bool, coef: str, src: str) -> str:
-        return f"acc {'=' if first else '+='} {coef} * {src};"
+        """One multiply-accumulate of a generated row (dob_mac_f32: one VMLA on Cortex-M)."""
+        if first:
+            return f"acc = {coef} * {src};"
+        return f"acc = dob_mac_f32(acc, {coef}, {src});"
 
     @property
     def kern(self) -> str:

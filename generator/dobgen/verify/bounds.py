@@ -42,6 +42,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -227,7 +228,9 @@ def _contraction(A: list[list[int]], D: int, C: list[list[int]]) -> Contraction 
         if qn >= 2**40:
             return None
         try:
-            Pf = sla.solve_discrete_lyapunov(Af.T * (2**40 / qn), np.eye(n))
+            with warnings.catch_warnings():  # an ill-conditioned solve: the exact check decides
+                warnings.simplefilter("ignore", sla.LinAlgWarning)
+                Pf = sla.solve_discrete_lyapunov(Af.T * (2**40 / qn), np.eye(n))
         except (ValueError, np.linalg.LinAlgError):
             return None
         Pf = (Pf + Pf.T) / 2
