@@ -187,3 +187,11 @@ def test_no_process_vocabulary_in_readme_and_docs():
         if PROCESS_WORDS.search(line)
     ]
     assert not hits, "\n".join(hits)
+
+
+def test_cli_page_exit_code_table_has_every_code_once():
+    """docs/cli.md's exit-code table (read on GitHub) has one row per code of EXIT_CODES."""
+    text = (DOCS / "cli.md").read_text()
+    table = text.split("## Exit codes", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\|\s*(\d+)\s*\|", table, re.MULTILINE)
+    assert sorted(map(int, rows)) == sorted(dobgen.errors.EXIT_CODES), rows
