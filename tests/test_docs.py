@@ -142,6 +142,8 @@ def test_docs_site_builds_with_warnings_as_errors(tmp_path):
     codes = (out / "reference" / "errors.html").read_text()
     for code, meaning in dobgen.errors.EXIT_CODES.items():
         assert html.escape(meaning, quote=False) in codes, code
+    rendered = [p for p in out.rglob("*.html") if PROCESS_WORDS.search(p.read_text())]
+    assert not rendered, rendered  # docstrings and command help included
     notebook = (out / "examples" / "quickstart.html").read_text()
     assert "passed, 0 failed" in notebook and notebook.count("<img") >= 3
     if found:
