@@ -6,35 +6,29 @@ Lyapunov matrix P = [[Y, N], [N', *]], P^-1 = [[X, M], [M', *]], M N' = I - X Y:
     Ah = N A_K M' + N B_K C2 X + Y B2 C_K M' + Y (A + B2 D_K C2) X
     Bh = N B_K + Y B2 D_K,   Ch = C_K M' + D_K C2 X,   Dh = D_K
 
-and ||T_zw||_inf < g holds iff (continuous time)
+and ||T_zw||_inf < g holds iff (continuous time), with the shorthands
 
-    [ A X + X A' + B2 Ch + Ch' B2'   Ah' + A + B2 Dh C2          B1 + B2 Dh D21   (C1 X + D12 Ch)'
-        ]
-    [ *                              A' Y + Y A + Bh C2 + C2' Bh'  Y B1 + Bh D21   (C1 + D12 Dh
-    C2)'     ] < 0
-    [ *                              *                            -g I             (D11 + D12 Dh
-    D21)'   ]
-    [ *                              *                            *                -g I
-         ]
+    Ax = A X + B2 Ch        Ay = Y A + Bh C2        A0 = A + B2 Dh C2
+    Bx = B1 + B2 Dh D21     By = Y B1 + Bh D21      D0 = D11 + D12 Dh D21
+    Cx = C1 X + D12 Ch      Cy = C1 + D12 Dh C2
+
+    [ Ax + Ax'   Ah' + A0   Bx     Cx'  ]
+    [ *          Ay + Ay'   By     Cy'  ]  < 0
+    [ *          *          -g I   D0'  ]
+    [ *          *          *      -g I ]
 
 with [[X, I], [I, Y]] > 0.  The paper's printed (1,1) and (1,4) blocks carry
 typos (B2 L + L' B2', X C1' + L' D12'), and with -I / -g I on the diagonal
 its bound is sqrt(g); here g multiplies both identities, so g is the norm bound.
 
-Discrete time (bounded-real lemma, same variables):
+Discrete time (bounded-real lemma, same variables and shorthands):
 
-    [ X               I               A X + B2 Ch        A + B2 Dh C2      B1 + B2 Dh D21    0
-             ]
-    [ *               Y               Ah                 Y A + Bh C2       Y B1 + Bh D21     0
-             ]
-    [ *               *               X                  I                 0                 (C1 X
-    + D12 Ch)' ]
-    [ *               *               *                  Y                 0                 (C1 +
-    D12 Dh C2)'] > 0
-    [ *               *               *                  *                 g I
-    (D11+D12 Dh D21)']
-    [ *               *               *                  *                 *                 g I
-             ]
+    [ X   I   Ax   A0   Bx    0   ]
+    [ *   Y   Ah   Ay   By    0   ]
+    [ *   *   X    I    0     Cx' ]  > 0
+    [ *   *   *    Y    0     Cy' ]
+    [ *   *   *    *    g I   D0' ]
+    [ *   *   *    *    *     g I ]
 """
 
 from __future__ import annotations
