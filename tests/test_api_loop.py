@@ -107,3 +107,27 @@ def test_warnings_say_what_the_checks_say(request, name):
     assert d.verdicts.lines[0].startswith(f"dobgen: certificate: {counts}")
     for w in d.warnings:  # every warning is on the terminal too
         assert any(w in ln or ln.endswith(w) for ln in d.verdicts.lines) or "certificate" in w
+
+
+def test_pm_is_the_worst_crossing_and_pm_fc_the_one_at_fc():
+    """Three gain crossovers (an integrator and a lightly damped resonance lifting |L| above 1
+    again): pm_deg is the least |PM| of all crossings (python-control's rule), pm_fc_deg the
+    one at fc; both against a brute-force sweep of 400,000 points."""
+    from dobgen.loop.figures import loop_figures
+    from dobgen.lti import StateSpace
+
+    wr = 10.0
+    L = control.ss(
+        control.tf([1], [1, 0])
+        * control.tf([wr**2], [1, 2 * 0.005 * wr, wr**2])
+        * control.tf([1], [1 / 30, 1])
+    )
+    f = loop_figures(StateSpace(L.A, L.B, L.C, L.D))
+    w = np.geomspace(0.01, 1000, 400_000)
+    r = np.squeeze(L(1j * w))
+    i = np.nonzero(np.diff(np.sign(np.abs(r) - 1)))[0]
+    pms = np.degrees(np.angle(r[i])) % 360 - 180
+    assert len(i) == 3  # the case has three crossings
+    assert f.pm_deg == pytest.approx(pms[np.argmin(np.abs(pms))], abs=0.01)
+    assert f.pm_fc_deg == pytest.approx(pms[0], abs=0.01)
+    assert w[i[0]] <= f.fc_hz * 2 * np.pi <= w[i[0] + 1]  # fc inside the bracketing step

@@ -3,7 +3,9 @@
 Definitions (all evaluated on the given L, negative feedback u = -C y):
 
 * ``fc_hz``  lowest gain-crossover frequency (|L| crosses 1 going down).
-* ``pm_deg`` smallest phase margin over all gain crossovers.
+* ``pm_deg`` phase margin at the worst gain crossover: at each crossover the angle of L from
+  -180 deg, wrapped into [-180, 180); the one of least magnitude (python-control's
+  ``stability_margins`` rule).  ``pm_fc_deg`` is the one at fc.
 * ``gm_db``  smallest gain (increase) margin over the phase crossovers where |L| < 1.
 * ``ms_db``  peak of |S| = |1/(1+L)|.
 * ``fs_hz``  sensitivity bandwidth: the first 0 dB up-crossing of |S|.
@@ -49,6 +51,7 @@ class LoopFigures:
     stable: bool
     ms_hz: float = float("nan")
     ms_check: dict = field(default_factory=dict, compare=False)
+    pm_fc_deg: float = float("nan")  # the phase margin at fc (pm_deg: at the worst crossover)
 
     def as_dict(self) -> dict:
         return {
@@ -150,8 +153,10 @@ def loop_figures(L: StateSpace, w: np.ndarray | None = None, factors=None) -> Lo
         gc.append((x, mag[i] > 1.0))
     down = [x for x, is_down in gc if is_down]
     fc = (down[0] if down else (gc[0][0] if gc else np.nan)) / (2 * np.pi)
-    pm = min((np.degrees(np.angle(ev(x))) + 180.0 for x, _ in gc), default=np.inf)
-    pm = (pm + 180.0) % 360.0 - 180.0 if np.isfinite(pm) else pm
+    pms = [(np.degrees(np.angle(ev(x))) % 360.0) - 180.0 for x, _ in gc]  # in [-180, 180)
+    pm = min(pms, key=abs, default=np.inf)  # the worst crossover
+    at_fc = [p for (x, _), p in zip(gc, pms) if abs(x / (2 * np.pi) - fc) <= 1e-12 * fc]
+    pm_fc = at_fc[0] if at_fc else np.inf
 
     # phase crossovers: Im L = 0 with Re L < 0
     gm = np.inf
@@ -182,4 +187,5 @@ def loop_figures(L: StateSpace, w: np.ndarray | None = None, factors=None) -> Lo
         closed_loop_stable(L),
         float(ms_hz),
         chk,
+        float(pm_fc),
     )

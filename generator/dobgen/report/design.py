@@ -30,7 +30,12 @@ PAPER_TABLE2 = {
 ROWS = (
     ("fc_hz", "f_c (Hz)", "gain crossover of the open loop", "{:.1f}"),
     ("gm_db", "GM (dB)", "gain margin", "{:.2f}"),
-    ("pm_deg", "PM (deg)", "phase margin", "{:.2f}"),
+    (
+        "pm_deg",
+        "PM at the worst crossing (deg)",
+        "phase margin at the worst gain crossover",
+        "{:.2f}",
+    ),
     ("fs_hz", "f_s (Hz)", "first 0 dB up-crossing of abs(S)", "{:.1f}"),
     ("ms_db", "M_S (dB)", "peak of abs(S)", "{:.2f}"),
     ("mt_db", "M_T (dB)", "peak of abs(P/(1+L)), dB of output unit per input unit", "{:.2f}"),
@@ -107,7 +112,7 @@ SAMPLED_ROWS = (
     ("spectral_radius", "spectral radius", "{:.6f}"),
     ("fc_hz", "f_c (Hz)", "{:.1f}"),
     ("gm_db", "GM (dB)", "{:.2f}"),
-    ("pm_deg", "PM (deg)", "{:.2f}"),
+    ("pm_deg", "PM at the worst crossing (deg)", "{:.2f}"),
     ("fs_hz", "f_s (Hz)", "{:.1f}"),
     ("ms_db", "M_S (dB)", "{:.2f}"),
     ("mt_db", "M_T (dB)", "{:.2f}"),
@@ -221,7 +226,8 @@ def _baselines(rows) -> list[str]:
     out = [
         "## Baselines in the same sampled loop",
         "",
-        "| DO | stable | GM (dB) | PM (deg) | M_S (dB) | PES variance | change | note |",
+        "| DO | stable | GM (dB) | PM at the worst crossing (deg) | M_S (dB) | PES variance "
+        "| change | note |",
         "|---|---|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:

@@ -66,7 +66,7 @@ def render(rep: PopulationReport) -> str:
     rows = (
         ("ms_db", "M_S (dB)", "{:.2f}"),
         ("gm_db", "GM (dB)", "{:.2f}"),
-        ("pm_deg", "PM (deg)", "{:.1f}"),
+        ("pm_deg", "PM at the worst crossing (deg)", "{:.1f}"),
         ("pes_var", "PES variance (plant-input noise)", "{:.4e}"),
         ("pes_3sigma_exact", "PES 3-sigma, exact", "{:.4e}"),
         ("pes_3sigma_sim", "PES 3-sigma, simulated", "{:.4e}"),
