@@ -171,3 +171,24 @@ def test_triple_stage_without_outer_action_equals_the_dual_stage(prob):
     assert abs(f3.three_sigma_pct - f2.three_sigma_pct) <= 1e-6 * f2.three_sigma_pct
     assert abs(f3.ms - f2.ms) <= 1e-6 * f2.ms
     assert f3.act_sigma["ma"] == 0.0 or f3.act_sigma["ma"] < 1e-15
+
+
+def test_noise_filters_equal_the_state_recursion(prob):
+    """The simulation's noise (per-mode first-order recursions) against the plain state
+    recursion x+ = A x + B w, y = C x + D w, for the d_f filter written two ways (the
+    benchmark module's block form and the example's cascade of polynomial sections, whose
+    polynomial form at the fine rate loses digits) and a fan term."""
+    from dobgen.lti import c2d
+    from dobgen.multi.simulate import filter_signal
+    from dobgen.multi.spec import load
+
+    ex = load(bm.DATA_DIR / "hdd_dual_stage.toml")
+    fs = prob.n_fine / prob.ts
+    w = np.random.default_rng(5).uniform(-0.5, 0.5, 4000)
+    for s in (prob.noises[0], ex.noises[0], prob.noises[5]):
+        g = c2d(s.filt, fs)
+        x, ref = np.zeros(g.n), np.empty(w.size)
+        for k, wk in enumerate(w):
+            ref[k] = g.C[0] @ x + g.D[0, 0] * wk
+            x = g.A @ x + g.B[:, 0] * wk
+        assert np.max(np.abs(filter_signal(g, w) - ref)) <= 1e-9 * np.max(np.abs(ref))

@@ -38,6 +38,7 @@ __all__ = [
     "sensitivity",
     "column_scale",
     "local_peaks",
+    "stroke_floor",
 ]
 
 
@@ -188,6 +189,44 @@ def solve(
     return Solution(
         (D * th.value).reshape(n, nb), float(t.value), vals, prob.status, seconds=time.time() - t0
     )
+
+
+def stroke_floor(data, Phi, Phi_ms, gammas, n, limits, opts, active, scale):
+    """The smallest common factor t on the stroke caps that some Q in the basis reaches,
+    with the Ms cones at the ``active`` points and the effort caps as in :func:`solve`:
+    ``min t`` s.t. ``var_i(y_a) <= t cap_a`` for every case i and limited actuator a.
+    Returns (t, (stroke group, case index) of the largest ratio at the optimum, status,
+    theta (n x nb) or None)."""
+    nb = Phi.shape[1]
+    D = scale
+    th, t = cp.Variable(n * nb), cp.Variable()
+    cons, ratios = [], []
+    for i, cd in enumerate(data):
+        for name, cap in limits.items():
+            g = cd.groups[name]
+            H, f, c = quadratic(g, Phi, np.ones(len(Phi), complex), n)
+            L, l, c0 = _factor(D[:, None] * H * D[None, :] / cap, D * f / cap, c / cap)
+            expr = cp.sum_squares(L @ th + l) + c0
+            if name.startswith("stroke_"):
+                ratios.append((expr, name, i))
+                cons.append(expr <= t)
+            else:
+                cons.append(expr <= 1.0)
+        idx = np.asarray(active[i], int)
+        if idx.size:
+            S0, lrow, d = ms_rows(cd, Phi_ms, n)
+            S0, lrow, d = S0[idx], lrow[idx] * D[None, :], d[idx] * D[None, :]
+            X = cp.vstack([S0.real + lrow.real @ th, S0.imag + lrow.imag @ th])
+            cons.append(cp.norm(X, 2, axis=0) <= gammas[i] * (1 - d @ th))
+    prob = cp.Problem(cp.Minimize(t), cons)
+    try:
+        prob.solve(solver=opts.solver)
+    except cp.error.SolverError as exc:
+        raise DesignError(f"the stroke feasibility problem could not be solved: {exc}") from None
+    if t.value is None or th.value is None:
+        return float("inf"), None, prob.status, None
+    k = int(np.argmax([float(e.value) for e, _, _ in ratios]))
+    return float(t.value), ratios[k][1:], prob.status, (D * th.value).reshape(n, nb)
 
 
 def local_peaks(x: np.ndarray, top: int) -> np.ndarray:

@@ -2,7 +2,10 @@
 
 1. every case's loop with the given controllers is lifted to the PES rate and its exact
    figures computed (the reference for the Ms limits, the effort caps and the ratios);
-2. the residual generator is built on the nominal case, the basis from the options;
+2. the residual generator is built on the nominal case, the basis from the options; if the
+   loop without the DO exceeds a stroke cap, one convex solve finds the smallest stroke
+   any DO in the basis reaches (a DesignError with the binding case and that allowance if
+   the cap is below it);
 3. fixed-point convex solves (:mod:`convex`);
 4. the DO is realized and every case's loop with it is closed and checked exactly
    (eigenvalues, Hamiltonian Ms, Lyapunov variance, RRO periodic state); where a case is
@@ -28,6 +31,7 @@ from dobgen.multi.convex import (
     log,
     sensitivity,
     solve,
+    stroke_floor,
 )
 from dobgen.multi.figures import loop_figures
 from dobgen.multi.freqdata import case_data, freq_grid
@@ -127,6 +131,57 @@ def _build_data(p, loops, R, w):
     return [case_data(L, R, w, p.rro, groups) for L in loops]
 
 
+def _stroke_check(p, data, Phi, Phi_ms, gammas, limits, opts):
+    """Before the design: if the loop without the DO exceeds a stroke cap on some case, the
+    smallest common factor t on the stroke caps any DO in the basis reaches (convex solves,
+    the Ms cones at the points of the design's constraint generation, the effort caps):
+    every added point can only raise t, so t > 1 at any iteration proves the caps
+    infeasible: a DesignError that names the binding actuator and case and gives the
+    smallest allowance (a lower bound).  Otherwise the design goes on."""
+    caps = {k: v for k, v in limits.items() if k.startswith("stroke_")}
+    over = [
+        (float(np.sum(cd.groups[k].wt * cd.groups[k].a0)) / cap, k, i)
+        for i, cd in enumerate(data)
+        for k, cap in caps.items()
+    ]
+    if not over or max(over)[0] <= 1.0:
+        return
+    scale = column_scale(data, Phi_ms, p.n)
+    active = [set(local_peaks(np.abs(cd.s0), 40)) | set(range(0, len(Phi_ms), 40)) for cd in data]
+    log(
+        "the loop without the DO exceeds a stroke cap: checking that some DO meets it", opts.verbose
+    )
+    for _ in range(opts.max_cuts + 1):
+        t, binding, status, theta = stroke_floor(
+            data, Phi, Phi_ms, gammas, p.n, limits, opts, [sorted(a) for a in active], scale
+        )
+        if theta is None:
+            raise DesignError(f"the stroke feasibility problem is {status}")
+        added = 0
+        for i, cd in enumerate(data):  # Ms points violated between the constrained ones
+            S, re = sensitivity(cd, Phi_ms, theta)
+            excess = np.where(re <= 0, np.inf, S / gammas[i] - 1.0)
+            new = {int(k) for k in local_peaks(excess, 25) if excess[k] > 1e-4} - active[i]
+            active[i] |= new
+            added += len(new)
+        log(f"  stroke floor: factor {t:.4g} on the caps, {added} Ms points added", opts.verbose)
+        if t > 1.0 or not added:  # more points can only raise t
+            break
+    if t <= 1.0:
+        return
+    name, i = binding
+    act = next(a for a in p.actuators if f"stroke_{a.name}" == name)
+    need = act.stroke_m * np.sqrt(t)
+    raise DesignError(
+        f"the stroke of {act.name} ({act.stroke_m * 1e9:.3g} nm) cannot be met on case "
+        f"{p.cases[i].name}: no DO in the basis brings its {opts.stroke_k:g}-sigma bound below "
+        f"{need * 1e9:.3g} nm with the Ms limits (own + {opts.ms_margin_db:g} dB, on the "
+        f"design grid) and the effort caps held (solver: {status}); the smallest "
+        f"feasible stroke allowance is at least {need * 1e9:.3g} nm (without the DO: "
+        f"{act.stroke_m * np.sqrt(max(o[0] for o in over if o[1] == name)) * 1e9:.3g} nm)"
+    )
+
+
 def _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts):
     """Fixed-point iterations on s with constraint generation on the Ms grid: each solve
     constrains the active points; the violated local maxima of |S_i| (or points where
@@ -202,6 +257,8 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
         Phi, Phi_ms = basis_response(Ab, Bb, data[0].w, p.ts), basis_response(Ab, Bb, w, p.ts)
         norm = max(float(np.sum(d.groups["error"].wt * d.groups["error"].a0)) for d in data)
         limits = _limits(p, data[p.nominal], opts)
+        if rnd == 0:
+            _stroke_check(p, data, Phi, Phi_ms, gammas, limits, opts)
         sol = _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts)
         theta = sol.theta
         do = do_block(R, Ab, Bb, theta)

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.signal as ss
 
 from dobgen.errors import DesignError
@@ -25,7 +26,7 @@ from dobgen.lti import StateSpace, c2d
 from dobgen.multi.multirate import stack
 from dobgen.multi.problem import Case, Problem
 
-__all__ = ["SimResult", "simulate", "noise_signals"]
+__all__ = ["SimResult", "simulate", "noise_signals", "filter_signal"]
 
 
 @dataclass(frozen=True)
@@ -39,15 +40,39 @@ class SimResult:
     max_abs: dict
 
 
+def filter_signal(g: StateSpace, w: np.ndarray) -> np.ndarray:
+    """Output of the discrete SISO system ``g`` (zero initial state) driven by ``w``.
+
+    In the eigenvector coordinates of A every mode is a first-order recursion (``lfilter``
+    with one pole), so no polynomial of the whole filter is formed: a transfer-function
+    form of a filter with poles and zeros near z = 1 (the benchmark's d_f has a 3 Hz pole at a
+    1 MHz rate) loses most of its digits.  A defective A falls back to the state recursion."""
+    y = g.D[0, 0] * w
+    if g.n == 0:
+        return y
+    _, (sca, _) = sla.matrix_balance(g.A, permute=False, separate=True)
+    A = (g.A * sca[None, :]) / sca[:, None]
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) > 1e8:
+        x, out = np.zeros(g.n), np.empty_like(w)
+        for k, wk in enumerate(w):
+            out[k] = g.C[0] @ x
+            x = g.A @ x + g.B[:, 0] * wk
+        return y + out
+    b = np.linalg.solve(V, g.B[:, 0] / sca)
+    c = (g.C[0] * sca) @ V
+    for i in range(g.n):
+        y = y + (c[i] * ss.lfilter([0.0, b[i]], [1.0, -lam[i]], w.astype(complex))).real
+    return y
+
+
 def noise_signals(p: Problem, n_samples: int, seeds) -> tuple[np.ndarray, np.ndarray]:
     """(d_in per actuator (n x N), d_out (N)) at the fine period from the seeded sources."""
     fs = p.n_fine / p.ts
     d_in, d_out = np.zeros((p.n, n_samples)), np.zeros(n_samples)
     for s, seed in zip(p.noises, seeds):
         w = np.random.default_rng(seed).uniform(-s.amp / 2, s.amp / 2, n_samples)
-        g = c2d(s.filt, fs)
-        num, den = ss.ss2tf(g.A, g.B, g.C, g.D)
-        y = ss.lfilter(num[0], den, w)
+        y = filter_signal(c2d(s.filt, fs), w)
         if s.entry == "output":
             d_out += y
         else:

@@ -2,6 +2,9 @@
 
 ``load(path)`` parses with tomllib and validates everything before any long work: every
 error is a :class:`SpecError` naming the key.  Paths inside the file are relative to it.
+``is_multi`` tells a multi-actuator document (a ``plant.actuators`` table) from a
+single-actuator spec, ``data_files`` lists the files a document names (for copying an
+example with its data), ``targets`` reads the optional ``[targets]`` table.
 """
 
 from __future__ import annotations
@@ -17,8 +20,23 @@ from dobgen.lti import StateSpace, tf2ss
 from dobgen.multi.benchmark import load_rro
 from dobgen.multi.modal import ModalActuator, ModeTable
 from dobgen.multi.problem import Case, NoiseSource, Problem
+from dobgen.spec.reader import read_regular
 
-__all__ = ["load", "parse", "design_options"]
+__all__ = [
+    "load",
+    "parse",
+    "design_options",
+    "is_multi",
+    "data_files",
+    "read_doc",
+    "targets",
+    "TARGET_KEYS",
+]
+
+#: the largest multi-actuator spec or data file read (bytes)
+MAX_FILE_BYTES = 16 << 20
+#: [targets]: worst_ratio (worst-case 3 sigma with / without the DO), max_ms_increase_db
+TARGET_KEYS = ("worst_ratio", "max_ms_increase_db")
 
 
 def _get(d: dict, key: str, path: str, kind=None, default=...):
@@ -67,8 +85,8 @@ def _system(d: dict, path: str, base: Path, dt: float) -> StateSpace:
     if "file" in d:
         f = base / _get(d, "file", path, str)
         try:
-            data = json.loads(f.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            data = json.loads(read_regular(f, f"{path}.file", MAX_FILE_BYTES).decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise SpecError(f"{path}.file", f"cannot read {f}: {exc}") from None
         key = _get(d, "key", path, str)
         if key not in data:
@@ -190,39 +208,96 @@ def parse(doc: dict, base: Path) -> Problem:
         rro,
         _get(drive, "track_pitch", "drive", float),
         nominal,
-        {"name": drive.get("name", ""), "design": dict(doc.get("design", {}))},
+        {
+            "name": drive.get("name", ""),
+            "design": dict(doc.get("design", {})),
+            "targets": dict(doc.get("targets", {})),
+        },
     )
+
+
+def read_doc(path) -> dict:
+    """The parsed TOML document of ``path`` (a regular UTF-8 file of bounded size)."""
+    path = Path(path)
+    raw = read_regular(path, str(path), MAX_FILE_BYTES)
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SpecError(str(path), f"not UTF-8 text: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(str(path), f"not valid TOML: {exc}") from None
 
 
 def load(path) -> Problem:
     """Read and validate a TOML problem file."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise SpecError(str(path), f"cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(str(path), f"not valid TOML: {exc}") from None
-    return parse(doc, path.parent)
+    doc = read_doc(path)
+    p = parse(doc, path.parent)
+    design_options(p)
+    targets(p)
+    return p
 
 
-def design_options(p: Problem):
-    """The [design] table as keyword arguments for :class:`dobgen.multi.convex.Options`."""
-    allowed = {
-        "n_fir",
-        "repeat",
-        "ms_margin_db",
-        "stroke_k",
-        "effort_factor",
-        "fixed_point",
-        "refine",
-        "n_log",
-    }
+def is_multi(doc: dict) -> bool:
+    """True for a multi-actuator document (it has a ``plant.actuators`` table)."""
+    plant = doc.get("plant")
+    return isinstance(plant, dict) and isinstance(plant.get("actuators"), dict)
+
+
+def data_files(doc: dict) -> list[str]:
+    """The files a multi-actuator document names, in order of first mention: the controllers'
+    and filters' ``file``, ``disturbances.rro_file`` and ``drive.notice`` (the data's licence)."""
+    names = []
+    for table in (doc.get("controllers"), doc.get("multirate", {}).get("filters")):
+        if isinstance(table, dict):
+            names += [d.get("file") for d in table.values() if isinstance(d, dict)]
+    names += [doc.get("disturbances", {}).get("rro_file"), doc.get("drive", {}).get("notice")]
+    out = []
+    for n in names:
+        if isinstance(n, str) and n not in out:
+            out.append(n)
+    return out
+
+
+def targets(p: Problem) -> dict:
+    """The ``[targets]`` table (keys :data:`TARGET_KEYS`, positive numbers), checked."""
+    d = p.meta.get("targets", {})
+    bad = set(d) - set(TARGET_KEYS)
+    if bad:
+        raise SpecError(
+            "targets",
+            f"unknown key(s) {', '.join(sorted(bad))}; allowed: {', '.join(TARGET_KEYS)}",
+        )
+    for k, v in d.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise SpecError(f"targets.{k}", f"must be a positive number (got {v!r})")
+    return {k: float(v) for k, v in d.items()}
+
+
+_DESIGN_INT = ("n_fir", "repeat", "fixed_point", "refine", "n_log", "max_cuts")
+_DESIGN_FLOAT = ("ms_margin_db", "stroke_k", "effort_factor")
+
+
+def design_options(p: Problem) -> dict:
+    """The [design] table as keyword arguments for :class:`dobgen.multi.convex.Options`,
+    checked (integers >= 0, ``n_fir`` and ``repeat`` >= 1; positive numbers)."""
     d = p.meta.get("design", {})
-    bad = set(d) - allowed
+    bad = set(d) - set(_DESIGN_INT) - set(_DESIGN_FLOAT)
     if bad:
         raise SpecError(
             "design",
-            f"unknown key(s) {', '.join(sorted(bad))}; allowed: {', '.join(sorted(allowed))}",
+            f"unknown key(s) {', '.join(sorted(bad))}; allowed: "
+            f"{', '.join(sorted(_DESIGN_INT + _DESIGN_FLOAT))}",
         )
-    return d
+    out = {}
+    for k, v in d.items():
+        if k in _DESIGN_INT:
+            low = 1 if k in ("n_fir", "repeat", "n_log") else 0
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise SpecError(f"design.{k}", f"must be an integer >= {low} (got {v!r})")
+            out[k] = v
+        else:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise SpecError(f"design.{k}", f"must be a positive number (got {v!r})")
+            out[k] = float(v)
+    return out
