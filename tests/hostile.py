@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -35,6 +36,7 @@ __all__ = [
     "model_edit",
     "refused",
     "sha256_of",
+    "signal_when_staging",
     "special_file",
     "watched",
     "write_json",
@@ -218,3 +220,32 @@ def special_file(root: Path, kind: str, name: str) -> Path:
 
 def sha256_of(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def signal_when_staging(watched: Watched, args: list, sig) -> subprocess.CompletedProcess:
+    """Run ``dobgen *args``; send ``sig`` once a staging folder stays next to ``watched.out``."""
+    p = subprocess.Popen(
+        [*CMD, *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 900
+    sent = False
+    try:
+        while p.poll() is None and time.monotonic() < deadline:
+            seen = set(watched.root.glob(STAGING_PREFIX + "*"))
+            time.sleep(0.05)
+            if seen & set(watched.root.glob(STAGING_PREFIX + "*")):  # staging, not a probe
+                os.kill(p.pid, sig)
+                sent = True
+                break
+        out, err = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.communicate()
+    assert sent, f"the run ended (exit {p.returncode}) before a staging folder was seen:\n{err}"
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)

@@ -38,6 +38,7 @@ from hostile import (
     model_edit,
     refused,
     sha256_of,
+    signal_when_staging,
     special_file,
     watched,
 )
@@ -307,34 +308,13 @@ def test_the_convex_method_at_its_maximum_sizes_is_refused_before_work(watched):
 # signals: SIGTERM / SIGINT during the write clean up like a failure
 
 
-def _signal_when_staging(watched, sig) -> subprocess.CompletedProcess:
-    p = subprocess.Popen(
-        [*CMD, "design", str(SPECS / "dcmotor_targets.toml"), "--out", str(watched.out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=ENV,
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + 900
-    sent = False
-    while p.poll() is None and time.monotonic() < deadline:
-        seen = set(watched.root.glob(STAGING_PREFIX + "*"))
-        time.sleep(0.05)
-        if seen & set(watched.root.glob(STAGING_PREFIX + "*")):  # the staging folder, not a probe
-            os.kill(p.pid, sig)
-            sent = True
-            break
-    out, err = p.communicate(timeout=300)
-    assert sent, f"the design ended (exit {p.returncode}) before a staging folder was seen:\n{err}"
-    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 @pytest.mark.slow
 def test_a_signal_during_the_write_leaves_no_output_and_no_leftovers(watched, sig):
     watched.freeze()
-    r = _signal_when_staging(watched, sig)
+    r = signal_when_staging(
+        watched, ["design", SPECS / "dcmotor_targets.toml", "--out", watched.out], sig
+    )
     assert r.returncode in (130, 128 + sig), r.stderr
     assert "Traceback" not in r.stderr
     watched.unchanged()
