@@ -66,6 +66,7 @@ html_static_path: list[str] = []
 html_show_sourcelink = False
 numpydoc_xref_param_type = True
 numpydoc_xref_ignore = {
+    "file",
     "of",
     "or",
     "to",
