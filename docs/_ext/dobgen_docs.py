@@ -27,6 +27,9 @@ __all__ = [
 ]
 
 
+NO_EXCEPTION = "(no exception: the command's own outcome)"
+
+
 def _directive(obj) -> str:
     if inspect.isclass(obj):
         return "autoclass"
@@ -88,11 +91,10 @@ class ExitCodesDirective(_Generated):
         out = [".. list-table::", "   :header-rows: 1", "   :widths: 8 62 30", ""]
         out += ["   * - code", "     - meaning", "     - raised as"]
         for code, meaning in sorted(errors.EXIT_CODES.items()):
-            out += [
-                f"   * - {code}",
-                f"     - {meaning}",
-                f"     - {', '.join(raised.get(code, []))}",
-            ]
+            classes = ", ".join(raised.get(code, []))
+            if not classes and code != errors.EXIT_OK:
+                classes = NO_EXCEPTION
+            out += [f"   * - {code}", f"     - {meaning}", f"     - {classes}"]
         return out
 
 
