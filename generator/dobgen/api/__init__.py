@@ -101,8 +101,10 @@ def spec_from(
     plant, nominal : LTI, optional
         The plant P and the nominal model Pn used by the outer-loop design, as
         ``control.StateSpace``/``control.TransferFunction``, a dobgen ``StateSpace``,
-        ``(A, B, C, D)`` or ``(num, den)`` arrays, or a dict of ``A``..``D`` (continuous
-        time, SISO, strictly proper).  They replace the base spec's plant sections; with
+        ``(A, B, C, D)`` or ``(num, den)`` arrays, or a dict of ``A``..``D`` (SISO,
+        strictly proper; continuous time, or a discrete (identified) model whose sample time
+        is 1 / ``sample_rate_hz``: dobgen takes the continuous model whose ZOH it is).
+        They replace the base spec's plant sections; with
         ``plant`` the ``nominal`` must be given too (unless the base already has a
         state-space nominal).  ``plant`` may also be a measured
         ``control.FrequencyResponseData``: it becomes ``plant.frd`` (fitted by
@@ -183,7 +185,7 @@ def _place_models(p: dict, plant, nominal) -> None:
     elif plant is not None:
         for k in ("sections", "nominal", "frd", "fit", "state_space"):
             p.pop(k, None)
-        p["state_space"] = ss_table(plant, "plant")
+        p["state_space"] = ss_table(plant, "plant", discrete_ok=True)
         if nominal is None and "nominal_state_space" not in p:
             raise SpecError("nominal", "give the nominal model (nominal=...) with the plant")
     if nominal is not None:
@@ -192,7 +194,7 @@ def _place_models(p: dict, plant, nominal) -> None:
                 "nominal", "a nominal model as an LTI object needs the plant as one too (plant=...)"
             )
         p.pop("nominal", None)
-        p["nominal_state_space"] = ss_table(nominal, "nominal")
+        p["nominal_state_space"] = ss_table(nominal, "nominal", discrete_ok=True)
 
 
 # ---------------------------------------------------------------------------
@@ -267,7 +269,8 @@ def design_from(
     plant : LTI
         The plant P, in any form :func:`spec_from` takes (``control.TransferFunction``,
         ``control.StateSpace``, arrays, a measured ``control.FrequencyResponseData``);
-        continuous time, SISO, strictly proper.
+        SISO, strictly proper, continuous time or discrete with ``dt = 1 / fs`` (an
+        identified model at the sample rate; another rate is a spec error).
     nominal : LTI, optional
         The nominal model Pn of the outer-loop design (default: the plant itself).
     fs : float

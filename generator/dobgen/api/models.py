@@ -157,11 +157,46 @@ def frd_file(frd) -> str:
     return str(f)
 
 
-def ss_table(sys, what: str) -> dict:
-    A, B, C, D = state_space_arrays(sys, what)
+def _sample_time(sys: Any, what: str) -> float:
+    """The sample time of a discrete model (0.0: continuous)."""
+    from dobgen.lti import StateSpace
+
+    if isinstance(sys, StateSpace):
+        return float(sys.dt or 0.0)
+    dt = getattr(sys, "dt", None)
+    if dt is True:
+        raise SpecError(
+            what, "a discrete model needs its sample time (dt = True leaves it unspecified)"
+        )
+    return float(dt) if isinstance(dt, (int, float)) and dt else 0.0
+
+
+def _as_continuous(sys: Any) -> Any:
+    """The same realization with dt = 0 (the sample time is recorded separately)."""
+    from dobgen.lti import StateSpace
+
+    if isinstance(sys, StateSpace):
+        return StateSpace(sys.A, sys.B, sys.C, sys.D)
+    control = _control()
+    g = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+    return control.ss(g.A, g.B, g.C, g.D)
+
+
+def ss_table(sys, what: str, discrete_ok: bool = False) -> dict:
+    """The spec table (A, B, C, D; and dt for a discrete model when ``discrete_ok``).
+
+    A discrete model (a python-control or dobgen system with a sample time) is accepted with
+    ``discrete_ok`` (the plant and the nominal model): its sample time is written as ``dt``
+    and the spec check requires it to be 1 / sample_rate_hz.
+    """
+    dt = _sample_time(sys, what) if discrete_ok else 0.0
+    A, B, C, D = state_space_arrays(_as_continuous(sys) if dt else sys, what)
     if A.size == 0:
         raise SpecError(what, "expected a model with at least one state")
-    return {"A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist()}
+    out = {"A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist()}
+    if dt:
+        out["dt"] = dt
+    return out
 
 
 #

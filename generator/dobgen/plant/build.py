@@ -1,18 +1,26 @@
-"""Plant P (eq. 7, eq. 18) and nominal model Pn (eq. 19) from the spec."""
+"""Plant P (eq. 7, eq. 18) and nominal model Pn (eq. 19) from the spec.
+
+A plant given in discrete time (an identified model, ``plant.state_space.dt`` = 1 /
+sample_rate_hz) becomes the continuous model whose ZOH discretization at the spec's rate is
+that model (the matrix logarithm of the ZOH map, :func:`zoh_inverse`): the loop that runs then
+has the identified plant itself (to rounding) and every continuous figure is of that model.
+Modes above the Nyquist frequency are not in an identified model: it shows them aliased.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 
 from dobgen.balance import balanced
-from dobgen.errors import DesignError
+from dobgen.errors import DesignError, SpecError
 from dobgen.lti import StateSpace, series, siso, tf2ss
 from dobgen.plant.frd import fitted_plant
-from dobgen.spec.schema import Section, Spec
+from dobgen.spec.schema import Section, Spec, StateSpaceData
 
-__all__ = ["PlantModels", "build_plant"]
+__all__ = ["PlantModels", "build_plant", "zoh_inverse"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,21 +37,58 @@ def _product(sections: list[Section]) -> StateSpace:
     return series(*[_section_ss(s) for s in sections])
 
 
+def zoh_inverse(Ad: np.ndarray, Bd: np.ndarray, dt: float, what: str) -> tuple:
+    """(A, B) of the continuous model whose ZOH discretization with sample time ``dt`` is
+    (Ad, Bd): the principal matrix logarithm of [[Ad, Bd], [0, 1]], divided by dt.
+
+    Raises
+    ------
+    SpecError
+        A pole at z = 0 or on the negative real axis (no real logarithm: no continuous model
+        has this ZOH), or a logarithm that does not map back to (Ad, Bd).
+    """
+    n = Ad.shape[0]
+    ev = np.linalg.eigvals(Ad)
+    bad = ev[(np.abs(ev) < 1e-12) | ((np.abs(ev.imag) <= 1e-12 * np.abs(ev)) & (ev.real < 0))]
+    if bad.size:
+        raise SpecError(
+            what,
+            f"the discrete model has a pole at z = {bad[0].real:.6g}: a pole at z = 0 (a pure "
+            "delay) or on the negative real axis is the ZOH of no continuous model; give the "
+            "plant in continuous time (a delay goes in implementation.delay_samples)",
+        )
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n:] = Ad, Bd
+    M[n, n] = 1.0
+    Lg = sla.logm(M)
+    if np.max(np.abs(np.imag(Lg))) > 1e-9 * max(1.0, np.max(np.abs(Lg))):
+        raise SpecError(what, "the discrete model's ZOH map has no real logarithm")
+    Lg = np.real(Lg) / dt
+    back = sla.expm(Lg * dt)
+    if np.max(np.abs(back - M)) > 1e-8 * max(1.0, np.max(np.abs(M))):
+        raise SpecError(what, "the discrete model could not be mapped to continuous time")
+    return Lg[:n, :n], Lg[:n, n:]
+
+
+def _model(ssd: StateSpaceData, what: str) -> StateSpace:
+    """A spec's state space, continuous (a discrete one through :func:`zoh_inverse`)."""
+    A, B = np.array(ssd.A, float), np.array(ssd.B, float)
+    if ssd.dt:
+        A, B = zoh_inverse(A, B, ssd.dt, what)
+    return StateSpace(A, B, ssd.C, ssd.D)
+
+
 def build_plant(spec: Spec) -> PlantModels:
     """Realize P as the series connection of all sections and Pn of the nominal ones."""
     if spec.plant_frd is not None:  # measured frequency response: fitted models (dobgen.plant.frd)
         fit, nfit = fitted_plant(spec.plant_frd)
         P = fit.model
         Pn = (
-            nfit.model
-            if nfit is not None
-            else StateSpace(
-                spec.nominal_ss.A, spec.nominal_ss.B, spec.nominal_ss.C, spec.nominal_ss.D
-            )
+            nfit.model if nfit is not None else _model(spec.nominal_ss, "plant.nominal_state_space")
         )
     elif spec.plant_ss is not None:
-        P = StateSpace(spec.plant_ss.A, spec.plant_ss.B, spec.plant_ss.C, spec.plant_ss.D)
-        Pn = StateSpace(spec.nominal_ss.A, spec.nominal_ss.B, spec.nominal_ss.C, spec.nominal_ss.D)
+        P = _model(spec.plant_ss, "plant.state_space")
+        Pn = _model(spec.nominal_ss, "plant.nominal_state_space")
     else:
         P = _product(list(spec.sections))
         Pn = _product([s for s in spec.sections if s.name in spec.nominal])

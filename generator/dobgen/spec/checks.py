@@ -298,8 +298,24 @@ def check_variations(spec: Spec) -> None:
                 )
 
 
+DT_RTOL = 1e-9  # a discrete model's sample time against 1 / sample_rate_hz
+
+
 def check_proper(sp: Spec) -> None:
-    """The plant and the nominal model are strictly proper (eq. 16 needs D = 0), or refused."""
+    """The plant and the nominal model are strictly proper (eq. 16 needs D = 0), or refused; a
+    discrete model's sample time is the spec's (1 / sample_rate_hz)."""
+    for key, ss in (
+        ("plant.state_space", sp.plant_ss),
+        ("plant.nominal_state_space", sp.nominal_ss),
+    ):
+        if ss is not None and ss.dt and abs(ss.dt * sp.sample_rate_hz - 1.0) > DT_RTOL:
+            raise SpecError(
+                f"{key}.dt",
+                f"a discrete model is accepted at the spec's rate only: its sample time "
+                f"{ss.dt:.9g} s is {1 / ss.dt:.9g} Hz, sample_rate_hz is {sp.sample_rate_hz:g} "
+                f"(dt = {1 / sp.sample_rate_hz:.9g} s); resample the identified model or give it "
+                "in continuous time",
+            )
     if sp.plant_ss is not None:
         for key, ss in (
             ("plant.state_space", sp.plant_ss),

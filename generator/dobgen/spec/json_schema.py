@@ -68,7 +68,19 @@ def _array(items: dict, desc: str = "") -> dict:
 
 
 _MATRIX = _array(_array({"type": "number"}))
-_STATE_SPACE = _table({"A": _MATRIX, "B": _MATRIX, "C": _MATRIX, "D": _MATRIX}, ("A", "B", "C"))
+_STATE_SPACE = _table(
+    {
+        "A": _MATRIX,
+        "B": _MATRIX,
+        "C": _MATRIX,
+        "D": _MATRIX,
+        "dt": _num(
+            "sample time (s) of a discrete model: 1 / sample_rate_hz (absent: continuous)",
+            minimum=0,
+        ),
+    },
+    ("A", "B", "C"),
+)
 _RANGE = {
     "description": "relative variation: r (1 -/+ r) or [lo, hi] offsets",
     "oneOf": [

@@ -69,12 +69,14 @@ def _variants(t: Table) -> list[PlantVariant]:
             )
             variants.append(PlantVariant(name, sections=ss_))
         else:
-            variants.append(
-                PlantVariant(
-                    name,
-                    state_space=parse_state_space(vt.get("state_space"), vt.key("state_space")),
+            ssd = parse_state_space(vt.get("state_space"), vt.key("state_space"))
+            if ssd.dt:
+                raise SpecError(
+                    vt.key("state_space") + ".dt",
+                    "a population member is given in continuous time (no dt); only "
+                    "plant.state_space and plant.nominal_state_space may be discrete",
                 )
-            )
+            variants.append(PlantVariant(name, state_space=ssd))
         vt.finish()
     return variants
 

@@ -59,6 +59,7 @@ class StateSpaceData:
     B: tuple[tuple[float, ...], ...]
     C: tuple[tuple[float, ...], ...]
     D: tuple[tuple[float, ...], ...]
+    dt: float = 0.0  # sample time (s) of a discrete (identified) model; 0: continuous
 
 
 @dataclass(frozen=True)

@@ -88,6 +88,13 @@ def parse_state_space(v: Any, path: str) -> StateSpaceData:
     B = read_matrix(t.get("B"), t.key("B"))
     C = read_matrix(t.get("C"), t.key("C"))
     D = read_matrix(t.get("D", [[0.0]]), t.key("D"))
+    dt = t.get("dt", 0.0)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0 <= dt < 1e3):
+        raise SpecError(
+            t.key("dt"),
+            f"expected the sample time in seconds of a discrete model (0 or absent: continuous), "
+            f"got {dt!r}",
+        )
     t.finish()
     n = len(A)
     if any(len(r) != n for r in A):
@@ -98,7 +105,7 @@ def parse_state_space(v: Any, path: str) -> StateSpaceData:
         raise SpecError(t.key("C"), f"expected 1x{n} (single output), got {len(C)}x{len(C[0])}")
     if len(D) != 1 or len(D[0]) != 1:
         raise SpecError(t.key("D"), "expected 1x1")
-    return StateSpaceData(A, B, C, D)
+    return StateSpaceData(A, B, C, D, float(dt))
 
 
 def _units(p: Table) -> UnitsSpec:
