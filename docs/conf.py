@@ -56,6 +56,7 @@ nb_merge_streams = True
 # docstrings' Parameters sections state the types)
 autodoc_typehints = "none"
 autodoc_member_order = "bysource"
+autodoc_preserve_defaults = True  # defaults as written (no machine path of a default folder)
 autosummary_generate = False
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
