@@ -39,7 +39,6 @@ reach the limit fails the certificate.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import warnings
@@ -51,6 +50,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from dobgen.errors import VerificationError
+from dobgen.pipeline.schema import load_model_json
 
 __all__ = ["BoundsResult", "certify_saturation", "parse_controller"]
 
@@ -96,7 +96,7 @@ def _shifts(text: str, marker: str, end: str | None) -> list[int]:
 def parse_controller(cdir: Path, prefix: str) -> dict:
     """The parts as the C runs them: rows (sources, integer coefficients, shift) from the .c."""
     text = (cdir / f"{prefix}.c").read_text()
-    model = json.loads((cdir / "model.json").read_text())
+    model = load_model_json(cdir / "model.json")
     tabs = _tables(text, prefix)
     step = text[text.index(f"{prefix}_step({prefix}_t *c") :]
     shifts = {

@@ -24,7 +24,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dobgen.app.folders import checked_folder
 from dobgen.errors import VerificationError
+from dobgen.pipeline.schema import load_model_json
 from dobgen.verify.bounds import BoundsResult, certify_saturation
 
 __all__ = ["FRAMA_C_ARGS", "Property", "ProveResult", "prove", "render"]
@@ -99,16 +101,23 @@ class ProveResult:
 
 
 def _controller(cdir: Path) -> tuple[str, str]:
-    hdr = sorted(cdir.glob("*_vectors.h"))
-    if not hdr or not (cdir / "prove_main.c").exists():
+    """The controller's prefix and format from its checked model.json (never from file names
+    found in the folder: the prefix is a C identifier, so every path built from it stays in
+    the folder)."""
+    if not (cdir / "model.json").is_file() or not (cdir / "prove_main.c").is_file():
         raise VerificationError(
             f"{cdir} is not a `dobgen codegen` output directory with prove_main.c "
             "(regenerate it with this dobgen)"
         )
-    prefix = hdr[0].name[: -len("_vectors.h")]
-    if not (cdir / f"{prefix}.c").exists():
-        raise VerificationError(f"{cdir}: {prefix}.c is missing")
-    return prefix, prefix.rsplit("_", 1)[1]
+    model = load_model_json(cdir / "model.json")
+    prefix, fmt = model["prefix"], model["format"]
+    missing = [n for n in (f"{prefix}.c", f"{prefix}_vectors.h") if not (cdir / n).is_file()]
+    if missing:
+        raise VerificationError(
+            f"{cdir}: {', '.join(missing)} missing (model.json names the controller {prefix!r}): "
+            "regenerate the folder with `dobgen codegen`"
+        )
+    return prefix, fmt
 
 
 def _version() -> str:
@@ -132,6 +141,9 @@ def _assumptions(fmt: str) -> list[str]:
         a += [
             "IEEE-754 binary32 arithmetic, round to nearest, no FMA contraction (the .c refuses "
             "-ffast-math and turns contraction off itself)",
+            "on Cortex-M with a single-precision FPU each row multiply-accumulate is one "
+            "VMLA.F32 (dob_mac_f32), which the architecture defines as a rounded product then "
+            "a rounded sum: the C expression this analysis checks (PIL checks the bits)",
             "the input is a finite float (NaN and +-Inf inputs take the rejection branch; that "
             "branch is checked by the Unity tests, not by this analysis)",
             "the state boxes are the proven l1 bounds times 4: that the reset never acts for "
@@ -153,7 +165,7 @@ def prove(cdir: str | Path, timeout: float = TIMEOUT_S) -> ProveResult:
             "frama-c is required for `dobgen prove` (scripts/setup.sh installs "
             "Debian's frama-c-base)"
         )
-    cdir = Path(cdir).resolve()
+    cdir = checked_folder(cdir, "the prove folder")  # no link, FIFO or device: nothing blocks
     prefix, fmt = _controller(cdir)
     with tempfile.TemporaryDirectory() as td:
         report = Path(td) / "report.csv"

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 
-from dobgen.errors import EXIT_VERIFICATION, DobgenError
+from dobgen.app.command import common_options, echo, run
+from dobgen.errors import EXIT_VERIFICATION
 from dobgen.verify.prove import prove, render
 
 __all__ = ["prove_command"]
@@ -15,13 +15,14 @@ __all__ = ["prove_command"]
 
 @click.command("prove")
 @click.argument("cdir", type=click.Path(file_okay=False, exists=True))
+@common_options
 def prove_command(cdir):
     """Prove the absence of run-time errors in a generated controller (Frama-C EVA)."""
-    try:
+
+    def body():
         res = prove(Path(cdir))
-    except DobgenError as e:
-        click.echo(f"dobgen: error: {e}", err=True)
-        sys.exit(e.exit_code)
-    click.echo(render(res), nl=False)
-    click.echo(f"{1 if res.passed else 0} passed, {0 if res.passed else 1} failed")
-    sys.exit(0 if res.passed else EXIT_VERIFICATION)
+        echo(render(res).rstrip("\n"))
+        echo(f"{1 if res.passed else 0} passed, {0 if res.passed else 1} failed")
+        return 0 if res.passed else EXIT_VERIFICATION
+
+    run(body)
