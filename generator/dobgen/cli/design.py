@@ -12,7 +12,7 @@ import click
 
 from dobgen.app.command import common_options, echo, force_option, run
 from dobgen.cli.group import main
-from dobgen.errors import EXIT_STRICT
+from dobgen.errors import EXIT_STRICT, UsageError
 
 __all__ = ["design", "codegen", "tradeoff_cmd", "example_cmd", "schema_cmd"]
 
@@ -50,8 +50,18 @@ def design(spec, out, force, as_json, compare, strict, fast):
     def body():
         from dobgen.app import progress
         from dobgen.app.outdir import prepare_output
+        from dobgen.cli.multi import design_multi, is_multi_spec
         from dobgen.spec.parse import load_spec, sampling_notes
 
+        if is_multi_spec(spec):  # plant.actuators: n actuators, one measurement
+            for flag, given in (("--compare", compare), ("--fast", fast)):
+                if given:
+                    raise UsageError(
+                        flag,
+                        "for single-actuator specs (a multi-actuator design has its own exact "
+                        "checks and report of every case without and with the DO)",
+                    )
+            return design_multi(spec, out, force, as_json, strict)
         od = prepare_output(out, "design", force) if out else None
         progress.stage("reading the spec")
         sp = load_spec(spec)
