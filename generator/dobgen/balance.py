@@ -18,6 +18,9 @@ __all__ = [
     "balancing_transform",
     "balanced",
     "balanced_truncation",
+    "canonical_balanced",
+    "equalized",
+    "truncated",
     "minimal_balanced",
     "well_conditioned",
 ]
@@ -90,6 +93,34 @@ def minimal_balanced(g, tol: float = 1e-9):
     return balanced_truncation(g, tol, min_keep=1)[0]
 
 
+def equalized(K: StateSpace) -> StateSpace:
+    """The same system with each state's input and output coupling equalized by a diagonal
+    similarity in powers of two (exact): in coordinates scaled by 1e8 / 1e-8 the gramians lose
+    the tiny Hankel singular values of nearly cancelled modes in rounding noise."""
+    b, c = np.linalg.norm(K.B, axis=1), np.linalg.norm(K.C, axis=0)
+    ok = (b > 0) & (c > 0)
+    d = np.ones(K.n)
+    d[ok] = 2.0 ** np.round(0.5 * np.log2(b[ok] / c[ok]))
+    return StateSpace(K.A * d[None, :] / d[:, None], K.B / d[:, None], K.C * d[None, :], K.D, K.dt)
+
+
+def canonical_balanced(K: StateSpace, tol: float = 1e-14) -> tuple[StateSpace, np.ndarray]:
+    """A stable system's balanced realization without its states below ``tol`` x the largest
+    Hankel singular value, computed so that roundoff does not move it: couplings equalized
+    (:func:`equalized`), truncated, balanced again in the nearly balanced basis, canonical
+    signs.  Its leading ``r`` states are the order-``r`` balanced truncation, to ~1e-14
+    (measured on a 29-state convex DO: 2e-14 relative between two BLAS kernels, against 2e-7
+    for the square-root truncation of the unequalized realization).  Returns it and the Hankel
+    singular values of ``K``."""
+    Kb, hsv = balanced_truncation(equalized(K), tol, min_keep=1)
+    return balanced(Kb), hsv
+
+
+def truncated(Kb: StateSpace, r: int) -> StateSpace:
+    """The leading ``r`` states of a balanced realization (its balanced truncation)."""
+    return StateSpace(Kb.A[:r, :r], Kb.B[:r], Kb.C[:, :r], Kb.D, Kb.dt)
+
+
 def well_conditioned(K: StateSpace, tol: float = 1e-10) -> tuple[StateSpace, dict]:
     """A minimal balanced realization of a stable controller (square-root balanced truncation of
     the states whose Hankel singular value is below ``tol`` times the largest, which changes the
@@ -98,14 +129,7 @@ def well_conditioned(K: StateSpace, tol: float = 1e-10) -> tuple[StateSpace, dic
     if K.n == 0:
         return K, {"realization": "static gain", "states": 0}
     if K.is_stable():
-        # first equalize each state's input and output coupling (a diagonal similarity in powers
-        # of two, exact): in coordinates scaled by 1e8 / 1e-8 the gramians lose the tiny Hankel
-        # singular values of nearly cancelled modes in rounding noise
-        b, c = np.linalg.norm(K.B, axis=1), np.linalg.norm(K.C, axis=0)
-        ok = (b > 0) & (c > 0)
-        d = np.ones(K.n)
-        d[ok] = 2.0 ** np.round(0.5 * np.log2(b[ok] / c[ok]))
-        K = StateSpace(K.A * d[None, :] / d[:, None], K.B / d[:, None], K.C * d[None, :], K.D, K.dt)
+        K = equalized(K)
         try:
             Kb, hsv = balanced_truncation(K, tol, min_keep=1)
             if np.all(np.isfinite(Kb.A)) and Kb.is_stable():

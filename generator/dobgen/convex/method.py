@@ -21,6 +21,7 @@ from dobgen.convex.problem import (
     spec_variants,
 )
 from dobgen.convex.realize import certificate_checks
+from dobgen.convex.size import check_size
 from dobgen.convex.solve import solve
 from dobgen.convex.synthesis import ConvexResult, synthesize_convex
 from dobgen.convex.youla import q_from_do, youla_loop
@@ -143,6 +144,7 @@ class ConvexMethod:
     name = "convex"
 
     def synthesize(self, loop: Loop, spec: Spec) -> DoResult:
+        check_size(spec)
         yl = youla_loop(loop)
         if yl.spectral_radius() >= 1:
             raise DesignError(

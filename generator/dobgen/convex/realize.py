@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dobgen.balance import balanced_truncation
+from dobgen.balance import canonical_balanced, truncated
 from dobgen.convex.maps import db, frequency_grid
 from dobgen.convex.problem import CHECK_TOL_DB, Bounds, Problem, delta_on, uncertainty_weight
 from dobgen.errors import DesignError
@@ -224,11 +224,11 @@ def reduce_order(
         )
 
     full_q, full_x = figs(K_full, False), None
-    Kb, hsv = balanced_truncation(K_full, tol=1e-14)
+    Kb, hsv = canonical_balanced(K_full, tol=1e-14)
     steps = []
     top = Kb.n if max_order is None else min(Kb.n, max_order)
     for r in range(1, top + 1):
-        Kr = balanced_truncation(K_full, tol=1e-14, order=r)[0] if r < Kb.n else Kb
+        Kr = truncated(Kb, r)
         f, ref = figs(Kr, False), full_q
         ok, why = figures_ok(f)
         for attempt in ("screen", "exact"):

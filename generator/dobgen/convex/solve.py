@@ -1,7 +1,10 @@
 """Solving the convex DO problem: cvxpy with grid refinement, and the diagnosis of infeasibility.
 
 The problem is solved with cvxpy (Clarabel by default), scaled so that every coefficient
-acts O(1) on the sensitivity; between grid points the bounds are re-checked on a 10x
+acts O(1) on the sensitivity; with Clarabel, the point returned is the central-path point of
+:mod:`dobgen.convex.central` (a well-determined function of the problem data, within a
+relative duality gap of 1e-6 of the optimum; its Newton steps are the iterations reported),
+else the solver's own optimum; between grid points the bounds are re-checked on a 10x
 denser grid and violated frequencies are added (a cutting-plane refinement), and the
 per-member Ms conditions are re-linearized when one of them is nearly active.
 """
@@ -13,6 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dobgen.convex.central import central_point
 from dobgen.convex.maps import FreqMap, db, freq_map, frequency_grid, socs
 from dobgen.convex.problem import CHECK_TOL_DB, Bounds, Problem, delta_on
 from dobgen.convex.youla import YM, N, U, V, Y
@@ -169,6 +173,13 @@ def solve_once(
     J = prob.objective.expr(cp, prob, cs, x, scale, ep, en)
     pr = cp.Problem(cp.Minimize(J), cons)
     t1 = time.perf_counter()
+    if solver == "CLARABEL":
+        try:
+            cpt = central_point(pr, x)
+        except ValueError:
+            cpt = None
+        if cpt is not None and cpt.converged:  # else: the solver's own point (not determined)
+            return cpt.x * scale, "optimal", t1 - t0, time.perf_counter() - t1, cpt.newton_steps
     try:
         pr.solve(solver=solver)
     except cp.error.SolverError:
