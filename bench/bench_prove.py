@@ -13,7 +13,7 @@ examples given, with the -Os / -O2 ratio (two builds of the same code in this pr
     python bench/bench_prove.py --designs out/designs --work out/prove --cost hdd_discrete
 
 A generated directory in ``--work`` is reused only when a stamp beside it shows that this
-tree (package, templates, runtime: a hash) and this design.json wrote it.
+code generator (codegen/, templates, runtime: a hash) and this design.json wrote it.
 Exit status 1 when a proof fails (the table is printed all the same).
 """
 
@@ -62,10 +62,10 @@ def _design(name: str, designs: Path) -> Path:
 
 
 def tree_stamp() -> str:
-    """A hash of every file that decides the generated C (the package, templates, runtime):
-    a generated directory is reused only when it was written by this very tree."""
+    """A hash of the files that write the generated C (the code generator, its templates and
+    the runtime): a generated directory is reused only when these were the same."""
     h = hashlib.sha256()
-    for sub in ("generator/dobgen", "templates", "firmware"):
+    for sub in ("generator/dobgen/codegen", "templates", "firmware"):
         for f in sorted((ROOT / sub).rglob("*")):
             if f.is_file() and "__pycache__" not in f.parts:
                 h.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes())

@@ -212,7 +212,16 @@ class Contraction:
 
 
 def _sqrt_up(v: Fraction) -> float:
-    return math.sqrt(max(float(v), 0.0)) * INFL if v > 0 else 0.0
+    """An upper bound of sqrt(v) for an exact rational v >= 0."""
+    if v <= 0:
+        return 0.0
+    try:
+        f = float(v)
+    except OverflowError:
+        return math.inf
+    if f < 2.0**-1000:  # underflow: v < 2^-1000 (plus rounding), so sqrt(v) < 2^-499
+        return 2.0**-499
+    return math.sqrt(f) * INFL
 
 
 def _contraction(A: list[list[int]], D: int, C: list[list[int]]) -> Contraction | None:
