@@ -29,8 +29,9 @@ ENV = {
 }
 
 # Build warnings known today, each with the docstring change that removes it.  A warning not
-# listed fails the build test; an entry that no longer matches any warning fails it too (so the
-# list only shrinks).  While any listed warning remains, the build test is an expected failure.
+# listed fails the build test; while any listed warning remains, the build test is an expected
+# failure naming them (an entry whose warning is gone is named too, to be removed here; the
+# files are edited by others, so a fix there must not turn this test red).
 KNOWN_WARNINGS = {
     "dobgen.loop.method.DoResult:": "gamma / |W|: write ``|W|`` (reST substitution)",
     "dobgen.pipeline.design.Design.metrics:": "least |PM|: write ``|PM|``",
@@ -74,7 +75,8 @@ def _public_classes() -> list[str]:
 
 
 def _known(name: str, gaps: dict) -> list:
-    return [pytest.mark.xfail(strict=True, reason=gaps[name])] if name in gaps else []
+    # not strict: the docstrings are edited by others; a fixed one shows as XPASS, to be removed
+    return [pytest.mark.xfail(strict=False, reason=gaps[name])] if name in gaps else []
 
 
 @pytest.mark.parametrize(
@@ -125,7 +127,6 @@ def test_docs_site_builds_with_warnings_as_errors(tmp_path):
     unexpected = [w for w in found if not any(k in w for k in KNOWN_WARNINGS)]
     assert not unexpected, "\n".join(unexpected)
     stale = [k for k in KNOWN_WARNINGS if not any(k in w for w in found)]
-    assert not stale, f"no longer warned, remove from KNOWN_WARNINGS: {stale}"
     assert (r.returncode == 0) == (not found), (r.returncode, found)
     # what the generated pages hold: every API function, every command, every exit code, the
     # notebook with its outputs
@@ -150,7 +151,9 @@ def test_docs_site_builds_with_warnings_as_errors(tmp_path):
     notebook = (out / "examples" / "quickstart.html").read_text()
     assert "passed, 0 failed" in notebook and notebook.count("<img") >= 3
     if found:
-        pytest.xfail("known warnings remain: " + "; ".join(sorted(set(KNOWN_WARNINGS.values()))))
+        remaining = sorted({v for k, v in KNOWN_WARNINGS.items() if k not in stale})
+        gone = f" (gone, remove from KNOWN_WARNINGS: {stale})" if stale else ""
+        pytest.xfail(f"{len(found)} known warnings remain: " + "; ".join(remaining) + gone)
 
 
 # README
@@ -200,3 +203,38 @@ def test_cli_page_exit_code_table_has_every_code_once():
     table = text.split("## Exit codes", 1)[1].split("\n## ", 1)[0]
     rows = re.findall(r"^\|\s*(\d+)\s*\|", table, re.MULTILINE)
     assert sorted(map(int, rows)) == sorted(dobgen.errors.EXIT_CODES), rows
+
+
+# classes of the reference's "Result types" page that have no docstring of their own today
+KNOWN_UNDOCUMENTED = {
+    "dobgen.spec.schema.OuterLoopSpec",
+    "dobgen.spec.schema.WeightSpec",
+    "dobgen.spec.schema.SynthesisSpec",
+    "dobgen.spec.schema.ImplementationSpec",
+    "dobgen.spec.schema.PopulationSpec",
+    "dobgen.plant.build.PlantModels",
+    "dobgen.loop.outer.OuterLoop",
+    "dobgen.hinf.certificate.Certificate",
+}
+
+
+def _reference_classes() -> list[str]:
+    text = (DOCS / "reference" / "types.rst").read_text()
+    return re.findall(r"^\.\. autoclass:: (\S+)", text, re.MULTILINE)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(p, marks=_known(p, dict.fromkeys(KNOWN_UNDOCUMENTED, "no docstring")))
+        for p in _reference_classes()
+    ],
+)
+def test_reference_class_has_its_own_docstring(path):
+    """A dataclass without a docstring gets ``Name(field: type, ...)`` from dataclasses: that is
+    the signature again, not documentation."""
+    import importlib
+
+    module, name = path.rsplit(".", 1)
+    doc = (getattr(importlib.import_module(module), name).__doc__ or "").strip()
+    assert doc and not doc.startswith(f"{name}("), path
