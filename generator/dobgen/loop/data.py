@@ -23,7 +23,8 @@ DATA_END_GAIN = 0.1
 
 
 def data_figures(w: np.ndarray, L: np.ndarray) -> dict:
-    """fc, GM, PM and Ms of the negative-feedback loop L given at the points w.
+    """fc, GM, PM (at the worst gain crossing) and Ms of the negative-feedback loop L given at
+    the points w.
 
     Crossings are interpolated between the points.
     """
@@ -40,9 +41,11 @@ def data_figures(w: np.ndarray, L: np.ndarray) -> dict:
         t = (1 - mag[k]) / (mag[k + 1] - mag[k])
         out["fc_hz"] = float((w[k] + t * (w[k + 1] - w[k])) / 2 / np.pi)
         ph = np.unwrap(np.angle(L))
-        out["pm_deg"] = float(
-            ((np.degrees(ph[k] + t * (ph[k + 1] - ph[k])) + 180) + 180) % 360 - 180
-        )
+        pms = []
+        for k in np.nonzero((mag[:-1] - 1) * (mag[1:] - 1) < 0)[0]:  # every gain crossing
+            t = (1 - mag[k]) / (mag[k + 1] - mag[k])
+            pms.append(np.degrees(ph[k] + t * (ph[k + 1] - ph[k])) % 360.0 - 180.0)
+        out["pm_deg"] = float(min(pms, key=abs))  # at the worst crossing
     else:
         out["fc_hz"] = out["pm_deg"] = float("nan")
     gm = float("inf")
@@ -183,7 +186,7 @@ def report_lines(chk: dict) -> list[str]:
         "at the "
         "same points (crossings interpolated between points).",
         "",
-        "| | fc (Hz) | GM (dB) | PM (deg) | Ms (dB) |",
+        "| | fc (Hz) | GM (dB) | PM at the worst crossing (deg) | Ms (dB) |",
         "|---|---:|---:|---:|---:|",
     ]
     rows = [(chk, "continuous loop")]

@@ -188,10 +188,102 @@ def simulate_loop(
     w: np.ndarray,
     do_on: np.ndarray | None = None,
 ) -> dict:
-    """Step the loop sample by sample: y = P x, u_C = C y, u_DO = K y, u = u_C - en u_DO,
-    plant input = w + u (applied ``delay`` samples later).  Returns y, u traces."""
+    """Simulate the loop: y = P x, u_C = C y, u_DO = K y, u = u_C - en u_DO, plant input
+    w + u (applied ``delay`` samples later).  Returns y, u traces.
+
+    The recursion is written out here from the blocks (not taken from the state-space loop
+    the frequency-domain figures use), so the two are independent computations.  With the DO
+    always on or always off the loop is time-invariant and is stepped ``_BLOCK`` samples at a
+    time (the exact lifted recursion: outputs of a block from its initial state and inputs by
+    the block's Markov matrix); a DO switched during the run is stepped sample by sample.
+    """
+    w = np.asarray(w, float)
+    if do_on is not None:
+        en = np.asarray(do_on, bool)
+        if en.all() or not en.any():
+            K_d = K_d if en.all() else None
+        else:
+            return _simulate_stepwise(P_d, C_d, K_d, delay, w, en)
+    A, B, Cy, Cu = _loop_recursion(P_d, C_d, K_d, delay)
+    return _simulate_blocks(A, B, np.vstack([Cy, Cu]), w)
+
+
+def _loop_recursion(P_d, C_d, K_d, delay):
+    """State z = [x_P, x_C, x_K, pending u]: z+ = A z + B w, y = Cy z, u = Cu z."""
+    n_p, n_c = P_d.n, C_d.n
+    n_k = K_d.n if K_d is not None else 0
+    n_d = 1 if delay else 0
+    n = n_p + n_c + n_k + n_d
+    ip, ic, ik = slice(0, n_p), slice(n_p, n_p + n_c), slice(n_p + n_c, n_p + n_c + n_k)
+    Cp = P_d.C[0]
+    Cy = np.zeros(n)
+    Cy[ip] = Cp
+    Cu = np.zeros(n)  # u = Cc xc + Dc y - (Ck xk + Dk y)
+    Cu[ic] = C_d.C[0]
+    Cu[ip] += C_d.D[0, 0] * Cp
+    if K_d is not None:
+        Cu[ik] -= K_d.C[0]
+        Cu[ip] -= K_d.D[0, 0] * Cp
+    A = np.zeros((n, n))
+    A[ic, ic] = C_d.A
+    A[ic, ip] = np.outer(C_d.B[:, 0], Cp)
+    if K_d is not None:
+        A[ik, ik] = K_d.A
+        A[ik, ip] = np.outer(K_d.B[:, 0], Cp)
+    A[ip, ip] = P_d.A
+    Bp = P_d.B[:, 0]
+    if n_d:
+        A[ip, n - 1] = Bp  # the plant gets the pending command
+        A[n - 1, :] = Cu  # pending+ = u
+    else:
+        A[ip, :] += np.outer(Bp, Cu)
+    B = np.zeros(n)
+    B[ip] = Bp
+    return A, B, Cy, Cu
+
+
+_BLOCK = 256
+
+
+def _simulate_blocks(A, B, C, w):
+    """Outputs C z_k of z+ = A z + B w_k, z_0 = 0, computed a block of L samples at a time:
+    Y_block = O z_start + T W_block, z_end = A^L z_start + R W_block (O: C A^i, T: the
+    lower-triangular Toeplitz matrix of the Markov parameters C A^(i-1-j) B, R: A^(L-1-j) B)."""
     N = len(w)
-    en = np.ones(N, bool) if do_on is None else np.asarray(do_on, bool)
+    L = min(_BLOCK, max(N, 1))
+    n, m = A.shape[0], C.shape[0]
+    O = np.empty((L, m, n))
+    P = np.eye(n)
+    for i in range(L):  # O[i] = C A^i
+        O[i] = C @ P
+        P = A @ P
+    AL = P
+    R = np.empty((n, L))
+    v = B.copy()
+    for j in range(L - 1, -1, -1):  # R[:, j] = A^(L-1-j) B
+        R[:, j] = v
+        v = A @ v
+    h = np.einsum("imn,n->im", O, B)  # h[i] = C A^i B
+    T = np.zeros((L, L, m))
+    for i in range(1, L):
+        T[i, :i] = h[i - 1 :: -1][:i]
+    nb = -(-N // L)
+    W = np.zeros(nb * L)
+    W[:N] = w
+    W = W.reshape(nb, L)
+    Z = np.empty((nb, n))
+    z = np.zeros(n)
+    for b in range(nb):
+        Z[b] = z
+        z = AL @ z + R @ W[b]
+    Y = Z @ O.reshape(L * m, n).T + W @ T.transpose(1, 0, 2).reshape(L, L * m)
+    Y = Y.reshape(nb * L, m)[:N]
+    return {"y": Y[:, 0].copy(), "u": Y[:, 1].copy()}
+
+
+def _simulate_stepwise(P_d, C_d, K_d, delay, w, en):
+    """The same loop stepped sample by sample (a DO switched on or off during the run)."""
+    N = len(w)
     xp = np.zeros(P_d.n)
     xc = np.zeros(C_d.n)
     xk = np.zeros(K_d.n) if K_d is not None else np.zeros(0)
