@@ -401,3 +401,52 @@ def test_every_closed_loop_map_is_affine_in_q(delay):
     assert np.max(np.abs(siso(loop.map(YM, N), w) * R / S - 1)) < 1e-8
     Tyw = siso(disturbance_loop(P_d, Cu), w)
     assert np.max(np.abs(siso(loop.map(Y, W), w) * R / Tyw - 1)) < 1e-8
+
+
+def _ball_problem(a, order):
+    """minimize ||x - a||^2 subject to ||x|| <= 1 and |x_i| <= 2 (each), the constraints in the
+    given order: the optimum is a / ||a|| for ||a|| > 1 (projection on the unit ball)."""
+    import cvxpy as cp
+
+    x = cp.Variable(a.size)
+    cons = [cp.norm(x) <= 1] + [cp.abs(x[i]) <= 2 for i in range(a.size)]
+    cons = [cons[i] for i in order]
+    return cp.Problem(cp.Minimize(cp.sum_squares(x - a)), cons), x
+
+
+def test_central_point_is_the_optimum_and_does_not_depend_on_how_the_problem_is_written():
+    from dobgen.convex.central import central_point
+
+    a = np.array([3.0, -1.0, 0.5, 2.0])
+    opt = a / np.linalg.norm(a)
+    points = []
+    for seed in range(3):
+        order = np.random.default_rng(seed).permutation(a.size + 1)
+        pr, x = _ball_problem(a, order)
+        r = central_point(pr, x)
+        assert r.converged
+        # within the barrier's duality gap of the optimum: f - f* <= nu mu (here ~1e-6 f*)
+        assert np.linalg.norm(r.x - opt) < 1e-5, (r.x, opt)
+        points.append(r.x)
+    # the same point however the constraints are ordered (the solver's own answer moves)
+    assert max(np.max(np.abs(p - points[0])) for p in points) < 1e-12
+
+
+def test_the_convex_problem_size_is_refused_before_work_above_its_limit(tmp_path):
+    from dobgen.convex.size import MAX_COEFFICIENTS, check_size, problem_size
+    from dobgen.errors import SpecError
+    from dobgen.spec.parse import load_spec
+
+    text = (EXAMPLES / "hdd_population.toml").read_text()
+    shipped = load_spec(EXAMPLES / "hdd_population.toml")
+    n, grid, members, coef = problem_size(shipped)
+    # 20 FIR taps, the default 1200-point grid, 32 corners + 16 samples (1000 samples: 1032)
+    assert (n, grid, members) == (20, 1200, 48) and coef == 20 * 1200 * (1 + 48 / 3)
+    check_size(shipped)  # the largest example passes, 10x under the limit
+    assert coef * 9 < MAX_COEFFICIENTS
+    p = tmp_path / "big.toml"
+    p.write_text(
+        text.replace("n_params = 20", "n_params = 200").replace("samples = 16", "samples = 1000")
+    )
+    with pytest.raises(SpecError, match=r"size .*n_params 200 .* 1032 population members"):
+        check_size(load_spec(p))
