@@ -101,14 +101,14 @@ def spec_from(
     plant, nominal : LTI, optional
         The plant P and the nominal model Pn used by the outer-loop design, as
         ``control.StateSpace``/``control.TransferFunction``, a dobgen ``StateSpace``,
-        ``(A, B, C, D)`` or ``(num, den)`` arrays, or a dict of ``A``..``D`` (SISO,
+        ``(A, B, C, D)`` or ``(num, den)`` arrays, or a dict of ``A``, ``B``, ``C``, ``D`` (SISO,
         strictly proper; continuous time, or a discrete (identified) model whose sample time
         is 1 / ``sample_rate_hz``: dobgen takes the continuous model whose ZOH it is).
         They replace the base spec's plant sections; with
         ``plant`` the ``nominal`` must be given too (unless the base already has a
         state-space nominal).  ``plant`` may also be a measured
         ``control.FrequencyResponseData``: it becomes ``plant.frd`` (fitted by
-        :mod:`dobgen.plant.frd`, options as ``plant__fit__max_error=...``; the nominal model
+        ``dobgen.plant.frd``, options as ``plant__fit__max_error=...``; the nominal model
         given or fitted with ``plant__fit__nominal_order``).
     weight_factor : LTI, optional
         An extra factor of the weight: W = W_base * prod W_peak * weight_factor (the
@@ -277,6 +277,14 @@ def design_from(
         Sample rate (Hz).
     crossover_hz, phase_margin_deg, gain_margin_db, sensitivity_peak_db : float
         Outer-loop targets.
+    weight_bandwidth_hz : float, optional
+        Corner of the weight W_base (default ``crossover_hz / 5``).
+    delay_samples : int
+        Computation delay of the loop that runs, in samples (default 1).
+    method : {"hinf", "convex"}
+        The DO method (default "hinf").
+    name : str
+        The design's name (C identifier prefix; default "design").
     fast : bool
         As :func:`design`.
     **overrides
@@ -352,6 +360,15 @@ class SavedDesign:
 def load_design(path: str | Path) -> SavedDesign:
     """Read a design.json written by ``dobgen design`` (checked against its schema).
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A design.json written by ``dobgen design``.
+
+    Returns
+    -------
+    SavedDesign
+
     Raises
     ------
     dobgen.errors.CodegenError
@@ -392,7 +409,7 @@ def figures(d) -> dict:
 
     Parameters
     ----------
-    d : dobgen.design.Design
+    d : dobgen.pipeline.design.Design
 
     Returns
     -------
@@ -415,7 +432,7 @@ def verify_population(d, spec=None, limit: int | None = None, simulate: bool = T
 
     Parameters
     ----------
-    d : dobgen.design.Design
+    d : dobgen.pipeline.design.Design
     spec : dobgen.spec.parse.Spec, optional
         A spec whose ``[population]`` (and ``[disturbance_set]``) are used (default: the
         design's own spec; without a population, the nominal member only).

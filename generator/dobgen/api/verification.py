@@ -52,8 +52,8 @@ class Verification:
     report : str
         The text the command prints.
     runs : tuple
-        The detail: :class:`dobgen.verify.unity` runs, :class:`dobgen.verify.pil.PilResult`
-        per target; empty for SIL (its report is the text).
+        The detail: ``dobgen.verify.unity`` runs, one ``dobgen.verify.pil.PilResult`` per
+        target; empty for SIL (its report is the text).
     """
 
     kind: str
@@ -234,8 +234,14 @@ def run_sil(
         For the virtual bus: natively where the kernel has CAN, else the SIL VM.
     out : str or pathlib.Path, optional
         Report directory.
-    interface, channel, bitrate, node
-        The bus (see :class:`dobgen.verify.sil.bus.BusConfig`).
+    interface : str
+        python-can interface (default "socketcan").
+    channel : str
+        The bus channel (default "vcan0", a virtual bus).
+    bitrate : int, optional
+        Passed to python-can (SocketCAN takes it from ``ip link``).
+    node : {"local", "remote"}
+        Start the node here, or talk to one already running on the bus.
 
     Returns
     -------
@@ -263,9 +269,21 @@ def run_sil(
 def codegen_multi(problem_or_dict, fmt: str, out: str | Path, **options):
     """C for an n-actuator multirate controller (``dobgen codegen-multi``).
 
-    See :func:`dobgen.codegen.multi_generate.generate_multi` for ``problem_or_dict`` and the
-    options (``do``, ``realization``, ``name``, ``e_full_scale``, ``do_order``,
-    ``ramp_samples``, ``force``).
+    Parameters
+    ----------
+    problem_or_dict : dobgen.multi.Problem, dict or MultiSpec
+        The outer controllers, the multirate filters and the channel names.
+    fmt : {"float32", "q31"}
+    out : str or pathlib.Path
+        The output directory.
+    **options
+        ``do``, ``realization``, ``name``, ``e_full_scale``, ``do_order``, ``ramp_samples``,
+        ``force`` (as ``dobgen codegen-multi``; see
+        ``dobgen.codegen.multi_generate.generate_multi``).
+
+    Returns
+    -------
+    MultiGenerated
     """
     from dobgen.codegen.multi_generate import generate_multi
 

@@ -54,6 +54,9 @@ class BrlResult:
 
 @dataclass(frozen=True)
 class Certificate:
+    """The checks behind an H-infinity DO, each with its verdict (``verdicts``), and the
+    figures they rest on; ``ok`` is True only when every verdict is "yes"."""
+
     solver: str
     status: str
     lmi_tolerance: float

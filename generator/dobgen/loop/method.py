@@ -101,7 +101,7 @@ class DoResult:
         Method-specific result (rendered by the method's report section).
     gamma_bound : float or None
         The H-inf bound the method guarantees (None: it guarantees none); the narrowband
-        targets gamma / |W| are checked against it.
+        targets gamma / ``|W|`` are checked against it.
     continuous : ContinuousFigures or None
         The idealized continuous loop, for a DO designed in continuous time.
     search : dict or None

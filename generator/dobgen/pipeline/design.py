@@ -250,7 +250,7 @@ class Design:
     def metrics(self) -> dict:
         """The figures (design.json's ``metrics``): ``without`` / ``with`` the DO on the loop
         that runs, ``fc_hz`` (first gain crossover going down), ``gm_db``, ``pm_deg`` (the
-        phase margin at the worst gain crossover: least |PM|, python-control's rule; every
+        phase margin at the worst gain crossover: least ``|PM|``, python-control's rule; every
         table of report.md says so), ``ms_db``, ``mt_db``, ``pes_var``."""
         s = self.sampled
         # the headline figures are those of the loop that runs, whatever the design domain

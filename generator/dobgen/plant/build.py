@@ -25,6 +25,9 @@ __all__ = ["PlantModels", "build_plant", "zoh_inverse"]
 
 @dataclass(frozen=True, eq=False)
 class PlantModels:
+    """The plant P (continuous; the identified model) and the nominal model Pn the outer loop
+    is designed on."""
+
     P: StateSpace  # full (identified) plant, input current -> output position
     Pn: StateSpace  # nominal model used by the outer-loop design
 

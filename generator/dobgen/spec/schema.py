@@ -104,6 +104,9 @@ class RealPole:
 
 @dataclass(frozen=True)
 class OuterLoopSpec:
+    """The ``[outer_loop]`` section: the outer loop by its poles (``method = "poles"``) or by
+    its targets (crossover, margins, Ms; ``method = "targets"``)."""
+
     method: str  # "poles" | "targets"
     controller_poles: tuple[PolePair | RealPole, ...] = ()
     estimator_poles: tuple[PolePair | RealPole, ...] = ()
@@ -123,6 +126,8 @@ class PeakSpec:
 
 @dataclass(frozen=True)
 class WeightSpec:
+    """The ``[weight]`` section: the base weight W_base (eq. 4) and its narrowband peaks."""
+
     upper_db: float
     lower_db: float
     bandwidth_rad_s: float
@@ -135,6 +140,8 @@ class WeightSpec:
 
 @dataclass(frozen=True)
 class SynthesisSpec:
+    """The ``[synthesis]`` section: the DO method, its domain and the solver settings."""
+
     solver: str = "CLARABEL"
     domain: str = "discrete"  # discrete | continuous
     regularize: bool = True
@@ -152,6 +159,9 @@ class SynthesisSpec:
 
 @dataclass(frozen=True)
 class ImplementationSpec:
+    """The ``[implementation]`` section: how the controllers run (computation delay,
+    outer-loop form, discretization of a continuous DO)."""
+
     delay_samples: int = 0  # computation delay between y[k] and u
     outer_loop: str = "current"  # discrete outer loop: current | prediction | tustin
     discretization: str = "tustin"  # continuous DO -> discrete: zoh | tustin
@@ -178,6 +188,27 @@ class BaselineSpec:
 
 @dataclass(frozen=True)
 class Spec:
+    """A validated, immutable design spec (``load_spec`` / ``spec_from``).
+
+    Attributes
+    ----------
+    name : str
+        The design's name (a C identifier prefix).
+    sample_rate_hz : float
+        The rate the controllers run at.
+    outer_loop : object
+        The outer-loop design (``OuterLoopSpec``: pole locations or targets).
+    weight : object
+        The performance weight W (``WeightSpec``: base and narrowband peaks).
+    synthesis : object
+        The DO method, its domain and solver settings (``SynthesisSpec``).
+    implementation : object
+        How the controllers run (``ImplementationSpec``: delay, outer-loop form,
+        discretization).
+    population : object or None
+        The plant population the design is verified (or designed) on (``PopulationSpec``).
+    """
+
     name: str
     description: str
     sample_rate_hz: float
@@ -238,6 +269,9 @@ class PlantVariant:
 
 @dataclass(frozen=True)
 class PopulationSpec:
+    """The ``[population]`` section: the plant variations the design is verified (or designed)
+    on."""
+
     loop_gain: tuple[float, float] = (0.0, 0.0)
     corners: bool = True
     samples: int = 0
