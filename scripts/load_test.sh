@@ -17,7 +17,7 @@
 # Prints the hog, the load average every LOAD_EVERY_S seconds (default 300) while the command
 # runs, and a last line "load_test: exit R after S s under stress-ng --cpu N (load ...)".
 # Exits with the command's exit code (2: bad usage or no stress-ng).  The hog runs in a
-# process group of its own, is ended by that group on exit, INT or TERM, and carries a
+# process group of its own, is ended by that group on exit, INT, TERM or HUP, and carries a
 # --timeout of its own (LOAD_MAX, default 6h) should this script be killed outright.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -71,6 +71,7 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
+trap 'exit 129' HUP
 
 if [ -z "$dir" ]; then
   made=$(mktemp -d "${TMPDIR:-/tmp}/dobgen-load-XXXXXX") || exit 2
@@ -103,7 +104,8 @@ fi
 setsid stress-ng --cpu "$cpu" --timeout "${LOAD_MAX:-6h}" --quiet 2>/dev/null &
 hog=$!
 sleep 2
-kill -0 "$hog" 2>/dev/null || { echo "load_test: stress-ng did not start" >&2; exit 2; }
+# the hog must lead its own process group (setsid did not fork): stop_group ends it by that group
+kill -0 -- "-$hog" 2>/dev/null || { echo "load_test: stress-ng did not start" >&2; exit 2; }
 echo "load_test: hog: stress-ng --cpu $cpu (process group $hog) on $cores core(s)"
 
 setsid bash -c 'while sleep "$1"; do

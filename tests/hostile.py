@@ -37,6 +37,7 @@ __all__ = [
     "refused",
     "sha256_of",
     "signal_when_staging",
+    "wait_for_handler",
     "special_file",
     "watched",
     "write_json",
@@ -52,7 +53,9 @@ ENV = {
     "MKL_NUM_THREADS": "1",
     "DOBGEN_PROGRESS": "0",
 }
-TIMEOUT = 240  # seconds: a refusal takes the start-up time; a hang is a failure, never a wait
+# seconds: a refusal takes the start-up time (2-3 s unloaded, 7-12 s measured at load 16 on
+# 2 cores); a hang is a failure, never a wait, so the guard costs nothing when a case passes
+TIMEOUT = 240
 
 
 # ---------------------------------------------------------------------------
@@ -249,3 +252,23 @@ def signal_when_staging(watched: Watched, args: list, sig) -> subprocess.Complet
             p.communicate()
     assert sent, f"the run ended (exit {p.returncode}) before a staging folder was seen:\n{err}"
     return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+def wait_for_handler(pid: int, sig, limit_s: float = 600) -> None:
+    """Wait until process ``pid`` catches ``sig`` (its handler is set: dobgen's run() began).
+
+    A signal sent before that (while Python still imports, long on a loaded host) would end
+    the process by the default action instead of dobgen's cleanup.
+    """
+    deadline = time.monotonic() + limit_s
+    bit = 1 << (int(sig) - 1)
+    while time.monotonic() < deadline:
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            return  # ended: the caller sees its exit code
+        caught = next(x for x in status.splitlines() if x.startswith("SigCgt:"))
+        if int(caught.split()[1], 16) & bit:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"process {pid} set no {signal.Signals(sig).name} handler in {limit_s} s")

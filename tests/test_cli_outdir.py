@@ -30,7 +30,7 @@ def _write(od, files):
             (tmp / n).write_text(text)
 
 
-def _cli(*args, timeout=60):
+def _cli(*args, timeout=240):  # refusals take the start-up time (7-12 s at load 16): a hang guard
     return subprocess.run(
         [sys.executable, "-m", "dobgen.cli", *map(str, args)],
         capture_output=True,

@@ -40,6 +40,7 @@ from hostile import (
     sha256_of,
     signal_when_staging,
     special_file,
+    wait_for_handler,
     watched,
 )
 
@@ -91,7 +92,7 @@ def test_a_marker_that_is_not_a_small_json_file_is_refused(watched, kind):
     else:
         m.write_text("[" * 200000 + "]" * 200000)
     watched.freeze()
-    r = dobgen("design", SPECS / "dcmotor_targets.toml", "--out", watched.out, timeout=120)
+    r = dobgen("design", SPECS / "dcmotor_targets.toml", "--out", watched.out)
     refused(r, 9, MARKER)
     watched.unchanged()
     assert sorted(p.name for p in watched.out.iterdir()) == [MARKER]
@@ -195,7 +196,7 @@ def test_sil_refuses_a_traversing_controller_prefix(built, watched):
 def test_codegen_refuses_a_design_json_that_is_not_a_regular_file(watched, kind):
     p = special_file(watched.root, kind, "design.json")
     watched.freeze()
-    r = dobgen("codegen", p, "--format", "q31", "--out", watched.out, timeout=120)
+    r = dobgen("codegen", p, "--format", "q31", "--out", watched.out)
     refused(r, 4, str(p))
     watched.unchanged()
 
@@ -204,7 +205,7 @@ def test_codegen_refuses_a_design_json_that_is_not_a_regular_file(watched, kind)
 def test_a_spec_that_is_not_a_regular_file_is_refused_at_once(watched, kind):
     p = special_file(watched.root, kind, "spec.toml")
     watched.freeze()
-    r = dobgen("design", p, "--out", watched.out, timeout=60, preexec_fn=limited_memory)
+    r = dobgen("design", p, "--out", watched.out, preexec_fn=limited_memory)
     refused(r, 8, "regular file")
     watched.unchanged()
 
@@ -223,7 +224,7 @@ def _frd_spec(root: Path, csv_text: str | None) -> Path:
 def test_an_frd_file_that_is_a_fifo_is_refused_at_once(watched):
     p = _frd_spec(watched.root, None)
     watched.freeze()
-    r = dobgen("design", p, "--out", watched.out, timeout=60)
+    r = dobgen("design", p, "--out", watched.out)
     refused(r, 8, "regular file")
     watched.unchanged()
 
@@ -249,7 +250,6 @@ def test_a_sweep_grid_of_a_million_points_is_refused_before_work(watched):
         "1",
         "--out",
         watched.out,
-        timeout=90,
     )
     refused(r, 2, "grid")
     watched.unchanged()
@@ -268,7 +268,6 @@ def test_a_malformed_scheduler_address_is_a_usage_error(watched, address):
         "weight.base.bandwidth_hz=20,30",
         "--scheduler",
         address,
-        timeout=120,
     )
     assert r.returncode in (2, 5), r.stderr
     refused(r, r.returncode, "scheduler")
@@ -281,7 +280,7 @@ def test_a_sweep_of_a_non_utf8_spec_is_a_spec_error(watched):
         (SPECS / "dcmotor_targets.toml").read_bytes().replace(b"DC motor", b"DC \xff motor")
     )
     watched.freeze()
-    r = dobgen("sweep", p, "--grid", "weight.base.bandwidth_hz=20,30", timeout=120)
+    r = dobgen("sweep", p, "--grid", "weight.base.bandwidth_hz=20,30")
     refused(r, 8, "UTF-8")
     watched.unchanged()
 
@@ -299,7 +298,7 @@ def test_the_convex_method_at_its_maximum_sizes_is_refused_before_work(watched):
     p = watched.root / "spec.toml"
     p.write_text(edit((ROOT / "examples" / "hdd_population.toml").read_text()))
     watched.freeze()
-    r = dobgen("design", p, "--out", watched.out, timeout=90)
+    r = dobgen("design", p, "--out", watched.out, timeout=120)  # 120 s: minutes unguarded
     refused(r, 8, "size")
     watched.unchanged()
 
@@ -331,7 +330,8 @@ def test_sigterm_during_design_exits_143_without_leftovers(watched):
         env=ENV,
         start_new_session=True,
     )
-    time.sleep(8)
+    wait_for_handler(p.pid, signal.SIGTERM)  # dobgen's run() began (imports can take long)
+    time.sleep(3)  # into the design's work
     os.kill(p.pid, signal.SIGTERM)
     out, err = p.communicate(timeout=300)
     assert p.returncode == 143 and "Traceback" not in err, (p.returncode, err)
@@ -342,7 +342,7 @@ def test_sigterm_during_design_exits_143_without_leftovers(watched):
 def test_a_sweep_of_a_fifo_spec_is_refused_at_once(watched):
     p = special_file(watched.root, "fifo", "spec.toml")
     watched.freeze()
-    r = dobgen("sweep", p, "--grid", "weight.base.bandwidth_hz=20,30", timeout=60)
+    r = dobgen("sweep", p, "--grid", "weight.base.bandwidth_hz=20,30")
     refused(r, 8, "regular file")
     watched.unchanged()
 
@@ -361,9 +361,7 @@ def test_verify_refuses_a_population_file_that_is_not_a_regular_file(watched, ki
         pop = watched.root / "pop.toml"
         pop.write_bytes(b"# caf\xe9\n[population]\nloop_gain = 0.1\n")
     watched.freeze()
-    r = dobgen(
-        "verify", SPECS / "dcmotor_targets.toml", "--population", pop, "--no-sim", timeout=60
-    )
+    r = dobgen("verify", SPECS / "dcmotor_targets.toml", "--population", pop, "--no-sim")
     refused(r, 8, "pop.toml")
     watched.unchanged()
 
@@ -371,7 +369,7 @@ def test_verify_refuses_a_population_file_that_is_not_a_regular_file(watched, ki
 def test_verify_of_a_fifo_target_is_refused_at_once(watched):
     p = special_file(watched.root, "fifo", "target")
     watched.freeze()
-    r = dobgen("verify", p, "--spec", SPECS / "dcmotor_targets.toml", timeout=60)
+    r = dobgen("verify", p, "--spec", SPECS / "dcmotor_targets.toml")
     assert r.returncode in (4, 8), r.stderr
     refused(r, r.returncode, "regular file")
     watched.unchanged()

@@ -70,7 +70,7 @@ def test_every_command_refuses_a_marker_listing_a_path_outside_its_folder(built,
         {"kind": "dobgen-output", "files": {"../sentinel/precious.txt": entry}},
     )
     watched.freeze()
-    r = dobgen(*_argv(command, built, watched.out), timeout=120)
+    r = dobgen(*_argv(command, built, watched.out))
     refused(r, 9, MARKER, "choose another --out")
     watched.unchanged()
     assert target.read_text() == "years of work\n"
@@ -96,7 +96,7 @@ def test_a_rerun_refuses_a_link_or_fifo_in_place_of_its_own_file(watched, kind):
     else:
         os.mkfifo(own)
     watched.freeze()
-    r = dobgen("example", "hdd", "--out", watched.out, timeout=60)
+    r = dobgen("example", "hdd", "--out", watched.out)
     refused(r, 9, "hdd.toml", "symbolic link" if kind == "symlink" else "not a regular file")
     watched.unchanged()
     assert own.is_symlink() if kind == "symlink" else not own.is_file()
@@ -111,7 +111,7 @@ def test_a_rerun_replaces_a_hard_link_instead_of_writing_into_the_users_file(wat
     data["files"]["hdd.toml"]["sha256"] = sha256_of(target)
     write_json(watched.out / MARKER, data)
     watched.freeze()
-    r = dobgen("-q", "example", "hdd", "--out", watched.out, timeout=60)
+    r = dobgen("-q", "example", "hdd", "--out", watched.out)
     assert r.returncode == 0, r.stderr
     assert target.read_text() == "years of work\n" and os.stat(target).st_nlink == 1
     watched.unchanged()
@@ -126,7 +126,7 @@ def test_dobgen_test_refuses_a_fifo_in_its_folder_at_once(built, watched):
     cdir = copy_codegen(built, watched.out)
     os.mkfifo(cdir / "build")
     watched.freeze()
-    r = dobgen("test", cdir, timeout=60)
+    r = dobgen("test", cdir)
     refused(r, 9, "build", "not a regular file")
     watched.unchanged()
 
@@ -150,7 +150,7 @@ def test_sil_refuses_a_link_in_its_folder_before_any_build(built, watched):
     cdir = copy_codegen(built, watched.out)
     (cdir / "build").symlink_to(watched.sentinel)
     watched.freeze()
-    r = dobgen("sil", cdir, "--transport", "native", "--steps", "10", timeout=60)
+    r = dobgen("sil", cdir, "--transport", "native", "--steps", "10")
     refused(r, 9, "symbolic link")
     watched.unchanged()
     assert not (watched.sentinel / "sil_node").exists()
@@ -162,7 +162,7 @@ def test_sil_and_pil_refuse_a_tampered_model_json_before_any_build(built, watche
     model_edit(cdir, lambda m: m.update(fs=1e300))
     watched.freeze()
     args = ["--steps", "10", "--transport", "native"] if command == "sil" else ["--target", "m0"]
-    r = dobgen(command, cdir, *args, timeout=60)
+    r = dobgen(command, cdir, *args)
     refused(r, 5, "model.json", "fs")
     watched.unchanged()
     assert not (cdir / "build").exists() and not (cdir / "pil").exists()
@@ -179,7 +179,7 @@ def test_prove_with_an_unusual_controller_file_name_is_refused(built, watched):
     (cdir / "dcmotor_q31_vectors.h").rename(cdir / "odd_vectors.h")
     (cdir / "dcmotor_q31.c").rename(cdir / "odd.c")
     watched.freeze()
-    r = dobgen("prove", cdir, timeout=120)
+    r = dobgen("prove", cdir)
     assert r.returncode in (5, 9), r.stderr
     refused(r, r.returncode)
     watched.unchanged()
@@ -196,7 +196,7 @@ def test_prove_refuses_a_fifo_in_its_folder_at_once(built, watched):
     (cdir / "dcmotor_q31.h").unlink()
     os.mkfifo(cdir / "dcmotor_q31.h")
     watched.freeze()
-    r = dobgen("prove", cdir, timeout=60)
+    r = dobgen("prove", cdir, timeout=90)  # a hang today: 90 s shows it
     refused(r, 9, "not a regular file")
     watched.unchanged()
 
@@ -209,9 +209,9 @@ def test_prove_refuses_a_fifo_in_its_folder_at_once(built, watched):
 def test_verify_refuses_a_spec_or_target_that_is_not_a_regular_file(built, watched, kind):
     p = special_file(watched.root, kind, "spec.toml")
     watched.freeze()
-    r = dobgen("verify", built / "design" / "design.json", "--spec", p, timeout=60)
+    r = dobgen("verify", built / "design" / "design.json", "--spec", p)
     refused(r, 8, "regular file")
-    r = dobgen("verify", p, "--spec", SPEC, timeout=60)
+    r = dobgen("verify", p, "--spec", SPEC)
     refused(r, 8, "regular file")
     watched.unchanged()
 

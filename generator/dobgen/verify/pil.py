@@ -37,6 +37,8 @@ __all__ = [
 ]
 
 BENCH_STEPS = 64
+# one gcc, nm, size or qemu call: under 1.1 s each measured at load 16 on 2 cores (the longest,
+# the M0 instruction trace); 600 s leaves room for any slow host while a hung qemu still ends
 TIMEOUT_S = 600
 # PIL_BENCH_SET of pil_main.c: 0 random (the mean), 1 full-scale square wave, 2 l1-worst sign
 # sequence, 3 square wave with the DO switching and output limits acting (the long path)

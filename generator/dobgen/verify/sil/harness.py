@@ -27,6 +27,7 @@ from dobgen.verify.sil.bus import BusConfig
 from dobgen.verify.sil.link import (
     LATE_MS,
     REPLY_HANG_S,
+    SILENT_STOP,
     START_LIMIT_S,
     WATCHDOG_MS,
     Link,
@@ -154,6 +155,14 @@ def _missing(link, k: int, res: PhaseResult) -> bool:
     if link.node.poll() is not None:
         res.events.append(
             f"step {k}: controller process ended with {_exit_text(link.node.returncode)}"
+        )
+        return True
+    if not link.faults.any and res.missing[-SILENT_STOP:] == list(
+        range(k - SILENT_STOP + 1, k + 1)
+    ):
+        res.events.append(
+            f"step {k}: no reply for {SILENT_STOP} steps in a row (waiting "
+            f"{link.reply_timeout():.0f} s each): the node does not answer; phase stopped"
         )
         return True
     if (k + 1) & 0xFF in link.early:

@@ -5,8 +5,10 @@ Timing.  Nothing here waits for a fixed time that load could exceed: the start-u
 and control frames wait up to :data:`START_LIMIT_S` (a limit for a node that never comes, not
 a pace; control frames are resent every :data:`RESEND_S` and the node's exit ends the wait at
 once).  A reply is awaited for :data:`REPLY_HANG_S` when no faults are injected (a reply that
-never comes is a failure however long one waits); with injected faults, where a lost frame is
-expected and must be noticed, for 50 typical round trips, at least :data:`REPLY_MIN_S`.
+never comes is a failure however long one waits; :data:`SILENT_STOP` missing in a row end the
+phase, so a node that stopped answering is not waited for step by step); with injected
+faults, where a lost frame is expected and must be noticed, for 50 typical round trips, at
+least :data:`REPLY_MIN_S`.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ __all__ = [
     "START_LIMIT_S",
     "REPLY_MIN_S",
     "REPLY_HANG_S",
+    "SILENT_STOP",
     "WATCHDOG_MS",
     "LATE_MS",
 ]
@@ -29,8 +32,11 @@ START_LIMIT_S = 300.0  # node start-up and control acknowledgements (the node's 
 RESEND_S = 0.25  # a control frame is resent this often until acknowledged
 REPLY_MIN_S = 0.5  # with injected faults: shortest wait for a reply
 REPLY_MAX_S = 4.0  # with injected faults: longest wait (below the node's watchdog)
-REPLY_HANG_S = 5.0  # without injected faults: a reply this late is a failure anyway
-WATCHDOG_MS = 10000  # the node's watchdog during a run (longer than any reply wait)
+# without injected faults: a round trip takes ~2 ms in the TCG VM unloaded; 20 s (10^4 times
+# that) is a failure on any host, while a guest stalled for seconds by a loaded host is not
+REPLY_HANG_S = 20.0
+SILENT_STOP = 3  # without injected faults: this many replies missing in a row end the phase
+WATCHDOG_MS = 30000  # the node's watchdog during a run (longer than any reply wait)
 LATE_MS = 80.0  # a reply slower than this is reported as late (an event, not a fault)
 
 
