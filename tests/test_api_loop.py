@@ -56,7 +56,7 @@ def test_python_control_closes_the_loop_to_dobgens_figures(request, name, with_d
     mags = np.abs(np.squeeze(L(np.exp(1j * np.atleast_1d(wgcs) * L.dt))))
     assert np.all(np.abs(np.atleast_1d(mags) - 1) < 1e-6)
     # PES variance under unit white plant-input noise: ||PS||_2^2 by python-control's dlyap
-    if d.sampled.shaping is None:
+    if d.loop.shaping is None:
         X = control.dlyap(PS.A, PS.B @ PS.B.T)
         var = float((PS.C @ X @ PS.C.T + PS.D @ PS.D.T)[0, 0])
         assert var == pytest.approx(m.pes_var, rel=1e-5)
@@ -66,7 +66,7 @@ def test_python_control_closes_the_loop_to_dobgens_figures(request, name, with_d
 def test_loop_attributes_are_the_loop_without_the_do(request, name):
     """``d.loop`` is still the Loop (P_d, C_d, delay ...); ``d.loop()`` adds the DO."""
     d = request.getfixturevalue(name)
-    assert d.loop.P_d is d.sampled.P_d and d.loop.delay == d.sampled.delay
+    assert d.loop.P_d is d.sampled.loop.P_d and d.loop.delay == d.sampled.loop.delay
     assert d.loop.metrics(None).ms_db == pytest.approx(d.sampled.without.ms_db, abs=1e-9)
     # the sign trap: python-control's feedback of P * C (C carries the minus sign) is not the
     # loop that runs; feedback of -P * C z^-delay is

@@ -101,8 +101,8 @@ def test_lightly_damped_mode_ms_with_and_without_do_against_dense_computation(li
     for m, Kx in ((s.without, None), (s.with_do, s.K_d)):
 
         def Ld(w, Kx=Kx):
-            return -_direct(s.P_d, w) * (
-                _direct(s.C_d, w) - (_direct(Kx, w) if Kx is not None else 0)
+            return -_direct(s.loop.P_d, w) * (
+                _direct(s.loop.C_d, w) - (_direct(Kx, w) if Kx is not None else 0)
             )
 
         ref = _dense_ms_db(Ld, np.pi * fs * (1 - 1e-9), [m.ms_hz, 2200.0])
@@ -124,9 +124,9 @@ def test_rhp_zero_discrete_ms_change_against_independent_factors(rhp):
 
         def Ld(w, Kx=Kx):
             return (
-                -_direct(s.P_d, w)
-                * (_direct(s.C_d, w) - (_direct(Kx, w) if Kx is not None else 0))
-                * np.exp(-1j * w / fs * s.delay)
+                -_direct(s.loop.P_d, w)
+                * (_direct(s.loop.C_d, w) - (_direct(Kx, w) if Kx is not None else 0))
+                * np.exp(-1j * w / fs * s.loop.delay)
             )
 
         refs.append(_dense_ms_db(Ld, np.pi * fs * (1 - 1e-9), [m.ms_hz]))
@@ -162,7 +162,7 @@ def test_galvanometer_discrete_synthesis_and_certificate(galvo):
     assert c.brl_verdict == "yes" and abs(c.gamma_brl - c.hinf_norm) <= 0.01 * c.hinf_norm
     assert c.hinf_norm <= c.gamma * (1 + 1e-6)
     # ||T_zw|| against the block diagram evaluated factor by factor (plain dense solves)
-    s = d.sampled
+    s = d.loop
     fs = d.spec.sample_rate_hz
     w = 2 * np.pi * np.concatenate([np.geomspace(1.0, fs / 2 * 0.999, 3000), [c.hinf_peak_hz]])
     z1 = np.exp(-1j * w / fs)
@@ -249,8 +249,10 @@ def test_hdd_peak_narrowband_met_at_480_hz(hdd_peak):
 def test_labels_of_the_loop_that_runs(hdd_design, hdd_discrete):
     from dobgen.loop.sampled import sensitivity_ratio_db
 
-    s = hdd_discrete.sampled
-    r = sensitivity_ratio_db(s.P_d, s.C_d, s.K_d, s.delay, (1.0, 5339.0, 5340.0, 6000.0))
+    s = hdd_discrete.sampled.loop
+    r = sensitivity_ratio_db(
+        s.P_d, s.C_d, hdd_discrete.sampled.K_d, s.delay, (1.0, 5339.0, 5340.0, 6000.0)
+    )
     assert list(r) == ["1", "5339"]  # at and above Nyquist (5340 Hz) dropped
     c = hdd_discrete.certificate
     assert c.spectral_radius is not None and c.controller_pole_angle_hz is not None
@@ -290,7 +292,7 @@ def test_outer_loop_form_is_named_by_what_runs(hdd_discrete):
     f = running_outer_form("current", d.outer, Pn, fs, 1, pred)
     assert f["running"] == "prediction" and "prediction estimator" in f["detail"]
     # the HDD's delayed current estimator differs from the prediction one: the label stays
-    assert running_outer_form("current", d.outer, Pn, fs, 1, d.sampled.C_d)["running"] == "current"
+    assert running_outer_form("current", d.outer, Pn, fs, 1, d.loop.C_d)["running"] == "current"
     assert running_outer_form("current", d.outer, Pn, fs, 0, pred)["running"] == "current"
 
 

@@ -212,9 +212,7 @@ class Design:
         sampled : bool
             False: in the design's domain; True: the discrete controller that runs.
         """
-        return to_control(
-            self.sampled.C_d if sampled or self.domain == "discrete" else self.outer.C
-        )
+        return to_control(self.loop.C_d if sampled or self.domain == "discrete" else self.outer.C)
 
     def plant_ss(self, nominal: bool = False):
         """The plant P (or the nominal model Pn) as a continuous :class:`control.StateSpace`
@@ -362,7 +360,10 @@ def design(spec: Spec, population_check: bool = True, fast: bool = False) -> Des
         return d
     s = d.sampled
     return replace(
-        d, population=verify_population(members(spec), s.C_d, s.K_d, s.delay, spec, s.shaping)
+        d,
+        population=verify_population(
+            members(spec), s.loop.C_d, s.K_d, s.loop.delay, spec, s.loop.shaping
+        ),
     )
 
 

@@ -263,7 +263,22 @@ def register_section(method: str, lines: Callable[[Design], list[str]]) -> None:
     METHOD_SECTIONS[method] = lines
 
 
-def render_report(d: Design, baselines=None) -> str:
+PLOT_NAMES = ("weights.png", "open_loops.png", "nyquist.png", "sensitivity.png", "torque.png",
+              "pes.png")  # fmt: skip
+
+
+def render_report(d: Design, baselines=None, plots: list[str] | None = None) -> str:
+    """report.md of a design.
+
+    Parameters
+    ----------
+    d : Design
+    baselines : list of dict, optional
+        The rows of ``compare_baselines`` (``--compare``).
+    plots : list of str, optional
+        The plot files written beside the report (None: none were written, e.g. the report
+        printed to the terminal, or a core install without matplotlib; the section says so).
+    """
     sp = d.spec
     out = [
         f"# dobgen design report: {sp.name}",
@@ -299,10 +314,14 @@ def render_report(d: Design, baselines=None) -> str:
     out += limit_lines(d)
     if d.population is not None:
         out += population_section(d.population).splitlines() + [""]
-    out += [
-        "## Plots",
-        "",
-        "weights.png, open_loops.png, nyquist.png, sensitivity.png, torque.png, pes.png",
-        "",
-    ]
+    shown = (
+        ", ".join(plots)
+        if plots
+        else (
+            "none written (`dobgen design --out DIR` writes "
+            + ", ".join(PLOT_NAMES)
+            + " with matplotlib, `pip install dobgen[plots]`)"
+        )
+    )
+    out += ["## Plots", "", shown, ""]
     return "\n".join(out)

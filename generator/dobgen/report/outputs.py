@@ -39,14 +39,16 @@ def write_outputs(d: Design, out_dir: str | Path, baselines: list[dict] | None =
     """
     out = Path(out_dir)
     write_json(d, out / "design.json", baselines)
-    (out / "report.md").write_text(render_report(d, baselines))
+    notes: list[str] = []
+    plots: list[str] | None = None
     try:
-        make_plots(d, out)
+        plots = make_plots(d, out)
         if d.population is not None:  # Ms / PES per member, |S| envelope
             population_plots(d.population, out)
     except MissingExtra as e:  # the design and report stand without the figures
-        return [f"plots skipped: {e}"]
-    return []
+        notes.append(f"plots skipped: {e}")
+    (out / "report.md").write_text(render_report(d, baselines, plots))  # the plots it lists exist
+    return notes
 
 
 def summary_lines(d: Design, out: str | Path) -> list[str]:
@@ -62,7 +64,7 @@ def summary_lines(d: Design, out: str | Path) -> list[str]:
             if pes == pes
             else "PES variance not established (two computations disagree)"
         )
-        + f" in the loop that runs (delay {d.sampled.delay})"
+        + f" in the loop that runs (delay {d.loop.delay})"
         + (f"; idealized continuous loop {-cont:+.1f} %" if cont is not None else "")
         + f", wrote {out}/"
     )
