@@ -73,12 +73,14 @@ def zoh_inverse(Ad: np.ndarray, Bd: np.ndarray, dt: float, what: str) -> tuple:
     return Lg[:n, :n], Lg[:n, n:]
 
 
-def _model(ssd: StateSpaceData, what: str) -> StateSpace:
+def _model(ssd: StateSpaceData | None, what: str) -> StateSpace:
     """A spec's state space, continuous (a discrete one through :func:`zoh_inverse`)."""
+    if ssd is None:
+        raise SpecError(what, "missing")  # the spec reader requires it with the plant's
     A, B = np.array(ssd.A, float), np.array(ssd.B, float)
     if ssd.dt:
         A, B = zoh_inverse(A, B, ssd.dt, what)
-    return StateSpace(A, B, ssd.C, ssd.D)
+    return StateSpace(A, B, np.array(ssd.C, float), np.array(ssd.D, float))
 
 
 def build_plant(spec: Spec) -> PlantModels:
