@@ -90,7 +90,8 @@ def test_warnings_say_what_the_checks_say(request, name):
     loop_bad = [k for k in ("ms_without", "ms_with", "pes") if
                 d.sampled.checks.get(k, {}).get("verdict", "yes") != "yes"]  # fmt: skip
     rho = float(np.max(np.abs(np.linalg.eigvals(d.sampled.K_d.A))))
-    n_expected = len(bad) + bool(missed) + len(loop_bad) + (rho >= 1)
+    worse = d.sampled.with_do.pes_var > d.sampled.without.pes_var
+    n_expected = len(bad) + bool(missed) + len(loop_bad) + (rho >= 1) + worse
     assert len(d.warnings) == n_expected, d.warnings
     for c in bad:
         assert any(c.name in w for w in d.warnings)
@@ -131,3 +132,43 @@ def test_pm_is_the_worst_crossing_and_pm_fc_the_one_at_fc():
     assert f.pm_deg == pytest.approx(pms[np.argmin(np.abs(pms))], abs=0.01)
     assert f.pm_fc_deg == pytest.approx(pms[0], abs=0.01)
     assert w[i[0]] <= f.fc_hz * 2 * np.pi <= w[i[0] + 1]  # fc inside the bracketing step
+
+
+def test_verdicts_name_every_doubt_once_in_lines_and_warnings():
+    """Each kind of doubt, built by hand: a failed and a not-established certificate check, a
+    missed target, a loop check not established, an unstable DO, a DO that raises the PES."""
+    from dobgen.loop.method import Check
+    from dobgen.lti import StateSpace
+    from dobgen.pipeline.verdicts import verdicts
+
+    checks = (Check("a", "yes"), Check("b", "no", "why b"), Check("c", "not established", "c?"))
+    loop_checks = {
+        "ms_with": {"verdict": "not established", "detail": "ways disagree"},
+        "pes": {"verdict": "yes"},
+        "outer_targets": {
+            "missed": ["gm_db"],
+            "sampled": {"fc_hz": 700.0, "gm_db": 5.0},
+            "targets": {"fc_hz": 700.0, "gm_db": 12.0},
+        },
+    }
+    K = StateSpace([[1.01]], [[1.0]], [[1.0]], [[0.0]], 1e-4)  # pole outside the unit circle
+    v = verdicts(checks, loop_checks, K, ("x",), pes_ratio=1.2)
+    assert v.counts == {"yes": 1, "no": 1, "not established": 1} and not v.certificate_ok
+    assert (
+        v.lines[0]
+        == "dobgen: certificate: 1 yes, 1 no, 1 not established; no: b; not established: c"
+    )
+    assert len(v.warnings) == 6 and not v.ok
+    text = "\n".join(v.lines)
+    assert "GM 5.00 dB (target 12.00 dB)" in text and "fc 700" not in text
+    for w in v.warnings[2:]:  # the certificate's two are in the count line, by name
+        assert w in text
+    assert any("spectral radius 1.010000" in w for w in v.warnings)
+    assert any("+20.00 %" in w for w in v.warnings)
+    assert v.lines[-1] == "dobgen: skipped by --fast: x (not established)"
+    clean = verdicts((Check("a", "yes"),), {"pes": {"verdict": "yes"}}, None, pes_ratio=0.8)
+    assert (
+        clean.ok
+        and clean.certificate_ok
+        and clean.lines == ("dobgen: certificate: 1 yes, 0 no, 0 not established",)
+    )

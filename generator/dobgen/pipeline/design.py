@@ -171,7 +171,9 @@ class Design:
         """The certificate's verdict counts, the targets missed on the loop that runs and every
         doubt: what ``dobgen design`` prints (``verdicts.lines``), computed once."""
         skipped = FAST_SKIPS if self.fast else ()
-        return verdicts(self.do.checks, self.sampled.checks, self.sampled.K_d, skipped)
+        s = self.sampled
+        ratio = s.with_do.pes_var / s.without.pes_var
+        return verdicts(self.do.checks, s.checks, s.K_d, skipped, ratio)
 
     @property
     def warnings(self) -> tuple[str, ...]:

@@ -45,7 +45,8 @@ class Verdicts:
         What ``dobgen design`` prints (each line starts with ``dobgen: ``).
     warnings : tuple of str
         Every doubt, one sentence each: a certificate check failed or not established, a
-        loop check not established, targets missed on the loop that runs, an unstable DO.
+        loop check not established, targets missed on the loop that runs, an unstable DO, a
+        DO that raises the PES variance.
         Empty when everything ran and passed.
     certificate_ok : bool
         Every certificate check is "yes" (``certificate.ok``; the same rule).
@@ -114,6 +115,7 @@ def verdicts(
     loop_checks: dict,
     K_d: StateSpace | None,
     skipped: tuple[str, ...] = (),
+    pes_ratio: float | None = None,
 ) -> Verdicts:
     """The verdict summary of a design.
 
@@ -127,6 +129,9 @@ def verdicts(
         The discrete DO that runs.
     skipped : tuple of str
         What ``fast`` skipped (named in a line of its own).
+    pes_ratio : float, optional
+        PES variance with the DO over without it on the loop that runs (above 1: the DO
+        makes the loop worse, a warning).
 
     Returns
     -------
@@ -138,6 +143,11 @@ def verdicts(
     lines += tl
     warn += tw
     other = _loop_checks(loop_checks or {}) + _do_stability(K_d)
+    if pes_ratio is not None and pes_ratio > 1.0:
+        other.append(
+            f"the DO makes the loop that runs worse: PES variance {100 * (pes_ratio - 1):+.2f} % "
+            "with the DO"
+        )
     lines += [f"dobgen: warning: {w}" for w in other]
     warn += other
     if skipped:
