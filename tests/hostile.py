@@ -91,14 +91,19 @@ def _snapshot(root: Path, skip: Path | None = None) -> dict:
     return out
 
 
-def dobgen(*args, timeout: float = TIMEOUT, **kw) -> subprocess.CompletedProcess:
-    """Run the CLI in its own session; a run past the timeout is killed and fails the test."""
+def dobgen(
+    *args, timeout: float = TIMEOUT, env: dict | None = None, **kw
+) -> subprocess.CompletedProcess:
+    """Run the CLI in its own session; a run past the timeout is killed and fails the test.
+
+    ``env``: variables added to :data:`ENV` for this run.
+    """
     p = subprocess.Popen(
         [*CMD, *map(str, args)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=ENV,
+        env={**ENV, **(env or {})},
         start_new_session=True,
         **kw,
     )

@@ -156,6 +156,17 @@ def test_sil_refuses_a_link_in_its_folder_before_any_build(built, watched):
     assert not (watched.sentinel / "sil_node").exists()
 
 
+def test_sil_removes_its_work_folder_when_the_run_fails(built, watched, tmp_path_factory):
+    cdir = copy_codegen(built, watched.out)
+    tmp = tmp_path_factory.mktemp("tmpdir")  # outside the watched folder: its mtime changes
+    watched.freeze()
+    r = dobgen("sil", cdir, "--transport", "native", "--steps", "10", env={"TMPDIR": str(tmp)})
+    assert r.returncode in (0, 5), r.stderr  # 5 where the kernel has no SocketCAN
+    refused(r, r.returncode)
+    assert not list(tmp.iterdir())  # jobs, results and DBC files gone on every exit
+    watched.unchanged()
+
+
 @pytest.mark.parametrize("command", ["sil", "pil"])
 def test_sil_and_pil_refuse_a_tampered_model_json_before_any_build(built, watched, command):
     cdir = copy_codegen(built, watched.out)
