@@ -40,7 +40,7 @@ KNOWN_WARNINGS = {
     "dobgen.api.figures:": "d : dobgen.design.Design names no object",
     "dobgen.api.verify_population:": "d : dobgen.design.Design names no object",
     "dobgen.api.verification.run_sil:": "BusConfig is not in the reference",
-    "dobgen.api.verification.codegen_multi:": "generate_multi is not in the reference",
+    "dobgen.api.verification.codegen_multi:": "MultiSpec, MultiGenerated: qualify the names",
     "dobgen.api.verification.Verification:": ":class: on a module, PilResult not documented",
     "docs/dual_stage.md:": "a ```toml block that is not TOML",
     "dobgen.multi.modal.ModalActuator:": "|G(0)|, |displacement|: write ``|G(0)|`` (substitutions)",
