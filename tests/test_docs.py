@@ -33,15 +33,8 @@ ENV = {
 # failure naming them (an entry whose warning is gone is named too, to be removed here; the
 # files are edited by others, so a fix there must not turn this test red).
 KNOWN_WARNINGS = {
-    "dobgen.loop.method.DoResult:": "gamma / |W|: write ``|W|`` (reST substitution)",
-    "dobgen.pipeline.design.Design.metrics:": "least |PM|: write ``|PM|``",
     "dobgen.loop.population.PopulationReport:": "the |S| envelope: write ``|S|``",
-    "dobgen.api.spec_from:": ":mod:`dobgen.plant.frd` is not in the reference",
-    "dobgen.api.figures:": "d : dobgen.design.Design names no object",
-    "dobgen.api.verify_population:": "d : dobgen.design.Design names no object",
-    "dobgen.api.verification.run_sil:": "BusConfig is not in the reference",
     "dobgen.api.verification.codegen_multi:": "MultiSpec, MultiGenerated: qualify the names",
-    "dobgen.api.verification.Verification:": ":class: on a module, PilResult not documented",
     "docs/dual_stage.md:": "a ```toml block that is not TOML",
     "dobgen.multi.modal.ModalActuator:": "|G(0)|, |displacement|: write ``|G(0)|`` (substitutions)",
     "dobgen.multi.figures.loop_figures:": ":func:`sensitivity_peak` is not in the reference",
@@ -50,12 +43,7 @@ KNOWN_WARNINGS = {
 # numpydoc.validate codes every public function must pass: a docstring with a summary, every
 # parameter documented with a type and none unknown, a Returns section when it returns a value.
 CODES = {"GL08", "SS01", "PR01", "PR02", "PR04", "RT01"}
-KNOWN_DOCSTRING_GAPS = {
-    "dobgen.design_from": "weight_bandwidth_hz, delay_samples, method, name not documented",
-    "dobgen.load_design": "no Parameters, no Returns section",
-    "dobgen.run_sil": "interface, channel, bitrate, node without a type",
-    "dobgen.api.codegen_multi": "no Parameters, no Returns section",
-}
+KNOWN_DOCSTRING_GAPS: dict[str, str] = {}  # name -> what is missing
 
 
 def _public_functions() -> list[str]:
@@ -205,21 +193,15 @@ def test_cli_page_exit_code_table_has_every_code_once():
     assert sorted(map(int, rows)) == sorted(dobgen.errors.EXIT_CODES), rows
 
 
-# classes of the reference's "Result types" page that have no docstring of their own today
+# classes of the reference pages that have no docstring of their own today
 KNOWN_UNDOCUMENTED = {
-    "dobgen.spec.schema.OuterLoopSpec",
-    "dobgen.spec.schema.WeightSpec",
-    "dobgen.spec.schema.SynthesisSpec",
-    "dobgen.spec.schema.ImplementationSpec",
-    "dobgen.spec.schema.PopulationSpec",
-    "dobgen.plant.build.PlantModels",
     "dobgen.loop.outer.OuterLoop",
-    "dobgen.hinf.certificate.Certificate",
+    "dobgen.codegen.multi_generate.MultiGenerated",
 }
 
 
 def _reference_classes() -> list[str]:
-    text = (DOCS / "reference" / "types.rst").read_text()
+    text = "\n".join(p.read_text() for p in sorted((DOCS / "reference").glob("*.rst")))
     return re.findall(r"^\.\. autoclass:: (\S+)", text, re.MULTILINE)
 
 
