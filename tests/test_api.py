@@ -103,7 +103,8 @@ def test_spec_from_control_models_arrays_and_overrides(hdd_design, tmp_path, mon
             plant=control.ss(np.eye(2) * -1, np.eye(2), np.eye(2), np.zeros((2, 2))),
             nominal=Pn,
         )
-    with pytest.raises(SpecError, match="continuous-time"):
+    # a discrete plant at another rate than the spec's (10680 Hz) is refused naming both
+    with pytest.raises(SpecError, match=r"spec's rate only.*10000 Hz.*10680"):
         spec_from(EXAMPLES / "hdd.toml", plant=control.c2d(P, 1e-4), nominal=Pn)
     with pytest.raises(SpecError, match="unknown key"):
         spec_from(EXAMPLES / "hdd.toml", synthesis__bogus=1)
