@@ -110,10 +110,12 @@ def canonical_balanced(K: StateSpace, tol: float = 1e-14) -> tuple[StateSpace, n
     (:func:`equalized`), truncated, balanced again in the nearly balanced basis, canonical
     signs.  Its leading ``r`` states are the order-``r`` balanced truncation, to ~1e-14
     (measured on a 29-state convex DO: 2e-14 relative between two BLAS kernels, against 2e-7
-    for the square-root truncation of the unequalized realization).  Returns it and the Hankel
-    singular values of ``K``."""
-    Kb, hsv = balanced_truncation(equalized(K), tol, min_keep=1)
-    return balanced(Kb), hsv
+    for the square-root truncation of the unequalized realization).  Returns it and its Hankel
+    singular values, from the gramians of the balanced realization itself (those of ``K``
+    differed in the third digit between the kernels on the same DO)."""
+    Kb = balanced(balanced_truncation(equalized(K), tol, min_keep=1)[0])
+    Wc, Wo = _gramians(Kb.A, Kb.B, Kb.C, bool(Kb.dt))
+    return Kb, np.sqrt(np.abs(np.diag(Wc) * np.diag(Wo)))
 
 
 def truncated(Kb: StateSpace, r: int) -> StateSpace:

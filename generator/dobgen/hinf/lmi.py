@@ -77,6 +77,7 @@ SOLVER_OPTS = {
     # 1e-7 ends Clarabel's slow crawl at the degenerate optimum (I - X Y singular)
     "CLARABEL": {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7},
 }
+ACCEPT_RESIDUAL = 1e-4  # a returned point with constraints met to this is "optimal"
 STATUS_WORDS = {
     "optimal": "optimal",
     "optimal_inaccurate": "inaccurate (solver: solution may be inaccurate)",
@@ -304,10 +305,10 @@ def solve_lmi(
         raise DesignError(
             f"LMI synthesis infeasible or unsolved: solver {used} returned status '{prob.status}'"
         )
-    status = STATUS_WORDS.get(prob.status, prob.status)
+    resid = max([0.0] + [float(np.max(c.violation())) for c in cons])
+    status = _status_word(prob.status, resid)
     if used != solver:
         status += f" ({solver} failed numerically; solved by {used})"
-    resid = max([0.0] + [float(np.max(c.violation())) for c in cons])
     iters = int(getattr(prob.solver_stats, "num_iters", 0) or 0)
     stage = (
         "stage 1 (minimize gamma)"
@@ -316,6 +317,21 @@ def solve_lmi(
     )
     v = (X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value)
     return LmiSolution(*v, float(g.value), status, dt, resid, iters, stage)
+
+
+def _status_word(raw: str, resid: float) -> str:
+    """The stage's status from what the returned point satisfies, not from the solver's last
+    stopping test: "optimal" when the solver returned a point (status optimal or inaccurate)
+    whose largest constraint violation is at most ``ACCEPT_RESIDUAL``, the violation stage 2
+    already accepts.  At the stage-1 infimum (not attained) Clarabel's stopping test passes
+    on one BLAS kernel and not on another (hdd_peak: "optimal" with violation 0 on Prescott,
+    "inaccurate" with 1.1e-5 on Haswell, gamma 1.07587 / 1.07574, both 1.076 to the 4 digits
+    used): the word came from roundoff.  Stage 1's gamma is used to 4 digits and stage 2's
+    point is replaced by the analytic center, so an inaccurate stop of either with its
+    constraints met changes no figure.  A larger violation keeps the solver's word."""
+    if raw in ("optimal", "optimal_inaccurate") and resid <= ACCEPT_RESIDUAL:
+        return "optimal"
+    return STATUS_WORDS.get(raw, raw)
 
 
 def _verify(G: GeneralizedPlant, K: StateSpace) -> tuple[bool, float]:
@@ -473,7 +489,7 @@ def _stage2(Gs, solver, gamma1, gamma_relax, xy_margin, pole_radius, extra, stag
         else:
             spent += s2.solve_time_s
             stages.append(dict(s2.record(), time_s=s2.solve_time_s, xy_margin=margin))
-            if s2.residual <= 1e-4:
+            if s2.residual <= ACCEPT_RESIDUAL:
                 break
             stages[-1]["status"] += " (rejected: constraint violation above 1e-4)"
             s2 = None
