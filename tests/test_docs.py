@@ -220,3 +220,19 @@ def test_reference_class_has_its_own_docstring(path):
     module, name = path.rsplit(".", 1)
     doc = (getattr(importlib.import_module(module), name).__doc__ or "").strip()
     assert doc and not doc.startswith(f"{name}("), path
+
+
+def _figures(text: str) -> set[str]:
+    """Decimal numbers with at least three significant digits (``24.14``, ``1.0033``)."""
+    found = re.findall(r"(?<![\w.])\d+\.\d+(?![\w.])", text)
+    return {n for n in found if len(n.replace(".", "").lstrip("0")) >= 3}
+
+
+def test_no_benchmark_figure_copied_into_readme_or_docs():
+    """A figure of bench/RESULTS.md (written by bench/run_all.sh) is linked, never typed into
+    the README or a docs page, where it would go stale at the next run."""
+    results = _figures((ROOT / "bench" / "RESULTS.md").read_text())
+    assert len(results) > 20  # the check has figures to look for
+    pages = [README, *sorted(DOCS.glob("*.md"))]
+    copied = {p.name: sorted(_figures(p.read_text()) & results) for p in pages}
+    assert not any(copied.values()), {k: v for k, v in copied.items() if v}
