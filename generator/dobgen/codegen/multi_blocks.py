@@ -24,6 +24,7 @@ import numpy as np
 
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace
+from dobgen.pipeline.schema import MAX_ENTRY
 
 __all__ = [
     "MultiSpec",
@@ -267,9 +268,13 @@ def spec_from_dict(
         if x is None or isinstance(x, StateSpace):
             return x
         try:
-            return StateSpace.from_dict(x)
+            g = StateSpace.from_dict(x)
         except (KeyError, ValueError, TypeError) as e:
             raise CodegenError(f"{what}: not a state space ({e})") from None
+        big = max((float(np.max(np.abs(a))) for a in (g.A, g.B, g.C, g.D) if a.size), default=0)
+        if big > MAX_ENTRY:  # a NaN compares False: the non-finite check below names it
+            raise CodegenError(f"{what}: an entry exceeds {MAX_ENTRY:g}")
+        return g
 
     chans = tuple(d["channels"])
     outer = [ss(g, f"outer controller {c}") for c, g in zip(chans, d["outer"])]
@@ -277,10 +282,15 @@ def spec_from_dict(
     dd = do if do is not None else ss(d.get("do"), "DO")
     efs = e_full_scale if e_full_scale is not None else d.get("e_full_scale", 1.0)
     try:
-        m = int(d["m"])
+        m_given = float(d["m"])
         ts = float(d["ts"])
     except (TypeError, ValueError):
         raise CodegenError(f"ts and m must be numbers (got {d['ts']!r}, {d['m']!r})") from None
+    if not (m_given.is_integer() and m_given >= 1):
+        raise CodegenError(
+            f"m (commands per PES sample) must be a positive integer, got {d['m']!r}"
+        )
+    m = int(m_given)
     return MultiSpec(
         name or d.get("name", "multi"),
         ts,
