@@ -107,3 +107,38 @@ def test_failed_design_gives_rows_with_the_error(sweep_spec):
     assert "failed: DesignError: no DO" in render(
         res
     ) and "weight.base.bandwidth_hz=5.0 member 1" in render(res)
+
+
+def test_multi_actuator_sweep_same_rows_for_one_and_two_workers_multi(tmp_path):
+    """Dual-stage: one design x one case x two noise seed sets (short runs), on 1 and on 2
+    workers: the same rows; seed set 0 is the benchmark's seeds, set 1 differs from it."""
+    from dobgen.verify.multi_sweep import render, run_multi_sweep
+    from test_multi_cli import small_spec
+
+    spec = small_spec(tmp_path, keep=("case2_",))
+    kw = dict(n_sets=2, seconds=0.15, drop=0.05)
+    r1 = run_multi_sweep(spec, workers=1, **kw)
+    r2 = run_multi_sweep(spec, workers=2, **kw)
+    assert r1.workers == 1 and r2.workers == 2
+    assert r1.rows == r2.rows and r1.designs == r2.designs
+    assert [(r["case"], r["seed_set"]) for r in r1.rows] == [("case2_RT_g1", 0), ("case2_RT_g1", 1)]
+    a, b = r1.rows
+    assert a["sim_without_pct"] != b["sim_without_pct"]
+    (d,) = r1.designs
+    assert d["ok"] and d["stable_with_do"] == 1
+    # the DO improves the simulated error on both seed sets, as the exact figures say
+    assert all(r["sim_with_pct"] < r["sim_without_pct"] for r in r1.rows)
+    assert d["worst_with_pct"] < d["worst_without_pct"]
+    assert "| (spec) | " in render(r1)
+
+
+def test_multi_actuator_sweep_refuses_keys_outside_design(tmp_path):
+    from dobgen.errors import UsageError
+    from dobgen.verify.multi_sweep import run_multi_sweep
+    from test_multi_cli import small_spec
+
+    spec = small_spec(tmp_path, keep=("case2_",))
+    with pytest.raises(UsageError, match="vary \\[design\\] keys"):
+        run_multi_sweep(spec, ["drive.ts=1e-5"], workers=1)
+    with pytest.raises(Exception, match="design.n_fir"):
+        run_multi_sweep(spec, ["design.n_fir=0"], workers=1)

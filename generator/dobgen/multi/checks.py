@@ -8,7 +8,8 @@ design's frequency grid):
 * ``stroke_<a>``: the peak bound of actuator a (``max |periodic part| + PEAK_K sigma``) <= its
   stroke, for every actuator with a stroke;
 * ``effort_<a>``: the variance of command a <= ``effort_factor`` x its nominal variance
-  without the DO (the cap of the design), when an effort factor is set.
+  without the DO (the cap of the design), when an effort factor is set and the actuator
+  has a command without the DO (one with no outer action has no effort cap).
 
 A verdict is ``"yes"``, ``"no"`` or ``"not established"`` (a case unstable: its figures do
 not exist).  Targets (``[targets]``) are compared against the same exact figures.
@@ -92,7 +93,10 @@ def exact_checks(
         )
     if effort is not None and effort_factor:
         v0, v1 = effort
+        top = max(float(np.max(v0)), 1e-300)
         for a, nm in enumerate(p.names):
+            if v0[a] <= 1e-20 * top:
+                continue  # no command without the DO: no effort cap (only the stroke)
             if not known:
                 rows.append(_row(f"effort_{nm}", None, "not evaluated on the unstable cases"))
                 continue

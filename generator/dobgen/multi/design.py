@@ -10,7 +10,8 @@
 4. the DO is realized and every case's loop with it is closed and checked exactly
    (eigenvalues, Hamiltonian Ms, Lyapunov variance, RRO periodic state); where a case is
    unstable or over its Ms limit, grid points are added around the offending frequency and
-   that case's gamma is tightened by the excess, and the problem is solved again.
+   that case's gamma is tightened by the excess, and the problem is solved again; where the
+   exact variance of a command exceeds its effort cap, that cap is tightened by the excess.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from dobgen.errors import DesignError
 from dobgen.lti import StateSpace
 from dobgen.multi.basis import basis_response, benchmark_poles, orthonormal_basis
+from dobgen.multi.checks import command_variance
 from dobgen.multi.convex import (
     Options,
     Solution,
@@ -39,7 +41,7 @@ from dobgen.multi.multirate import Lifted, lift_loop, lift_plant
 from dobgen.multi.observer import close_do, do_block, residual_generator
 from dobgen.multi.problem import Problem
 
-__all__ = ["Design", "baseline", "design", "closed_with_do", "figures_with_do"]
+__all__ = ["Design", "baseline", "design", "closed_with_do", "effort_capped", "figures_with_do"]
 
 
 @dataclass
@@ -107,17 +109,44 @@ def _groups(p: Problem, L: Lifted) -> dict:
     return out
 
 
-def _limits(p: Problem, data0, opts: Options) -> dict:
+def _limits(p: Problem, data0, opts: Options, tight=None) -> dict:
+    """Variance caps per group; ``tight[name]``: the factor an exact check put on a cap."""
+    tight = tight or {}
     out = {}
     for act in p.actuators:
         if act.stroke_m is not None:
             out[f"stroke_{act.name}"] = (act.stroke_m / opts.stroke_k) ** 2
-        if opts.effort_factor:
-            g = data0.groups[f"effort_{act.name}"]
-            out[f"effort_{act.name}"] = opts.effort_factor * max(
-                max(float(np.sum(g.wt * g.a0)) for _ in [0]), 1e-300
+    if opts.effort_factor:
+        grp = {a.name: data0.groups[f"effort_{a.name}"] for a in p.actuators}
+        base = {n: float(np.sum(g.wt * g.a0)) for n, g in grp.items()}
+        for name in effort_capped(list(base.values()), p.names):
+            out[f"effort_{name}"] = (
+                opts.effort_factor * tight.get(f"effort_{name}", 1.0) * base[name]
             )
     return out
+
+
+def effort_capped(v0, names) -> list:
+    """The actuators whose command has an effort cap: those with a command without the DO
+    (variance above 1e-20 of the largest); an actuator with no outer action has none (a
+    multiple of zero would forbid the DO to use it), only its stroke limits it."""
+    top = max(max(v0), 1e-300)
+    return [n for n, v in zip(names, v0) if v > 1e-20 * top]
+
+
+def _effort_excess(p: Problem, loops, do, v0, opts: Options) -> dict:
+    """Exact ratio (worst case) of var(v_a) with the DO to the nominal one without, for every
+    actuator over its effort cap (the solve's variance is a quadrature on the grid)."""
+    if not opts.effort_factor:
+        return {}
+    v1 = np.array([command_variance(closed_with_do(L, do), p.rro) for L in loops])
+    r = np.max(v1, axis=0) / np.maximum(v0, 1e-300)
+    capped = effort_capped(list(v0), p.names)
+    return {
+        f"effort_{n}": float(r[a])
+        for a, n in enumerate(p.names)
+        if n in capped and r[a] > opts.effort_factor * (1 + 1e-6)
+    }
 
 
 def _grid(p, loops, poles, opts, extra):
@@ -249,27 +278,32 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
     limit = np.array([f.ms for f in base]) * 10 ** (opts.ms_margin_db / 20)
     gammas = limit * 10 ** (-opts.grid_margin_db / 20)
     extra = np.zeros(0)
-    notes, theta, sol, figs = [], None, None, None
+    notes, theta, sol, figs, tight = [], None, None, None, {}
+    v0 = command_variance(loops[p.nominal], p.rro) if opts.effort_factor else None
     for rnd in range(opts.refine + 1):
         w = _grid(p, loops, poles, opts, extra)
         log(f"round {rnd}: frequency data on {len(w)} points, {len(p.cases)} cases", v)
         data = _build_data(p, loops, R, w)
         Phi, Phi_ms = basis_response(Ab, Bb, data[0].w, p.ts), basis_response(Ab, Bb, w, p.ts)
         norm = max(float(np.sum(d.groups["error"].wt * d.groups["error"].a0)) for d in data)
-        limits = _limits(p, data[p.nominal], opts)
+        limits = _limits(p, data[p.nominal], opts, tight)
         if rnd == 0:
             _stroke_check(p, data, Phi, Phi_ms, gammas, limits, opts)
         sol = _generate(p, data, Phi, Phi_ms, gammas, norm, limits, opts)
         theta = sol.theta
         do = do_block(R, Ab, Bb, theta)
         figs, bad = _check(p, loops, do, limit, v)
+        over = _effort_excess(p, loops, do, v0, opts) if not bad else {}
         log(
             f"  exact check: worst 3 sigma {max(f.three_sigma_pct for f in figs):.3f} % Tp, "
-            f"violations {[p.cases[i].name for i in bad]}",
+            f"violations {[p.cases[i].name for i in bad] + sorted(over)}",
             v,
         )
-        if not bad:
+        if not bad and not over:
             break
+        for name, r in over.items():
+            tight[name] = tight.get(name, 1.0) * opts.effort_factor / r * (1 - 2e-3)
+            notes.append(f"round {rnd}: {name} exact ratio {r:.4f} over {opts.effort_factor:g}")
         for i in bad:
             f = figs[i]
             if f.stable:
@@ -289,7 +323,7 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
     else:
         if opts.strict:
             raise DesignError(
-                "no DO met every Ms limit and stability after "
+                "no DO met every Ms limit, effort cap and stability after "
                 f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases) :])
             )
         notes.append("NOT MET after the last refinement (strict = False): see the figures")

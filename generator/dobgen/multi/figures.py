@@ -107,7 +107,9 @@ def loop_figures(
     if radius >= 1.0:
         nan = float("nan")
         return Figures(nan, nan, nan, {}, {}, nan, nan, nan, radius, False)
-    cov = np.diag(noise_covariance(L))
+    # an output the noise does not reach (an actuator nothing drives) has a variance of
+    # roundoff size and either sign: clipped at 0
+    cov = np.maximum(np.diag(noise_covariance(L)), 0.0)
     per = rro_response(L, rro)
     o = L.outputs
 

@@ -45,6 +45,8 @@ __all__ = [
     "ROW_KEYS",
     "SCHEDULER_TIMEOUT_S",
     "SweepResult",
+    "client_for",
+    "pin_threads",
     "design_task",
     "member_seed",
     "member_task",
@@ -351,6 +353,12 @@ def _client(workers: int | None, scheduler: str | None):
             silence_logs=50,
         )
         return Client(cluster), cluster
+
+
+#: the cluster of a sweep (also the multi-actuator sweep's): (client, local cluster or None)
+client_for = _client
+#: pin BLAS/OpenMP to one thread in a task
+pin_threads = _pin
 
 
 def _progress(label: str, total: int):
