@@ -25,7 +25,8 @@ import numpy as np
 import scipy.signal as sig
 
 from dobgen.app.resources import firmware_dir
-from dobgen.codegen.generate import _c_float, generate
+from dobgen.codegen.emit import c_float as _c_float
+from dobgen.codegen.generate import generate
 from dobgen.pipeline.design_json import load_design_json, system
 from dobgen.verify import pil
 

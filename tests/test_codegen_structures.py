@@ -156,7 +156,8 @@ def test_two_controllers_of_one_format_link_into_one_image_and_cxx_links(gen, di
 def test_design_named_like_a_runtime_file_does_not_overwrite_it(gen, disc_json, tmp_path):
     """The name check refuses ``dob_rows`` up front; codegen's own file plan cannot collide either."""
     from dobgen.app.resources import firmware_dir
-    from dobgen.codegen.generate import generate, output_files
+    from dobgen.codegen.generate import generate
+    from dobgen.codegen.output import output_files
 
     data = json.loads(disc_json.read_text())
     data["name"] = "dob_rows"

@@ -25,8 +25,6 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "generator" / "dobgen"
 
@@ -304,27 +302,8 @@ def test_every_module_declares_all():
     assert not found, "\n".join(found)
 
 
-# Not yet split: the code generator's entry point and its report (generate.py 939 lines with a
-# 354-line generate(), realize() 90 lines, render_codegen_report() 178 lines).
-SIZES_PENDING = (
-    "dobgen.codegen.generate",
-    "dobgen.codegen.realization",
-    "dobgen.codegen.report_md",
-)
-
-
-def _pending(v: str) -> bool:
-    return v.split(":")[0].split(" ")[0] in SIZES_PENDING
-
-
 def test_module_and_function_sizes():
-    found = [v for v in size_violations() if not _pending(v)]
-    assert not found, "\n".join(found)
-
-
-@pytest.mark.xfail(strict=True, reason="codegen.generate / realization / report_md not yet split")
-def test_module_and_function_sizes_in_the_code_generator():
-    found = [v for v in size_violations() if _pending(v)]
+    found = size_violations()
     assert not found, "\n".join(found)
 
 

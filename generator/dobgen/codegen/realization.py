@@ -138,6 +138,73 @@ def _loop_line(label: str, f: dict) -> str:
     )
 
 
+def _truncated(
+    DO: StateSpace, full: Part, fs: float, method: str, order: int | None
+) -> tuple[Part, float, str]:
+    """The DO part that runs (``full``, or truncated to ``order``), the a-posteriori H-inf
+    error of the truncation and, when there is nothing to truncate, a note."""
+    if order is None:
+        return full, 0.0, ""
+    if order < 1:
+        raise CodegenError(f"--order must be >= 1 (got {order})")
+    if order >= full.sys.n:
+        note = (
+            f"--order {order} is at or above the DO's minimal order {full.sys.n}: nothing to "
+            "truncate, "
+            f"the DO runs at order {full.sys.n}"
+        )
+        return full, 0.0, note
+    progress.stage(
+        f"checking the DO truncated to order {order} against the full order {full.sys.n}"
+    )
+    DOp = realize_part(DO, fs, method, order)
+    diff = StateSpace(
+        sla.block_diag(full.sys.A, DOp.sys.A),
+        np.vstack([full.sys.B, DOp.sys.B]),
+        np.hstack([full.sys.C, -DOp.sys.C]),
+        full.sys.D - DOp.sys.D,
+        full.sys.dt,
+    )
+    return DOp, hinf_norm(diff)[0], ""
+
+
+def _accept_reduced(
+    full_fig: dict,
+    fig: dict,
+    n_full: int,
+    order: int,
+    max_ms_loss_db: float,
+    max_pes_loss_pct: float,
+) -> str:
+    """Refuse a reduced loop that is unstable or loses too much Ms or PES improvement
+    against the full one; the line that compares the two."""
+    lines = (
+        _loop_line(f"full DO (order {n_full})", full_fig)
+        + "; "
+        + _loop_line(f"reduced DO (order {order})", fig)
+    )
+    if not fig["with"]["stable"]:
+        raise CodegenError(
+            f"the sampled-data loop with the DO truncated to order {order} is unstable: "
+            f"{lines}; "
+            "choose a higher --order"
+        )
+    loss = fig["with"]["ms_db"] - full_fig["with"]["ms_db"]
+    if not loss <= max_ms_loss_db:
+        raise CodegenError(
+            f"truncating the DO to order {order} raises Ms by {loss:.2f} dB (allowed "
+            f"{max_ms_loss_db:g} dB, --max-ms-loss): {lines}; choose a higher --order"
+        )
+    pes = pes_loss_pp(full_fig, fig)
+    if not pes <= max_pes_loss_pct:
+        raise CodegenError(
+            f"truncating the DO to order {order} loses {pes:.2f} percentage points of the PES "
+            f"improvement (allowed {max_pes_loss_pct:g}, --max-pes-loss): {lines}; choose a "
+            "higher --order"
+        )
+    return lines
+
+
 def realize(
     name: str,
     C: StateSpace,
@@ -163,32 +230,11 @@ def realize(
         raise CodegenError(f"unknown discretization {method!r}; valid: zoh, tustin")
     Cp = realize_part(C, fs, method)
     full = realize_part(DO, fs, method)
-    DOp, err, note = full, 0.0, ""
     P_d = P if P.dt else c2d(P, fs, "zoh")
+    DOp, err, note = _truncated(DO, full, fs, method, order)
     full_fig = None
-    if order is not None:
-        if order < 1:
-            raise CodegenError(f"--order must be >= 1 (got {order})")
-        if order >= full.sys.n:
-            note = (
-                f"--order {order} is at or above the DO's minimal order {full.sys.n}: nothing to "
-                "truncate, "
-                f"the DO runs at order {full.sys.n}"
-            )
-        else:
-            progress.stage(
-                f"checking the DO truncated to order {order} against the full order {full.sys.n}"
-            )
-            DOp = realize_part(DO, fs, method, order)
-            diff = StateSpace(
-                sla.block_diag(full.sys.A, DOp.sys.A),
-                np.vstack([full.sys.B, DOp.sys.B]),
-                np.hstack([full.sys.C, -DOp.sys.C]),
-                full.sys.D - DOp.sys.D,
-                full.sys.dt,
-            )
-            err = hinf_norm(diff)[0]
-            full_fig = sampled_figures(P_d, Cp.sys, full.sys, delay, shaping)
+    if DOp is not full:
+        full_fig = sampled_figures(P_d, Cp.sys, full.sys, delay, shaping)
     fig = sampled_figures(P_d, Cp.sys, DOp.sys, delay, shaping)
     if not fig["without"]["stable"]:
         raise CodegenError(
@@ -196,31 +242,7 @@ def realize(
             f"(spectral radius {fig['without']['spectral_radius']:.6f})"
         )
     if full_fig is not None:
-        lines = (
-            _loop_line(f"full DO (order {full.sys.n})", full_fig)
-            + "; "
-            + _loop_line(f"reduced DO (order {order})", fig)
-        )
-        if not fig["with"]["stable"]:
-            raise CodegenError(
-                f"the sampled-data loop with the DO truncated to order {order} is unstable: "
-                f"{lines}; "
-                "choose a higher --order"
-            )
-        loss = fig["with"]["ms_db"] - full_fig["with"]["ms_db"]
-        if not loss <= max_ms_loss_db:
-            raise CodegenError(
-                f"truncating the DO to order {order} raises Ms by {loss:.2f} dB (allowed "
-                f"{max_ms_loss_db:g} dB, --max-ms-loss): {lines}; choose a higher --order"
-            )
-        pes = pes_loss_pp(full_fig, fig)
-        if not pes <= max_pes_loss_pct:
-            raise CodegenError(
-                f"truncating the DO to order {order} loses {pes:.2f} percentage points of the PES "
-                f"improvement (allowed {max_pes_loss_pct:g}, --max-pes-loss): {lines}; choose a "
-                "higher --order"
-            )
-        note = lines
+        note = _accept_reduced(full_fig, fig, full.sys.n, order, max_ms_loss_db, max_pes_loss_pct)
     if not fig["with"]["stable"]:
         raise CodegenError(
             f"the sampled-data loop with the discretized DO is unstable (spectral radius "

@@ -15,10 +15,8 @@ def _fmt_loop(x: dict) -> str:
     )
 
 
-def render_codegen_report(prefix: str, f: dict) -> str:
+def _loop_section(prefix: str, f: dict) -> list[str]:
     s = f["sampled_float64"]
-    fixed = f["format"] != "float32"
-    unit = "LSB" if fixed else "output units"
     lines = [
         f"# {prefix}: generated controller",
         "",
@@ -52,53 +50,68 @@ def render_codegen_report(prefix: str, f: dict) -> str:
             "alone. The continuous design does not survive this discretization at this rate; try "
             "`--discretization tustin`.",
         ]
-    if f.get("sampled_full_DO"):
-        lines += [
-            "",
-            "### DO order reduction (the loop that runs, with the DO)",
-            "",
-            "| DO | stable | spectral radius | Ms (dB) | GM (dB) | PM (deg) | PES variance |",
-            "|---|---|---:|---:|---:|---:|---:|",
-            f"| full | {_fmt_loop(f['sampled_full_DO'])} |",
-            f"| reduced to order {f['order_DO']} | {_fmt_loop(s)} |",
-            "",
-            f"A-posteriori H-inf error of the truncation {f['truncation_error_hinf']:.4g}.",
-        ]
-        st = f.get("settings", {})
-        if "max_pes_loss_pct" in st:
-            full, red = f["sampled_full_DO"], s
-            lines += [
-                "",
-                f"Accepted: Ms change {red['with']['ms_db'] - full['with']['ms_db']:+.2f} dB "
-                "(allowed "
-                f"{st['max_ms_loss_db']['value']:g}, {st['max_ms_loss_db']['source']}); PES "
-                "improvement lost "
-                f"{pes_loss_pp(full, red):.2f} percentage points (allowed "
-                f"{st['max_pes_loss_pct']['value']:g}, {st['max_pes_loss_pct']['source']}; the "
-                "full loop's "
-                f"{full['pes_improvement_pct']:.2f} % reduction minus the reduced loop's "
-                f"{red['pes_improvement_pct']:.2f} %).",
-            ]
-    elif f.get("order_note"):
-        lines += ["", f"Note: {f['order_note']}."]
+    return lines
+
+
+def _order_section(f: dict) -> list[str]:
+    s = f["sampled_float64"]
+    if not f.get("sampled_full_DO"):
+        return ["", f"Note: {f['order_note']}."] if f.get("order_note") else []
+    lines = [
+        "",
+        "### DO order reduction (the loop that runs, with the DO)",
+        "",
+        "| DO | stable | spectral radius | Ms (dB) | GM (dB) | PM (deg) | PES variance |",
+        "|---|---|---:|---:|---:|---:|---:|",
+        f"| full | {_fmt_loop(f['sampled_full_DO'])} |",
+        f"| reduced to order {f['order_DO']} | {_fmt_loop(s)} |",
+        "",
+        f"A-posteriori H-inf error of the truncation {f['truncation_error_hinf']:.4g}.",
+    ]
     st = f.get("settings", {})
-    if st:
+    if "max_pes_loss_pct" in st:
+        full, red = f["sampled_full_DO"], s
         lines += [
             "",
-            "## Codegen settings",
-            "",
-            "Each value and where it came from: `cli` (a command-line option), `argument` (the "
-            "Python "
-            "API), `spec` (the spec's `[codegen]` table, carried in design.json) or `default`.",
-            "",
-            "| setting | value | from |",
-            "|---|---|---|",
+            f"Accepted: Ms change {red['with']['ms_db'] - full['with']['ms_db']:+.2f} dB "
+            "(allowed "
+            f"{st['max_ms_loss_db']['value']:g}, {st['max_ms_loss_db']['source']}); PES "
+            "improvement lost "
+            f"{pes_loss_pp(full, red):.2f} percentage points (allowed "
+            f"{st['max_pes_loss_pct']['value']:g}, {st['max_pes_loss_pct']['source']}; the "
+            "full loop's "
+            f"{full['pes_improvement_pct']:.2f} % reduction minus the reduced loop's "
+            f"{red['pes_improvement_pct']:.2f} %).",
         ]
-        lines += [
-            f"| {k} | {'-' if v['value'] is None else v['value']} | {v['source']} |"
-            for k, v in st.items()
-        ]
+    return lines
+
+
+def _settings_section(f: dict) -> list[str]:
+    st = f.get("settings", {})
+    if not st:
+        return []
+    lines = [
+        "",
+        "## Codegen settings",
+        "",
+        "Each value and where it came from: `cli` (a command-line option), `argument` (the "
+        "Python "
+        "API), `spec` (the spec's `[codegen]` table, carried in design.json) or `default`.",
+        "",
+        "| setting | value | from |",
+        "|---|---|---|",
+    ]
     lines += [
+        f"| {k} | {'-' if v['value'] is None else v['value']} | {v['source']} |"
+        for k, v in st.items()
+    ]
+    return lines
+
+
+def _candidates_section(f: dict) -> list[str]:
+    fixed = f["format"] != "float32"
+    unit = "LSB" if fixed else "output units"
+    lines = [
         "",
         "Hankel singular values of the discrete DO: "
         + ", ".join(f"{v:.4g}" for v in f["hankel_singular_values_DO"]),
@@ -142,54 +155,74 @@ def render_codegen_report(prefix: str, f: dict) -> str:
             f"{pi['m0']:.0f} | {mark} |"
         )
     lines.append("")
-    if not fixed:
-        lines += [
-            f"Float32 against float64 (the operation-order model over the test vectors): max "
-            f"{f['err_vs_float64_max_abs']:.3g}, RMS {f['err_vs_float64_rms_abs']:.3g} (relative "
-            "to max |u|: "
-            f"{f['err_vs_float64_max_rel']:.3g}); asserted bound {f['f32_bound_abs']:.3g} + "
-            f"{f['f32_bound_rel']:.3g} |u|"
-            + ("" if f["bounded"] else " (a part is marginal: over the test horizon only)")
-            + "."
-        ]
-    else:
-        per = ", ".join(f"{k} {v:.2f}" for k, v in f["err_vs_float64_max_lsb_by_scenario"].items())
-        lines += [
-            f"Against the exact float64 controller: max {f['err_vs_float64_max_lsb']:.2f} LSB "
-            f"({per}), RMS "
-            f"{f['err_vs_float64_rms_lsb']:.3f} LSB; bound {f['predicted_error_lsb']:.2f} LSB = "
-            f"{f['rounding_bound_lsb']:.2f} rounding + {f['coefficient_bound_lsb']:.2f} "
-            "coefficient "
-            "quantization + 0.5 DO ramp.",
-            "Error-maximizing input (a search: the full-scale sign sequence of the "
-            "coefficient-error "
-            f"impulse response, then {f['err_search']['evaluations'] - 2} single sign flips kept "
-            "when "
-            f"they raise the error, over {f['err_search']['length']} samples): max "
-            f"{f['err_search']['max_lsb']:.2f} LSB found, bound {f['predicted_error_lsb']:.2f} LSB "
-            f"({100 * f['err_search']['max_lsb'] / f['predicted_error_lsb']:.0f} % of it). The "
-            '"worst" test vector is the l1-worst sign sequence of u itself (it drives |u| to its '
-            "bound), not of the error.",
-            f"Rounding alone (against float64 with the quantized coefficients): max "
-            f"{f['rounding_err_max_lsb']:.2f} LSB (bound {f['rounding_bound_lsb'] + 0.5:.2f}).",
-            "Largest node magnitude (analytic, quantized coefficients and rounding included, "
-            "|y| <= full "
-            f"scale): {f['node_peak']:.9f} of full scale, so no state saturates.",
-            "Quantized coefficients: controller spectral radius "
-            f"{f['controller_spectral_radius']:.6f}, "
-            f"frequency-response error {f['coef_freq_error_rel']:.3g} (relative), PES change "
-            "against the "
-            f"float64 discrete design {f['pes_degradation_pct']:+.4f} %.",
-        ]
+    return lines
+
+
+def _float32_errors(f: dict) -> list[str]:
+    return [
+        f"Float32 against float64 (the operation-order model over the test vectors): max "
+        f"{f['err_vs_float64_max_abs']:.3g}, RMS {f['err_vs_float64_rms_abs']:.3g} (relative "
+        "to max |u|: "
+        f"{f['err_vs_float64_max_rel']:.3g}); asserted bound {f['f32_bound_abs']:.3g} + "
+        f"{f['f32_bound_rel']:.3g} |u|"
+        + ("" if f["bounded"] else " (a part is marginal: over the test horizon only)")
+        + "."
+    ]
+
+
+def _fixed_errors(f: dict) -> list[str]:
+    per = ", ".join(f"{k} {v:.2f}" for k, v in f["err_vs_float64_max_lsb_by_scenario"].items())
+    return [
+        f"Against the exact float64 controller: max {f['err_vs_float64_max_lsb']:.2f} LSB "
+        f"({per}), RMS "
+        f"{f['err_vs_float64_rms_lsb']:.3f} LSB; bound {f['predicted_error_lsb']:.2f} LSB = "
+        f"{f['rounding_bound_lsb']:.2f} rounding + {f['coefficient_bound_lsb']:.2f} "
+        "coefficient "
+        "quantization + 0.5 DO ramp.",
+        "Error-maximizing input (a search: the full-scale sign sequence of the "
+        "coefficient-error "
+        f"impulse response, then {f['err_search']['evaluations'] - 2} single sign flips kept "
+        "when "
+        f"they raise the error, over {f['err_search']['length']} samples): max "
+        f"{f['err_search']['max_lsb']:.2f} LSB found, bound {f['predicted_error_lsb']:.2f} LSB "
+        f"({100 * f['err_search']['max_lsb'] / f['predicted_error_lsb']:.0f} % of it). The "
+        '"worst" test vector is the l1-worst sign sequence of u itself (it drives |u| to its '
+        "bound), not of the error.",
+        f"Rounding alone (against float64 with the quantized coefficients): max "
+        f"{f['rounding_err_max_lsb']:.2f} LSB (bound {f['rounding_bound_lsb'] + 0.5:.2f}).",
+        "Largest node magnitude (analytic, quantized coefficients and rounding included, "
+        "|y| <= full "
+        f"scale): {f['node_peak']:.9f} of full scale, so no state saturates.",
+        "Quantized coefficients: controller spectral radius "
+        f"{f['controller_spectral_radius']:.6f}, "
+        f"frequency-response error {f['coef_freq_error_rel']:.3g} (relative), PES change "
+        "against the "
+        f"float64 discrete design {f['pes_degradation_pct']:+.4f} %.",
+    ]
+
+
+def _size_section(f: dict) -> list[str]:
     cs = f["code_size"]
-    if cs.get("measured"):
-        lines += [
-            "",
-            "| code size (bytes, -Os) | text | data | bss |",
-            "|---|---:|---:|---:|",
-            f"| Cortex-M4F | {cs['m4f']['text']} | {cs['m4f']['data']} | {cs['m4f']['bss']} |",
-            f"| Cortex-M0 | {cs['m0']['text']} | {cs['m0']['data']} | {cs['m0']['bss']} |",
-        ]
-    else:
-        lines += ["", f"Code size not measured: {cs['why']}."]
+    if not cs.get("measured"):
+        return ["", f"Code size not measured: {cs['why']}."]
+    return [
+        "",
+        "| code size (bytes, -Os) | text | data | bss |",
+        "|---|---:|---:|---:|",
+        f"| Cortex-M4F | {cs['m4f']['text']} | {cs['m4f']['data']} | {cs['m4f']['bss']} |",
+        f"| Cortex-M0 | {cs['m0']['text']} | {cs['m0']['data']} | {cs['m0']['bss']} |",
+    ]
+
+
+def render_codegen_report(prefix: str, f: dict) -> str:
+    """codegen.md of the controller ``prefix`` from its figures ``f`` (codegen.json)."""
+    errors = _float32_errors(f) if f["format"] == "float32" else _fixed_errors(f)
+    lines = (
+        _loop_section(prefix, f)
+        + _order_section(f)
+        + _settings_section(f)
+        + _candidates_section(f)
+        + errors
+        + _size_section(f)
+    )
     return "\n".join(lines) + "\n"
