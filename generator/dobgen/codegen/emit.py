@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dobgen.codegen.numformat import PartRun, get_format
 
-__all__ = ["c_list", "c_float", "c_part"]
+__all__ = ["c_list", "c_float", "row_table", "c_part"]
 
 
 def c_list(vals, per_line: int = 8) -> str:
@@ -26,6 +26,36 @@ def c_float(v: float) -> str:
     return get_format("float32").literal(v)
 
 
+def row_table(prog, q, fmt, names: list[str]) -> tuple[list[str], int]:
+    """Coefficient-table lines of a row program: per row a comment (its sources, Q format and
+    shift) and a line of its coefficients; and the number of coefficients.
+
+    Parameters
+    ----------
+    prog : Program
+        The row program as it runs (physical coefficients for float32).
+    q : QuantizedProgram or None
+        Its quantized coefficients and shifts (used only when ``fmt.fixed``).
+    fmt : NumberFormat
+        The number format (literals, Q format).
+    names : list of str
+        The C name of every slot a row reads (states, input, row results).
+    """
+    tab, base = [], 0
+    for k, row in enumerate(prog.rows):
+        if fmt.fixed:
+            vals = [fmt.literal(v) for v in q.coef[k]]
+            note = f"in Q{fmt.frac - q.shift[k]}, result >> {q.rshift(k)}"
+        else:
+            vals = [fmt.literal(c) for _, c in row.terms]
+            note = "physical units"
+        srcs = ", ".join(names[s] for s, _ in row.terms)
+        tab.append(f"    /* row {k}: t{k} = {row.label} <- [{srcs}] ({note}) */")
+        tab.append("    " + ", ".join(vals) + ",")
+        base += len(row.terms)
+    return tab, base
+
+
 def c_part(key: str, r: PartRun, fmt, prefix: str) -> dict:
     """Coefficient table (one commented line per row) and the straight-line body of one part."""
     run = r.q if fmt.fixed else None
@@ -33,21 +63,13 @@ def c_part(key: str, r: PartRun, fmt, prefix: str) -> dict:
     n = prog.n
     table = f"{prefix}_{key}_k"
     names = [f"x{i}" for i in range(n)] + ["y"] + [f"t{k}" for k in range(len(prog.rows))]
-    tab, body, base = [], [], 0
+    tab, total = row_table(prog, run, fmt, names)
+    body, base = [], 0
     for i in range(n):
         body.append(f"const {fmt.ctype} x{i} = c->x{key}[{i}];   /* {prog.state_labels[i]} */")
     for k in range(len(prog.rows)):
         body.append(f"{fmt.ctype} t{k};")
     for k, row in enumerate(prog.rows):
-        if fmt.fixed:
-            vals = [fmt.literal(v) for v in run.coef[k]]
-            note = f"in Q{fmt.frac - run.shift[k]}, result >> {run.rshift(k)}"
-        else:
-            vals = [fmt.literal(c) for _, c in row.terms]
-            note = "physical units"
-        srcs = ", ".join(names[s] for s, _ in row.terms)
-        tab.append(f"    /* row {k}: t{k} = {row.label} <- [{srcs}] ({note}) */")
-        tab.append("    " + ", ".join(vals) + ",")
         for j, (src, _) in enumerate(row.terms):
             body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", names[src]))
         if fmt.fixed:
@@ -59,7 +81,7 @@ def c_part(key: str, r: PartRun, fmt, prefix: str) -> dict:
     return {
         "key": key,
         "table": table,
-        "len": max(base, 1),
+        "len": max(total, 1),
         "rows": "\n".join(tab) if tab else "    0",
         "body": body,
         "next": nexts,

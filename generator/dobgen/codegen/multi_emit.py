@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dobgen.codegen.emit import c_list, row_table
 from dobgen.codegen.multi_compile import BlockRun
 from dobgen.codegen.multi_marginal import node_bounds_split
 from dobgen.codegen.numformat import node_bounds
@@ -26,14 +27,6 @@ __all__ = ["c_block", "c_list", "c_residual", "fast_rows", "FAST_MARGIN"]
 #: a row rounds without saturation when its bound is at most 1 - FAST_MARGIN of full scale
 #: (one LSB: the largest Q31 value, the same test numformat applies to every node)
 FAST_MARGIN = 2.0**-31
-
-
-def c_list(vals, per_line: int = 8) -> str:
-    items = [str(v) for v in vals]
-    lines = [
-        "    " + ", ".join(items[i : i + per_line]) + "," for i in range(0, len(items), per_line)
-    ]
-    return "\n".join(lines) if lines else "    0"
 
 
 def fast_rows(b: BlockRun, fmt) -> list[bool]:
@@ -52,23 +45,6 @@ def fast_rows(b: BlockRun, fmt) -> list[bool]:
     return out
 
 
-def _table(b: BlockRun, fmt, names: list[str]) -> tuple[list[str], int]:
-    prog, q = b.part.run, b.part.q
-    tab, base = [], 0
-    for k, row in enumerate(prog.rows):
-        if fmt.fixed:
-            vals = [fmt.literal(v) for v in q.coef[k]]
-            note = f"in Q{fmt.frac - q.shift[k]}, result >> {q.rshift(k)}"
-        else:
-            vals = [fmt.literal(c) for _, c in row.terms]
-            note = "physical units"
-        srcs = ", ".join(names[s] for s, _ in row.terms)
-        tab.append(f"    /* row {k}: t{k} = {row.label} <- [{srcs}] ({note}) */")
-        tab.append("    " + ", ".join(vals) + ",")
-        base += len(row.terms)
-    return tab, base
-
-
 def c_block(
     b: BlockRun, fmt, prefix: str, srcs: list[str], dsts: list[str], rnd_fast: str = ""
 ) -> dict:
@@ -78,7 +54,7 @@ def c_block(
     n = prog.n
     table = f"{prefix}_{b.name}_k"
     base_names = [f"x{i}" for i in range(n)] + ["y"] + [f"t{k}" for k in range(len(prog.rows))]
-    tab, total = _table(b, fmt, base_names)
+    tab, total = row_table(prog, q, fmt, base_names)
     fast = fast_rows(b, fmt)
     body = []
     for i in range(n):
