@@ -6,6 +6,8 @@ The site build executes the quickstart notebook (a design, its C and its Unity t
 """
 
 import html
+import importlib
+import inspect
 import os
 import re
 import subprocess
@@ -43,7 +45,17 @@ KNOWN_WARNINGS = {
 # numpydoc.validate codes every public function must pass: a docstring with a summary, every
 # parameter documented with a type and none unknown, a Returns section when it returns a value.
 CODES = {"GL08", "SS01", "PR01", "PR02", "PR04", "RT01"}
-KNOWN_DOCSTRING_GAPS: dict[str, str] = {}  # name -> what is missing
+KNOWN_DOCSTRING_GAPS = {  # name -> what is missing
+    "dobgen.multi.hdd_dual_stage": "no Parameters, no Returns section",
+    "dobgen.multi.loop_figures": "no Parameters, no Returns section",
+    "dobgen.multi.lift_loop": "no Parameters, no Returns section",
+    "dobgen.multi.lift_plant": "no Parameters, no Returns section",
+    "dobgen.app.progress.current": "no Returns section",
+    "dobgen.app.progress.reporting": "parameters not documented",
+    "dobgen.app.progress.stage": "parameters not documented",
+    "dobgen.app.progress.detail": "parameters not documented",
+    "dobgen.app.progress.bar": "parameters not documented",
+}
 
 
 def _public_functions() -> list[str]:
@@ -53,7 +65,20 @@ def _public_functions() -> list[str]:
         for n in dobgen.api.__all__
         if n not in dobgen.__all__ and not isinstance(getattr(dobgen.api, n), type)
     ]
+    # the other modules the reference documents member by member (``dobgen-members``)
+    for module in sorted(_member_pages() - {"dobgen", "dobgen.api"}):
+        mod = importlib.import_module(module)
+        names += [
+            f"{module}.{n}"
+            for n in mod.__all__
+            if inspect.isfunction(getattr(mod, n)) and not n.startswith("_")
+        ]
     return names
+
+
+def _member_pages() -> set[str]:
+    text = "\n".join(p.read_text() for p in sorted((DOCS / "reference").glob("*.rst")))
+    return set(re.findall(r"^\.\. dobgen-members:: (\S+)", text, re.MULTILINE))
 
 
 def _public_classes() -> list[str]:
@@ -73,8 +98,10 @@ def _known(name: str, gaps: dict) -> list:
 def test_public_function_has_a_numpydoc_docstring(name):
     from numpydoc.validate import validate
 
-    # validated where it is defined: numpydoc would read ``dobgen.codegen`` as the subpackage
-    where = f"dobgen.api.{name.removeprefix('dobgen.').removeprefix('api.')}"
+    # the package's API validated in dobgen.api: numpydoc would read ``dobgen.codegen`` as the
+    # subpackage
+    short = name.removeprefix("dobgen.")
+    where = f"dobgen.api.{short}" if short in dobgen.__all__ else name
     errors = [(code, msg) for code, msg in validate(where)["errors"] if code in CODES]
     assert not errors, f"{name}: " + "; ".join(f"{c} {m}" for c, m in errors)
 
@@ -215,8 +242,6 @@ def _reference_classes() -> list[str]:
 def test_reference_class_has_its_own_docstring(path):
     """A dataclass without a docstring gets ``Name(field: type, ...)`` from dataclasses: that is
     the signature again, not documentation."""
-    import importlib
-
     module, name = path.rsplit(".", 1)
     doc = (getattr(importlib.import_module(module), name).__doc__ or "").strip()
     assert doc and not doc.startswith(f"{name}("), path
