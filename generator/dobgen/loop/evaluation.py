@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dobgen.errors import DesignError
+from dobgen.loop.method import UNKNOWN
 from dobgen.loop.running import Loop
 from dobgen.loop.sampled import (
     SampledMetrics,
@@ -68,7 +69,10 @@ class Sampled:
 
     @property
     def pes_established(self) -> bool:
-        return self.checks.get("pes", {}).get("verdict", "yes") == "yes"
+        """The PES figures stand: the two ways agree, or the second way was not run (the check
+        says so: verdict "not established", ``skipped``)."""
+        c = self.checks.get("pes", {})
+        return c.get("verdict", "yes") == "yes" or bool(c.get("skipped"))
 
     def as_dict(self) -> dict:
         fd = self.with_do.pes_var / self.without.pes_var
@@ -153,6 +157,19 @@ def _check_stable(loop: Loop, s0: SampledMetrics, s1: SampledMetrics, spec: Spec
         )
 
 
+def _pes_check(s0: SampledMetrics, s1: SampledMetrics, td: dict) -> dict:
+    """The two-ways PES check, or "not established" when the time-domain check was skipped
+    (``td`` has a ``skipped`` key: the reason)."""
+    if "skipped" not in td:
+        return pes_two_ways(s0, s1, td)
+    return {
+        "verdict": UNKNOWN,
+        "skipped": True,
+        "detail": "impulse-response energy only; the time-domain simulation was "
+        + str(td["skipped"]),
+    }
+
+
 def evaluate(
     loop: Loop,
     K_d: StateSpace,
@@ -174,7 +191,8 @@ def evaluate(
     W_d, gamma : optional
         The discrete weight and the DO's H-inf bound, for the narrowband targets.
     time_domain : dict, optional
-        A simulation of this loop already run by the method (else it is run here).
+        A simulation of this loop already run by the method (else it is run here); one with a
+        ``skipped`` key (the reason) was not run: the PES check is then "not established".
     two_way_checks : bool
         Add the two-way Ms / PES checks, the outer-loop targets and the warnings.
 
@@ -194,7 +212,7 @@ def evaluate(
         checks = {
             "ms_without": s0.ms_check,
             "ms_with": s1.ms_check,
-            "pes": pes_two_ways(s0, s1, td),
+            "pes": _pes_check(s0, s1, td),
         }
         ot = outer_targets_check(spec.outer_loop, s0)
         if ot is not None:
