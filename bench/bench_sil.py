@@ -11,17 +11,25 @@ that load from other processes on the host (bursts of seconds) biases neither si
 usage: python bench/bench_sil.py CODEGEN_DIR [STEPS] [ROUNDS]
 """
 
+import shutil
 import sys
 import tempfile
 from pathlib import Path
 
-from dobgen.verify.sil.run import build_node, run_jobs
+from dobgen.verify.sil.run import build_node, checked_node, run_jobs
 
 
 def main(cdir: str, steps: int = 3000, rounds: int = 3):
-    c = Path(cdir).resolve()
+    c, _ = checked_node(cdir)  # the folder and its model.json, as `dobgen sil` checks them
     build_node(c)
     work = Path(tempfile.mkdtemp(prefix="dobgen-bench-sil-", dir=str(c.parent)))
+    try:
+        return _measure(c, work, steps, rounds)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _measure(c: Path, work: Path, steps: int, rounds: int):
     jobs = []
     for _ in range(rounds):
         jobs += [

@@ -285,11 +285,6 @@ def test_a_sweep_of_a_non_utf8_spec_is_a_spec_error(watched):
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="no size guard on the convex problem at its maximum sizes "
-    "(convex/convex.py, before the solve), requested from repro",
-)
 def test_the_convex_method_at_its_maximum_sizes_is_refused_before_work(watched):
     def edit(t):
         t = t.replace("n_params = 20", "n_params = 200\nn_fir = 200")
@@ -298,7 +293,7 @@ def test_the_convex_method_at_its_maximum_sizes_is_refused_before_work(watched):
     p = watched.root / "spec.toml"
     p.write_text(edit((ROOT / "examples" / "hdd_population.toml").read_text()))
     watched.freeze()
-    r = dobgen("design", p, "--out", watched.out, timeout=120)  # 120 s: minutes unguarded
+    r = dobgen("design", p, "--out", watched.out)
     refused(r, 8, "size")
     watched.unchanged()
 

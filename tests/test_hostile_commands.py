@@ -179,12 +179,6 @@ def test_sil_and_pil_refuse_a_tampered_model_json_before_any_build(built, watche
     assert not (cdir / "build").exists() and not (cdir / "pil").exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the prefix is taken from a file name (verify/prove.py _controller: rsplit, "
-    "IndexError) and prove_cli.py bypasses app.command.run (a raw traceback), "
-    "requested from proof",
-)
 def test_prove_with_an_unusual_controller_file_name_is_refused(built, watched):
     cdir = copy_codegen(built, watched.out)
     (cdir / "dcmotor_q31_vectors.h").rename(cdir / "odd_vectors.h")
@@ -196,18 +190,13 @@ def test_prove_with_an_unusual_controller_file_name_is_refused(built, watched):
     watched.unchanged()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="frama-c reads a FIFO in the folder and blocks (verify/prove.py prove: "
-    "app.folders.checked_folder first), requested from proof",
-)
 @pytest.mark.slow
 def test_prove_refuses_a_fifo_in_its_folder_at_once(built, watched):
     cdir = copy_codegen(built, watched.out)
     (cdir / "dcmotor_q31.h").unlink()
     os.mkfifo(cdir / "dcmotor_q31.h")
     watched.freeze()
-    r = dobgen("prove", cdir, timeout=90)  # a hang today: 90 s shows it
+    r = dobgen("prove", cdir)
     refused(r, 9, "not a regular file")
     watched.unchanged()
 
@@ -288,11 +277,6 @@ def test_codegen_multi_refuses_a_do_file_it_cannot_use(watched, kind):
     assert not watched.out.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a controller entry of 1e300 ends in balance.py's ValueError, exit 1 "
-    "(codegen/multi_blocks.py spec_from_dict: |x| <= 1e100), requested from the lead",
-)
 def test_codegen_multi_refuses_a_problem_with_a_huge_entry(watched):
     g = {"A": [[1e300]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]], "dt": 1e-4}
     f = {"A": [[0.2]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]], "dt": 5e-5}
@@ -301,7 +285,7 @@ def test_codegen_multi_refuses_a_problem_with_a_huge_entry(watched):
         {"ts": 1e-4, "m": 2, "channels": ["vcm", "pzt"], "outer": [g, g], "filters": [f, None]},
     )
     watched.freeze()
-    r = dobgen("codegen-multi", p, "--format", "q31", "--out", watched.out, timeout=90)
+    r = dobgen("codegen-multi", p, "--format", "q31", "--out", watched.out)
     refused(r, 4, "outer controller")
     watched.unchanged()
 
