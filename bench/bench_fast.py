@@ -9,12 +9,19 @@ side (they must be the same: ``--fast`` only skips the limit-of-performance solv
 time-domain check).
 
     OPENBLAS_NUM_THREADS=1 python bench/bench_fast.py [examples/hdd_discrete.toml] [--repeat N]
+        [--cold]
+
+``--cold`` also times each command as a fresh process (``python -m dobgen``: the imports, about
+2-7 s depending on the load, and every first-call cost are then in both figures).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -38,6 +45,17 @@ def _timed_cli(spec: Path, fast: bool) -> float:
     dt = time.perf_counter() - t
     if r.exit_code != 0:
         raise SystemExit(f"dobgen {' '.join(args)} exited {r.exit_code}:\n{r.output}")
+    return dt
+
+
+def _timed_process(spec: Path, fast: bool) -> float:
+    args = [sys.executable, "-m", "dobgen", "design", str(spec)] + (["--fast"] if fast else [])
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    t = time.perf_counter()
+    r = subprocess.run(args, capture_output=True, text=True, env=env)
+    dt = time.perf_counter() - t
+    if r.returncode != 0:
+        raise SystemExit(f"{' '.join(args)} exited {r.returncode}:\n{r.stderr}")
     return dt
 
 
@@ -65,6 +83,7 @@ def main_() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("spec", nargs="?", default=str(ROOT / "examples" / "hdd_discrete.toml"))
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--cold", action="store_true", help="also time fresh processes")
     a = ap.parse_args()
     spec = Path(a.spec)
     _timed_cli(spec, True)  # warm-up, not counted: solver and first-call costs paid here
@@ -76,7 +95,11 @@ def main_() -> None:
     for label, med, runs in (("", tf, full), (" --fast", tq, fast)):
         each = ", ".join(f"{t:.2f}" for t in runs)
         print(f"dobgen design {spec.name}{label}: {med:7.2f} s (runs: {each})")
-    print(f"ratio full / fast: {tf / tq:.2f} x")
+    print(f"ratio full / fast (one process): {tf / tq:.2f} x")
+    if a.cold:
+        cf = [(_timed_process(spec, False), _timed_process(spec, True)) for _ in range(a.repeat)]
+        mf, mq = statistics.median(c[0] for c in cf), statistics.median(c[1] for c in cf)
+        print(f"fresh processes: {mf:.2f} s vs --fast {mq:.2f} s: {mf / mq:.2f} x")
     print("same DO and headline figures:", _same(spec))
 
 
