@@ -28,11 +28,11 @@ from dobgen.loop.analysis import LoopMetrics
 from dobgen.loop.baselines import conventional_do
 from dobgen.loop.data import evaluate_on_data
 from dobgen.loop.evaluation import Sampled, evaluate, narrowband_checks
-from dobgen.loop.method import UNKNOWN, DoResult, synthesize
+from dobgen.loop.method import DoResult, synthesize
 from dobgen.loop.outer import OuterLoop
 from dobgen.loop.population import PopulationReport, verify_population
 from dobgen.loop.running import build_loop, disturbance_shaping
-from dobgen.loop.sampled import SIM_SAMPLES, loop_warnings, time_domain_check
+from dobgen.loop.sampled import SIM_SAMPLES, time_domain_check
 from dobgen.lti import StateSpace, c2d
 from dobgen.pipeline.control_loop import DesignLoop, LoopSystems
 from dobgen.pipeline.verdicts import FAST_NOTE, Verdicts, verdicts
@@ -290,7 +290,7 @@ def _design(spec: Spec, fast: bool = False) -> Design:
     do = synthesize(loop, spec)
     spec = do.spec if do.spec is not None else spec
     td = do.time_domain if do.time_domain is not None else (_SKIPPED_TD if fast else None)
-    if td is None:  # the long part of the analysis (~10 s): a stage of its own
+    if td is None:  # the time-domain part of the analysis: a stage of its own
         progress.stage(
             f"time-domain check of the loop that runs ({2 * SIM_SAMPLES} samples, with and "
             "without the DO)"
@@ -300,12 +300,11 @@ def _design(spec: Spec, fast: bool = False) -> Design:
     sampled = evaluate(
         loop, do.K_d, spec, do.W_d, do.gamma_bound, td, two_way_checks=do.two_way_checks
     )
-    if td is _SKIPPED_TD:
-        sampled = _skipped_time_domain(sampled)
     return Design(spec, DesignLoop.of(loop, sampled.K_d, spec.name), do, sampled, fast=fast)
 
 
 _NAN = float("nan")
+# a time-domain check not run (fast): evaluate() then makes the PES check "not established"
 _SKIPPED_TD = {
     "samples": 0,
     "period": 0,
@@ -315,29 +314,6 @@ _SKIPPED_TD = {
     "var_with": _NAN,
     "ratio": _NAN,
 }
-
-
-@dataclass(frozen=True, eq=False)
-class _FastSampled(Sampled):
-    """The loop that runs without its time-domain check (``fast``): the PES figures are the
-    impulse-response energy alone, their two-ways check "not established" with the reason."""
-
-    @property
-    def pes_established(self) -> bool:
-        return True  # not cross-checked (the check says so), but not disputed either
-
-
-def _skipped_time_domain(s: Sampled) -> Sampled:
-    checks = dict(s.checks)
-    if "pes" in checks:
-        checks["pes"] = {
-            "verdict": UNKNOWN,
-            "skipped": True,
-            "detail": f"impulse-response energy only; the time-domain simulation was {FAST_NOTE}",
-        }
-    warnings = loop_warnings(s.without, s.with_do, checks) if s.checks else s.warnings
-    fields = {k: getattr(s, k) for k in Sampled.__dataclass_fields__}
-    return _FastSampled(**{**fields, "checks": checks, "warnings": warnings})
 
 
 def design(spec: Spec, population_check: bool = True, fast: bool = False) -> Design:
