@@ -144,6 +144,22 @@ class FixedFormat:
         scale."""
         return max(16 * self.lsb, NODE_SLACK)
 
+    def u_full_scale(self, ufs: float, margin: float, rc: list[tuple[float, float]]) -> float:
+        """The full scale of u = u_C - u_DO so that the sum of the parts' l1 bounds (``ufs``
+        is that sum times ``1 + margin``) plus their error bounds ``rc`` ((rounding,
+        coefficient) in LSB of u, from :meth:`bound_lsb`) and 2 LSB (the DO ramp's rounding,
+        the last LSB) stays below full scale: ``ufs`` itself while those errors fit in half
+        the margin, else widened by them."""
+        err = (sum(r + c for r, c in rc) + 2.0) * self.lsb
+        if err <= margin / 2:
+            return ufs
+        if err >= 0.5:
+            raise CodegenError(
+                f"the output error bound ({err / self.lsb:.4g} LSB) is half the {self.name} "
+                "range or more: no fixed-point scaling of u"
+            )
+        return ufs / (1 - err)
+
     def bound_lsb(self, r: PartRun) -> tuple[float, float]:
         """(rounding, coefficient quantization) bounds of |u - u_exact| in output LSB for
         |y| <= full scale."""
