@@ -32,7 +32,6 @@ from dobgen.loop.method import DoResult, synthesize
 from dobgen.loop.outer import OuterLoop
 from dobgen.loop.population import PopulationReport, verify_population
 from dobgen.loop.running import build_loop, disturbance_shaping
-from dobgen.loop.sampled import SIM_SAMPLES, time_domain_check
 from dobgen.lti import StateSpace, c2d
 from dobgen.pipeline.control_loop import DesignLoop, LoopSystems
 from dobgen.pipeline.verdicts import FAST_NOTE, Verdicts, verdicts
@@ -290,12 +289,6 @@ def _design(spec: Spec, fast: bool = False) -> Design:
     do = synthesize(loop, spec)
     spec = do.spec if do.spec is not None else spec
     td = do.time_domain if do.time_domain is not None else (_SKIPPED_TD if fast else None)
-    if td is None:  # the time-domain part of the analysis: a stage of its own
-        progress.stage(
-            f"time-domain check of the loop that runs ({2 * SIM_SAMPLES} samples, with and "
-            "without the DO)"
-        )
-        td = time_domain_check(loop.P_d, loop.C_d, do.K_d, loop.delay, loop.shaping)
     progress.stage("analysis of the loop that runs")
     sampled = evaluate(
         loop, do.K_d, spec, do.W_d, do.gamma_bound, td, two_way_checks=do.two_way_checks

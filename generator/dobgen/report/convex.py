@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dobgen.app import progress
 from dobgen.convex.method import limit_of_performance
 from dobgen.convex.problem import CHECK_TOL_DB
 from dobgen.convex.realize import REDUCE_MS_DB, REDUCE_PES, certificate_checks
@@ -195,6 +196,7 @@ def limit_lines(d) -> list[str]:
             "Not computed: skipped by --fast (the convex limit-of-performance solve).",
             "",
         ]
+    progress.stage("limit of performance (convex optimum of any DO in the loop that runs)")
     try:
         lp = limit_of_performance(d.sampled, d.spec)
     except Exception as e:  # an informational section: it never stops a report
