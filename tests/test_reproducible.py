@@ -116,6 +116,38 @@ def test_analytic_center_of_a_matrix_interval_is_its_midpoint_from_any_start():
     assert np.max(np.abs(results[0] - results[1])) < 1e-13
 
 
+def test_canonical_balanced_realization_is_the_same_from_any_basis():
+    # a stable 8-state system in random rotated bases with state scalings 1e-4 .. 1e4: the
+    # canonical balanced realization is the same matrices from every basis, its Hankel
+    # singular values are sqrt(eig(Wc Wo)) of the original, its leading states the truncation
+    import scipy.linalg as sla
+
+    from dobgen.balance import canonical_balanced, truncated
+
+    g0 = _stable(8, 3)
+    dg = StateSpace(*(sla.expm(0.01 * g0.A), g0.B * 0.01, g0.C, g0.D), dt=0.01)
+    Wc = sla.solve_discrete_lyapunov(dg.A, dg.B @ dg.B.T)
+    Wo = sla.solve_discrete_lyapunov(dg.A.T, dg.C.T @ dg.C)
+    hsv_ref = np.sort(np.sqrt(np.abs(np.linalg.eigvals(Wc @ Wo))))[::-1]
+    ref, hsv = canonical_balanced(dg)
+    # to 1e-8 of the largest: the accuracy of the eigenvalue reference itself on the small ones
+    np.testing.assert_allclose(hsv, hsv_ref, rtol=0, atol=1e-8 * hsv_ref[0])
+    w = np.logspace(-1, np.log10(np.pi / 0.01), 80)
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        Q = np.linalg.qr(rng.standard_normal((8, 8)))[0]
+        T = Q @ np.diag(2.0 ** rng.integers(-13, 14, 8))  # rotated, scaled 1e-4 .. 1e4
+        Ti = np.linalg.inv(T)
+        g = StateSpace(Ti @ dg.A @ T, Ti @ dg.B, dg.C @ T, dg.D, dt=0.01)
+        got, _ = canonical_balanced(g)
+        for m in "ABC":  # the states above 1e-6 of the largest HSV (below: roundoff's choice)
+            a, b = getattr(truncated(got, 5), m), getattr(truncated(ref, 5), m)
+            assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b)), (seed, m)
+        # order 3: the balanced truncation, within its bound 2 sum(dropped HSV)
+        err = np.max(np.abs(siso(truncated(got, 3), w) - siso(dg, w)))
+        assert err <= 2 * np.sum(hsv_ref[3:]) * (1 + 1e-6)
+
+
 def test_analytic_center_refuses_a_start_outside_the_set():
     x = cp.Variable()
     with pytest.raises(ValueError, match="not strictly feasible"):
@@ -162,33 +194,28 @@ def _assert_same_design(row, name):
     assert not row["terminal"], (name, row["terminal"][:5])
 
 
-# The convex method's SOCP optimum is unique but badly determined (its FIR parameter moved by
-# 2.7e-5 between the kernels on ois_convex): not yet made reproducible.
-CONVEX = {"hdd_convex", "ois_convex", "hdd_population"}
-# Generated C: the code generator's section pairing and order are decided on roundoff-level
-# quantities (a pole at z = 0 computed as +-1e-17, near-tied section costs).
-C_NOT_YET = "codegen/structures.py decides section pairing and order on roundoff (.coord/det.md)"
+# Generated C: the code generator's section order is decided on near-tied costs (a coefficient
+# within rounding of a quantization step moves the q31 cost by an LSB).
+C_NOT_YET = "codegen/structures.py decides section order on near-tied costs (.coord/det.md)"
 
-
-# hdd (continuous): the stage-1 infimum (true value 1) comes out 1.00294 vs 1.00301 and the
-# 4-digit rounding of the stage-2 bound falls on its boundary (1.023 vs 1.024)
-BOUNDARY = {"hdd"}
-
-
-# Designs whose DO agrees to 1e-10 between the kernels but whose report or terminal still
-# differs in a word or a count: Clarabel's stage-1 status ("optimal" / "inaccurate") turned into a
-# verdict (hdd_peak, hdd_population_hinf), the degenerate stage-1 DO column (hdd_frd), the count
-# of caught solver warnings (hdd_mslimit). Not strict: which word a kernel prints is not fixed.
-WORDS_DIFFER = {"hdd_peak", "hdd_frd", "hdd_mslimit", "hdd_population_hinf"}
+# Examples whose design still differs between the kernels, each with its measured reason (not
+# strict: which side of a boundary a kernel falls on is not fixed). The convex examples
+# (central-path point, canonical balanced reduction: ois_convex DO 5.7e-12, hdd_convex 1.1e-11,
+# hdd_population 5.1e-10) and the H-inf examples whose stage status, stage-1 DO column and
+# LMI warnings were roundoff's (hdd_peak, hdd_frd) are no longer listed.
+STILL_DIFFERS = {
+    # the stage-1 infimum (true value 1) comes out 1.00294 vs 1.00301 and the 4-digit
+    # rounding of the stage-2 bound falls on its boundary (1.023 vs 1.024)
+    "hdd": "stage-1 gamma on a rounding boundary",
+    # DO 9.5e-12, report identical; the terminal's count of caught warnings is 13 vs 11:
+    # cvxpy's "Solution may be inaccurate" from the BRL bisection (hinf/certificate.py)
+    "hdd_mslimit": "caught-warning count from the BRL bisection (13 vs 11)",
+}
 
 
 def _marks(name):
-    if name in WORDS_DIFFER:
-        return [pytest.mark.xfail(strict=False, reason="a status word or count still differs")]
-    if name in CONVEX:
-        return [pytest.mark.xfail(strict=False, reason="convex SOCP solution not yet reproducible")]
-    if name in BOUNDARY:
-        return [pytest.mark.xfail(strict=False, reason="stage-1 gamma on a rounding boundary")]
+    if name in STILL_DIFFERS:
+        return [pytest.mark.xfail(strict=False, reason=STILL_DIFFERS[name])]
     return []
 
 

@@ -30,6 +30,7 @@ it by 5e-8, so the plant's balanced basis must be computed to that accuracy.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -299,7 +300,9 @@ def center(n: int, ny: int, nu: int, constraints_fn, t_star: float, xy_margin: f
         [(e >> s * np.eye(e.shape[0])) if e.shape and len(e.shape) == 2 else e >= s for e in blocks]
         + [s <= 1.0],
     )
-    p1.solve(solver=PHASE1_SOLVER)
+    with warnings.catch_warnings():  # only its point matters: checked strictly interior below
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        p1.solve(solver=PHASE1_SOLVER)
     if p1.status not in ("optimal", "optimal_inaccurate") or s.value is None or s.value <= 0:
         raise ValueError(
             f"no strictly interior point for the analytic center (phase 1: {p1.status}, "

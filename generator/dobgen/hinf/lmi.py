@@ -34,6 +34,7 @@ Discrete time (bounded-real lemma, same variables and shorthands):
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -77,6 +78,7 @@ SOLVER_OPTS = {
     # 1e-7 ends Clarabel's slow crawl at the degenerate optimum (I - X Y singular)
     "CLARABEL": {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7},
 }
+STAGE1_COND_MAX = 1e8  # the stage-1 DO is shown when cond(I - X Y) is at most this
 ACCEPT_RESIDUAL = 1e-4  # a returned point with constraints met to this is "optimal"
 STATUS_WORDS = {
     "optimal": "optimal",
@@ -192,7 +194,9 @@ def _solve(prob, X, solver: str, discrete: bool, allow_fallback: str) -> str:
     solver that produced the point."""
     used = solver
     try:
-        prob.solve(solver=solver, **SOLVER_OPTS.get(solver, {}))
+        with warnings.catch_warnings():  # the stage's status says it, from a determined test
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            prob.solve(solver=solver, **SOLVER_OPTS.get(solver, {}))
         bad = prob.status not in ("optimal", "optimal_inaccurate") or X.value is None
     except cp.error.SolverError:
         bad = True
@@ -320,15 +324,11 @@ def solve_lmi(
 
 
 def _status_word(raw: str, resid: float) -> str:
-    """The stage's status from what the returned point satisfies, not from the solver's last
-    stopping test: "optimal" when the solver returned a point (status optimal or inaccurate)
-    whose largest constraint violation is at most ``ACCEPT_RESIDUAL``, the violation stage 2
-    already accepts.  At the stage-1 infimum (not attained) Clarabel's stopping test passes
-    on one BLAS kernel and not on another (hdd_peak: "optimal" with violation 0 on Prescott,
-    "inaccurate" with 1.1e-5 on Haswell, gamma 1.07587 / 1.07574, both 1.076 to the 4 digits
-    used): the word came from roundoff.  Stage 1's gamma is used to 4 digits and stage 2's
-    point is replaced by the analytic center, so an inaccurate stop of either with its
-    constraints met changes no figure.  A larger violation keeps the solver's word."""
+    """The stage's status from what its point satisfies: "optimal" when the solver returned
+    one (optimal or inaccurate) with constraints met to ``ACCEPT_RESIDUAL`` (what stage 2
+    accepts), else the solver's word.  At the stage-1 infimum Clarabel's stopping test passed
+    on one kernel and not on another (hdd_peak: violation 0 / 1.1e-5, gamma 1.076 on both to
+    the 4 digits used; stage 2's point is replaced by the analytic center)."""
     if raw in ("optimal", "optimal_inaccurate") and resid <= ACCEPT_RESIDUAL:
         return "optimal"
     return STATUS_WORDS.get(raw, raw)
@@ -528,11 +528,13 @@ def _two_stage(
     s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra, allow_fallback=fb)
     stages = [dict(s1.record(), time_s=s1.solve_time_s)]
     try:  # the stage-1 optimum is shown for reference; near the optimum I - X Y may be singular
-        K1 = well_conditioned(back(unscale_controller(reconstruct(Gs, s1), sc)))[0]
-        if not _verify(G, K1)[
-            0
-        ]:  # a near-optimal reconstruction that does not stabilize is not shown
-            K1 = None
+        K1raw, c1 = reconstruct_conditioned(Gs, s1)
+        K1 = None
+        # shown only when well determined (hdd_frd: cond 2.4e9, its figures moved in the 4th
+        # digit between BLAS kernels) and stabilizing
+        if c1["cond_I_minus_XY"] <= STAGE1_COND_MAX:
+            K1 = well_conditioned(back(unscale_controller(K1raw, sc)))[0]
+            K1 = K1 if _verify(G, K1)[0] else None
     except (DesignError, np.linalg.LinAlgError, ValueError):
         K1 = None
     final, total = s1, s1.solve_time_s
