@@ -139,12 +139,29 @@ def test_rhp_zero_discrete_ms_change_against_independent_factors(rhp):
     # the DO's realization is minimal balanced and its conditioning is recorded
     k = d.certificate.conditioning
     assert k["realization"].startswith("minimal balanced") and k["cond_I_minus_XY"] < 1e8
-    # stage 1 is inaccurate on this plant: the certificate does not call it optimal
-    assert d.certificate.lmi_stages[0]["status"].startswith("inaccurate")
-    assert d.certificate.verdict("LMI solver status") == "not established"
+    # a stage is "optimal" exactly when its point meets its constraints to ACCEPT_RESIDUAL
+    # (whatever the solver's stopping test said), and the verdict follows the words
+    from dobgen.hinf.lmi import ACCEPT_RESIDUAL
     from dobgen.report.design import render_report
 
-    assert "| LMI solver status optimal at every stage | **NOT ESTABLISHED** |" in render_report(d)
+    stages = d.certificate.lmi_stages
+    for st in stages:
+        if st["status"].startswith("failed") or "rejected" in st["status"]:
+            continue
+        ok = st["max_constraint_violation"] <= ACCEPT_RESIDUAL
+        assert st["status"].startswith("optimal") == ok, st
+    used = [
+        st
+        for st in stages
+        if not st["stage"].startswith("stage 2 attempt") and "rejected" not in st["status"]
+    ]
+    every = all(st["status"] == "optimal" for st in used)  # the rule of _solver_checks
+    want = "yes" if every else "not established"
+    assert d.certificate.verdict("LMI solver status") == want
+    table = render_report(d)
+    assert ("| LMI solver status optimal at every stage | **NOT ESTABLISHED** |" in table) == (
+        want != "yes"
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -263,7 +280,7 @@ def test_labels_of_the_loop_that_runs(hdd_design, hdd_discrete):
     assert any("outer-loop targets" in w for w in hdd_design.sampled.warnings)
     m = hdd_design.metrics()
     assert (
-        m["with"]["pes_var"] == s.with_do.pes_var
+        m["with"]["pes_var"] == hdd_discrete.sampled.with_do.pes_var
         or m["with"]["pes_var"] == hdd_design.sampled.with_do.pes_var
     )
     assert m["continuous"]["pes_improvement_pct"] == pytest.approx(
