@@ -302,3 +302,42 @@ def test_sigterm_during_codegen_leaves_no_output_and_no_leftovers(built, watched
     assert r.returncode == 143 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
     watched.unchanged()
     assert not watched.out.exists()
+
+
+# ---------------------------------------------------------------------------
+# the multi-actuator dispatch of verify, sweep and codegen
+
+
+@pytest.mark.parametrize("command", ["verify", "sweep"])
+def test_a_spec_nested_too_deeply_is_a_spec_error_for_the_multi_dispatch(watched, command):
+    p = watched.root / "deep.toml"
+    p.write_text("a = " + "[" * 100000 + "]" * 100000 + "\n")
+    watched.freeze()
+    args = ["--grid", "weight.base.bandwidth_hz=20"] if command == "sweep" else []
+    r = dobgen(command, p, *args)
+    refused(r, 8, "deep.toml", "deep")
+    watched.unchanged()
+
+
+def test_codegen_of_a_multi_actuator_design_json_names_codegen_multi(watched):
+    p = write_json(watched.root / "design.json", {"kind": "dobgen-multi-design"})
+    watched.freeze()
+    r = dobgen("codegen", p, "--format", "q31", "--out", watched.out)
+    refused(r, 4, "multi-actuator design", "dobgen codegen-multi")
+    watched.unchanged()
+    assert not watched.out.exists()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="no size guard on noise seed sets x cases x grid before Dask starts "
+    "(verify/multi_sweep.py run_multi_sweep), requested from dual",
+)
+@pytest.mark.slow
+def test_a_multi_actuator_sweep_of_a_billion_seed_sets_is_refused_before_work(watched):
+    watched.freeze()
+    spec = ROOT / "examples" / "hdd_dual_stage.toml"
+    r = dobgen("sweep", spec, "--population", 10**9, "--workers", 1, timeout=120)
+    assert r.returncode in (2, 8), r.stderr
+    refused(r, r.returncode, "population")
+    watched.unchanged()

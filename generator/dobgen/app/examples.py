@@ -29,11 +29,21 @@ def example_names() -> list[str]:
 
 
 def _data_files(spec: Path) -> list[str]:
-    """The data files a spec names (``plant.frd``, ``population.variants[].frd``)."""
+    """The data files a spec names (``plant.frd``, ``population.variants[].frd``; for a
+    multi-actuator spec ``controllers.*.file``, ``multirate.filters.*.file``,
+    ``disturbances.rro_file`` and ``drive.notice``): plain names in the examples folder."""
     data = tomllib.loads(spec.read_text())
     names = [data.get("plant", {}).get("frd")]
     names += [v.get("frd") for v in data.get("population", {}).get("variants", [])]
-    return [n for n in names if isinstance(n, str)]
+    for table in (data.get("controllers"), data.get("multirate", {}).get("filters")):
+        if isinstance(table, dict):
+            names += [d.get("file") for d in table.values() if isinstance(d, dict)]
+    names += [data.get("disturbances", {}).get("rro_file"), data.get("drive", {}).get("notice")]
+    out: list[str] = []
+    for n in names:
+        if isinstance(n, str) and n == Path(n).name and n not in out:
+            out.append(n)
+    return out
 
 
 def example_files(name: str) -> list[Path]:

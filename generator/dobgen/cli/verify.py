@@ -16,6 +16,15 @@ from dobgen.errors import UsageError
 __all__ = ["test_cmd", "pil_cmd", "sil_cmd", "setup_cmd", "verify_cmd", "sweep_cmd"]
 
 
+def _probe(is_multi, path) -> bool:
+    """Whether ``path`` is a multi-actuator target; a file too deeply nested to parse is not
+    (the single-actuator reader then refuses it as a spec error)."""
+    try:
+        return is_multi(path)
+    except RecursionError:
+        return False
+
+
 @main.command("test")
 @click.argument("cdir", type=click.Path(file_okay=False, exists=True))
 @common_options
@@ -194,7 +203,8 @@ def setup_cmd(check, only):
     "--samples",
     type=click.IntRange(min=0, max=100000),
     default=None,
-    help="number of seeded random members (overrides population.samples)",
+    help="number of seeded random members (overrides population.samples); multi-actuator "
+    "targets: noise seed sets per case",
 )
 @click.option(
     "--limit", type=click.IntRange(min=1), default=None, help="verify only the first N members"
@@ -219,11 +229,20 @@ def verify_cmd(target, spec_path, population, samples, limit, no_sim, out, force
 
     def body():
         from dobgen.app.outdir import prepare_output
+        from dobgen.cli.multi import is_multi_target, verify_multi
         from dobgen.errors import EXIT_VERIFICATION
         from dobgen.pipeline.design_json import _clean
         from dobgen.report.population import headline, render, write_outputs
         from dobgen.verify.population import run_verify
 
+        if _probe(is_multi_target, target):
+            if population is not None:
+                raise UsageError(
+                    "--population",
+                    "for single-actuator targets (a multi-actuator spec's cases are its "
+                    "[population] table)",
+                )
+            return verify_multi(target, spec_path, samples, limit, not no_sim, out, force, as_json)
         od = prepare_output(out, "verify", force) if out else None
         rep = run_verify(target, spec_path, population, samples, limit, not no_sim)
         if od is not None:
@@ -253,7 +272,8 @@ def verify_cmd(target, spec_path, population, samples, limit, no_sim, out, force
     type=click.IntRange(min=1),
     default=None,
     help="N members: the nominal plant and N-1 seeded random members of the spec's ranges, "
-    "instead of its corners and variants (default: the spec's own population)",
+    "instead of its corners and variants (default: the spec's own population); "
+    "multi-actuator specs: noise seed sets per case",
 )
 @click.option(
     "--workers",
@@ -290,9 +310,12 @@ def sweep_cmd(spec, grid, population, workers, scheduler, chunk, batch, sim, out
 
     def body():
         from dobgen.app.outdir import prepare_output
+        from dobgen.cli.multi import is_multi_spec, sweep_multi
         from dobgen.report.sweep import render, write_outputs
         from dobgen.verify.sweep import run_sweep
 
+        if _probe(is_multi_spec, spec):
+            return sweep_multi(spec, list(grid), population, workers, scheduler, out, force)
         od = prepare_output(out, "sweep", force) if out else None
         res = run_sweep(spec, list(grid), population, workers, scheduler, chunk, batch, sim)
         if od is not None:

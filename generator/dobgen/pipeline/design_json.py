@@ -62,8 +62,8 @@ def design_to_dict(d: Design, baselines=None) -> dict:
                 "C": d.outer.C.to_dict(),
                 "W": d.W.to_dict(),
                 "C_DO": d.synthesis.K.to_dict(),
-                "P_d": d.sampled.P_d.to_dict(),
-                "C_d": d.sampled.C_d.to_dict(),
+                "P_d": d.sampled.loop.P_d.to_dict(),
+                "C_d": d.sampled.loop.C_d.to_dict(),
                 "C_DO_d": d.sampled.K_d.to_dict(),
             },
             "domain": d.domain,
@@ -77,7 +77,7 @@ def design_to_dict(d: Design, baselines=None) -> dict:
                 "corner_rad_s": d.spec.disturbance.corner_rad_s,
                 "order": d.spec.disturbance.order,
             },
-            "delay_samples": d.sampled.delay,
+            "delay_samples": d.sampled.loop.delay,
             "discretization": d.spec.implementation.discretization,
             "outer_loop_form": d.spec.implementation.outer_loop,
             "outer_loop": {
@@ -129,6 +129,7 @@ def load_design_json(path: str | Path) -> dict:
     data = read_json(path, CodegenError)
     where = str(path)
     if not isinstance(data, dict) or data.get("kind") != KIND:
+        check_design(data, where)  # raises, naming what the file is (a multi-actuator design)
         raise CodegenError(f"{where} is not a dobgen design file (missing kind = {KIND!r})")
     if data.get("format_version") == FORMAT_VERSION:
         check_design_data(data, where)

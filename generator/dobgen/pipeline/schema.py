@@ -58,6 +58,7 @@ MAX_DEPTH = 32
 DT_RTOL = 1e-9
 MODEL_KIND = "dobgen-controller-model"
 DESIGN_KIND = "dobgen-design"
+MULTI_DESIGN_KIND = "dobgen-multi-design"  # dobgen.multi.design_file (its own schema and reader)
 REGENERATE = {
     "design": "regenerate it from the spec with `dobgen design`",
     "model": "regenerate the folder with `dobgen codegen` from its design.json",
@@ -175,6 +176,12 @@ def _check_schema(data: object, kind: str, where: str, error: type[DobgenError])
     """Kind, format_version, then the JSON Schema (the best-matching error, by key path)."""
     kind_name = DESIGN_KIND if kind == "design" else MODEL_KIND
     what = "design file" if kind == "design" else "generated controller model"
+    if kind == "design" and isinstance(data, dict) and data.get("kind") == MULTI_DESIGN_KIND:
+        raise error(
+            f"{where} is a multi-actuator design: its C comes from dobgen codegen-multi "
+            f"hdd_dual_stage --do {where} --format q31 --out DIR, its checks from dobgen "
+            f"verify {where} --spec SPEC"
+        )
     if not isinstance(data, dict) or data.get("kind") != kind_name:
         raise error(f"{where} is not a dobgen {what} (missing kind = {kind_name!r})")
     v = data.get("format_version")

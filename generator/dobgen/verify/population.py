@@ -83,7 +83,10 @@ def verify_design(
         )
     spec = spec or d.spec
     s = d.sampled
-    return verify_population(members(spec, limit), s.C_d, s.K_d, s.delay, spec, s.shaping, simulate)
+    lp = s.loop
+    return verify_population(
+        members(spec, limit), lp.C_d, s.K_d, lp.delay, spec, lp.shaping, simulate
+    )
 
 
 def with_population_file(spec: Spec, path: str | Path) -> Spec:
