@@ -70,13 +70,30 @@ _current: contextvars.ContextVar[Reporter] = contextvars.ContextVar(
 
 
 def current() -> Reporter:
-    """The reporter installed for this context."""
+    """The reporter installed for this context.
+
+    Returns
+    -------
+    Reporter
+        The one :func:`reporting` installed, else the silent default.
+    """
     return _current.get()
 
 
 @contextlib.contextmanager
 def reporting(reporter: Reporter) -> Iterator[Reporter]:
-    """Install ``reporter`` for the duration of the block."""
+    """Install ``reporter`` for the duration of the block.
+
+    Parameters
+    ----------
+    reporter : Reporter
+        Receives the stages, details and bars reported inside the block.
+
+    Yields
+    ------
+    Reporter
+        ``reporter``.
+    """
     token = _current.set(reporter)
     try:
         yield reporter
@@ -85,18 +102,43 @@ def reporting(reporter: Reporter) -> Iterator[Reporter]:
 
 
 def stage(name: str) -> None:
-    """Report that a named stage begins."""
+    """Report that a named stage begins.
+
+    Parameters
+    ----------
+    name : str
+        What the stage does, as the terminal shows it.
+    """
     _current.get().stage(name)
 
 
 def detail(message: str) -> None:
-    """Report solver or numerical detail."""
+    """Report solver or numerical detail.
+
+    Parameters
+    ----------
+    message : str
+        One line (shown with ``--verbose``).
+    """
     _current.get().detail(message)
 
 
 @contextlib.contextmanager
 def bar(label: str, total: int) -> Iterator[Callable[..., None]]:
-    """A progress bar of ``total`` steps; yields ``advance(n=1)``."""
+    """A progress bar of ``total`` steps.
+
+    Parameters
+    ----------
+    label : str
+        Shown before the bar.
+    total : int
+        The number of steps.
+
+    Yields
+    ------
+    callable
+        ``advance(n=1)``: n more steps done.
+    """
     r = _current.get()
     r.bar_start(label, int(total))
     try:
