@@ -88,3 +88,23 @@ def test_cli_fast_flag_reaches_the_design_and_strict_counts_the_skip(monkeypatch
     assert r.exit_code == EXIT_STRICT  # a skipped check is a doubt --strict counts
     CliRunner().invoke(main, ["design", spec])
     assert seen["fast"] is False
+
+
+def test_fast_on_a_convex_design_skips_only_the_limit(hdd_convex):
+    """The convex certificate runs its own time-domain check: --fast leaves it in and says it
+    skipped the limit-of-performance solve only; the DO is the same."""
+    from dobgen.pipeline.design import FAST_SKIPS, design
+    from dobgen.report.design import render_report
+
+    fast = design(hdd_convex.spec, fast=True)
+    for k in "ABCD":
+        assert np.array_equal(getattr(fast.sampled.K_d, k), getattr(hdd_convex.sampled.K_d, k))
+    assert fast.skipped == FAST_SKIPS[:1] and hdd_convex.skipped == ()
+    assert fast.sampled.time_domain == hdd_convex.sampled.time_domain  # the method's own run
+    assert fast.warnings == hdd_convex.warnings
+    md = render_report(fast)
+    assert f"**Designed with --fast:** skipped {FAST_SKIPS[0]} (" in md
+    assert "Not computed: skipped by --fast" in md and "Time-domain check: not run" not in md
+    assert (
+        fast.verdicts.lines[-1] == f"dobgen: skipped by --fast: {FAST_SKIPS[0]} (not established)"
+    )

@@ -169,10 +169,18 @@ class Design:
     def verdicts(self) -> Verdicts:
         """The certificate's verdict counts, the targets missed on the loop that runs and every
         doubt: what ``dobgen design`` prints (``verdicts.lines``), computed once."""
-        skipped = FAST_SKIPS if self.fast else ()
         s = self.sampled
+        skipped = self.skipped
         ratio = s.with_do.pes_var / s.without.pes_var
         return verdicts(self.do.checks, s.checks, s.K_d, skipped, ratio)
+
+    @property
+    def skipped(self) -> tuple[str, ...]:
+        """What ``fast`` left out: the limit-of-performance solve, and the time-domain check
+        unless the DO method ran its own (the convex certificate does)."""
+        if not self.fast:
+            return ()
+        return FAST_SKIPS[:1] + (FAST_SKIPS[1:] if self.sampled.time_domain.get("skipped") else ())
 
     @property
     def warnings(self) -> tuple[str, ...]:

@@ -292,9 +292,8 @@ def render_report(d: Design, baselines=None, plots: list[str] | None = None) -> 
     out += [f"Note: {n}." for n in sampling_notes(sp)] + ([""] if sampling_notes(sp) else [])
     if getattr(d, "fast", False):
         out += [
-            "**Designed with --fast:** the limit-of-performance solve and the time-domain check "
-            "of the PES variance were skipped (reported below as not established); the DO and "
-            "every figure are those of a full run.",
+            f"**Designed with --fast:** skipped {' and '.join(d.skipped)} (reported below as not "
+            "established or not computed); the DO and every figure are those of a full run.",
             "",
         ]
     if sp.notes:
