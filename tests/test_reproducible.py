@@ -210,6 +210,10 @@ STILL_DIFFERS = {
     # DO 9.5e-12, report identical; the terminal's count of caught warnings is 13 vs 11:
     # cvxpy's "Solution may be inaccurate" from the BRL bisection (hinf/certificate.py)
     "hdd_mslimit": "caught-warning count from the BRL bisection (13 vs 11)",
+    # DO 4.2e-11; the robust bandwidth search's trial at 100 Hz reports worst Ms 7.380 vs
+    # 7.372 dB (that trial's DO is not yet determined), and the caught-warning count (scipy's
+    # Lyapunov "eigenvalue pair whose sum is very close to zero") is 45 vs 49
+    "hdd_population_hinf": "a bandwidth-search trial's Ms (7.380 / 7.372 dB), warning count",
 }
 
 
