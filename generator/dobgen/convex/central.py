@@ -18,7 +18,12 @@ duality gap of ``GAP_REL`` (relative) of the optimum and mu is not moved by the 
 f*.  That minimizer is unique (a strictly convex function on a bounded feasible set) and is
 reached by Newton steps to the roundoff floor from a strictly feasible start (the solver's
 optimum of the problem with every cone constraint tightened by ``START_SHIFT``), where the
-result is set by the problem data and not by the solver's path.
+result is set by the problem data and not by the solver's path (measured between the two
+kernels: 1.4e-12 relative on ois_convex, 5.5e-13 on hdd_convex).  The path is followed from
+``mu x 100^(PATH_STEPS - 1)`` down to mu.  The point is accepted only when the last Newton
+decrement is below ``ACCEPT_DECREMENT`` and its objective is within the barrier's gap of the
+tightened problem's optimum; otherwise (or for cones other than zero, nonnegative and
+second-order) the caller falls back to the solver's own answer, which is not determined.
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ class CentralPoint:
     """The barrier minimizer and how it was reached."""
 
     x: np.ndarray  # the problem variable's value
-    converged: bool  # the Newton decrement reached DECREMENT_TOL
+    converged: bool  # decrement below ACCEPT_DECREMENT and objective within the gap
     newton_steps: int
     decrement: float
     mu: float
