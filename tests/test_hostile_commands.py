@@ -216,6 +216,26 @@ def test_verify_refuses_a_spec_or_target_that_is_not_a_regular_file(built, watch
     watched.unchanged()
 
 
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_tradeoff_refuses_a_spec_that_is_not_a_regular_file_at_once(watched, kind):
+    p = special_file(watched.root, kind, "spec.toml")
+    watched.freeze()
+    r = dobgen("tradeoff", p, "--out", watched.out)
+    refused(r, 8, "regular file")
+    watched.unchanged()
+    assert not watched.out.exists()
+
+
+def test_sil_refuses_two_folders_of_one_controller_before_any_build(built, watched):
+    a = copy_codegen(built, watched.out / "a")
+    b = copy_codegen(built, watched.out / "b")
+    watched.freeze()
+    r = dobgen("sil", a, b, "--steps", "10")
+    refused(r, 2, "dcmotor_q31")  # their DBC and candump files would overwrite each other
+    watched.unchanged()
+    assert not (a / "build").exists() and not (b / "build").exists()
+
+
 def _npz(path, **kw):
     import numpy as np
 
