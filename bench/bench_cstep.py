@@ -2,21 +2,22 @@
 
 For one design.json, in every number format:
   * the generated controller in each realization (dense, modal, sos; ``dobgen pil`` counts),
-  * today's baseline before the straight-line kernels: the dense balanced realization run by the
-    run-time row kernels with a shift table (firmware/dob_rows_<fmt>.c, 4 kernel calls a step),
   * a hand-written direct-form-I biquad cascade of the same transfer functions (the way one
     writes it by hand or with CMSIS-DSP's arm_biquad_cas_df1_32x64: a loop over sections, 64-bit
     accumulators for q31, post-shift 2),
 all compiled with the same flags as ``dobgen pil`` (-O2, same -mcpu/-mfloat-abi) and counted between
-the same marker calls, 64 steps.  Prints the ratios, and the fit of the instruction model
-(codegen.INSTR_MODEL) with ``--calibrate``.
+the same marker calls, 64 steps.  Two ratios per realization, both measured in this run: against
+the generated dense realization of the same format (what the structure ``auto`` may choose saves
+over the plain balanced state-space form: below 1 is fewer instructions a step) and against the
+hand DF1 cascade (the generated straight-line code against a loop a person would write: below 1
+is faster than by hand).  Prints the fit of the instruction model (codegen.INSTR_MODEL) with
+``--calibrate``.
 
     python bench/bench_cstep.py out/hdd_discrete/design.json [--calibrate]
 """
 
 from __future__ import annotations
 
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -25,7 +26,7 @@ import numpy as np
 import scipy.signal as sig
 
 from dobgen.app.resources import firmware_dir
-from dobgen.codegen.emit import c_float as _c_float
+from dobgen.codegen.emit import c_float
 from dobgen.codegen.generate import generate
 from dobgen.pipeline.design_json import load_design_json, system
 from dobgen.verify import pil
@@ -83,33 +84,6 @@ __attribute__((noinline)) %(t)s bench_step(%(t)s y)
 }
 """
 
-LEGACY = r"""
-#include "dob_fixed.h"
-#include "dob_rows.h"
-#define NC %(nc)d
-#define ND %(nd)d
-static const %(t)s c_ab[] = { %(c_ab)s };
-static const %(t)s c_cd[] = { %(c_cd)s };
-static const %(t)s d_ab[] = { %(d_ab)s };
-static const %(t)s d_cd[] = { %(d_cd)s };
-%(shifts)s
-static %(t)s xc[NC];
-static %(t)s xd[ND];
-__attribute__((noinline)) %(t)s bench_step(%(t)s y)
-{
-    %(t)s vc[NC + 1];
-    %(t)s vd[ND + 1];
-    %(t)s uc;
-    %(t)s ud;
-    int i;
-    for (i = 0; i < NC; i++) { vc[i] = xc[i]; }
-    vc[NC] = y;
-    for (i = 0; i < ND; i++) { vd[i] = xd[i]; }
-    vd[ND] = y;
-%(calls)s
-}
-"""
-
 TYPES = {
     "q31": ("int32_t", "int64_t"),
     "q15": ("int16_t", "int32_t"),
@@ -119,7 +93,7 @@ TYPES = {
 
 def _lit(fmt, v):
     if fmt == "float32":
-        return _c_float(v)
+        return c_float(v)
     v = int(v)
     return f"({v + 1} - 1)" if fmt == "q31" and v == -(2**31) else str(v)
 
@@ -228,60 +202,6 @@ def df1_source(design: dict, fmt: str) -> str:
     }
 
 
-def legacy_source(model: dict, fmt: str) -> str:
-    """Today's dense controller: the dense program's tables run by the run-time row kernels."""
-    t = TYPES[fmt][0]
-    kern = {"float32": "f32"}.get(fmt, fmt)
-    parts = {}
-    for key in ("C", "DO"):
-        p = model["program"][key]
-        n = p["n"]
-        rows = p["rows"]  # row 0: output [x, y]; rows 1..n: states
-        assert all(len(r["coef"]) == n + 1 for r in rows), "not a dense program"
-        parts[key] = {"n": n, "cd": rows[0], "ab": rows[1:]}
-    frac = {"q31": 31, "q15": 15}.get(fmt)
-
-    def tab(rows):
-        return ", ".join(_lit(fmt, v) for r in rows for v in r["coef"])
-
-    def sh(rows):
-        return ", ".join(str(frac - r["rshift"]) for r in rows)
-
-    nc, nd = parts["C"]["n"], parts["DO"]["n"]
-    shifts = ""
-    if frac:
-        shifts = (
-            f"static const int8_t c_ab_s[] = {{ {sh(parts['C']['ab'])} }};\n"
-            f"static const int8_t c_cd_s[] = {{ {sh([parts['C']['cd']])} }};\n"
-            f"static const int8_t d_ab_s[] = {{ {sh(parts['DO']['ab'])} }};\n"
-            f"static const int8_t d_cd_s[] = {{ {sh([parts['DO']['cd']])} }};"
-        )
-        calls = (
-            f"    dob_rows_{kern}(c_cd, c_cd_s, 1, NC + 1, vc, &uc);\n"
-            f"    dob_rows_{kern}(d_cd, d_cd_s, 1, ND + 1, vd, &ud);\n"
-            f"    dob_rows_{kern}(c_ab, c_ab_s, NC, NC + 1, vc, xc);\n"
-            f"    dob_rows_{kern}(d_ab, d_ab_s, ND, ND + 1, vd, xd);\n"
-            f"    return dob_sub_sat_{fmt}(uc, ud);"
-        )
-    else:
-        calls = (
-            "    dob_rows_f32(c_cd, 1, NC + 1, vc, &uc);\n    dob_rows_f32(d_cd, 1, ND + 1, vd, &ud);\n"
-            "    dob_rows_f32(c_ab, NC, NC + 1, vc, xc);\n    dob_rows_f32(d_ab, ND, ND + 1, vd, xd);\n"
-            "    return uc - ud;"
-        )
-    return LEGACY % {
-        "nc": nc,
-        "nd": nd,
-        "t": t,
-        "c_ab": tab(parts["C"]["ab"]),
-        "c_cd": tab([parts["C"]["cd"]]),
-        "d_ab": tab(parts["DO"]["ab"]),
-        "d_cd": tab([parts["DO"]["cd"]]),
-        "shifts": shifts,
-        "calls": calls,
-    }
-
-
 def run(design_json: str, calibrate: bool = False) -> list[dict]:
     design = load_design_json(design_json)
     rows = []
@@ -304,48 +224,38 @@ def run(design_json: str, calibrate: bool = False) -> list[dict]:
                     "bound": c["bound"],
                     "err": err,
                 }
-                if real == "dense":
-                    model = json.loads((d / "model.json").read_text())
-            kern = {"float32": "f32"}.get(fmt, fmt)
-            base = {}
-            for label, src in (
-                ("legacy dense", legacy_source(model, fmt)),
-                ("hand DF1", df1_source(design, fmt)),
-            ):
-                w = td / f"{fmt}_{label.replace(' ', '_')}"
-                w.mkdir()
-                (w / "bench_step.c").write_text(src)
-                (w / "bench_main.c").write_text(
-                    _main_c(fmt, f"{TYPES[fmt][0]} bench_step({TYPES[fmt][0]} y);")
-                )
-                srcs = [w / "bench_step.c", w / "bench_main.c"]
-                if label == "legacy dense":
-                    srcs.append(firmware_dir() / f"dob_rows_{kern}.c")
-                base[label] = {tgt: _count(srcs, tgt, w, [firmware_dir()]) for tgt in ("m4f", "m0")}
+            w = td / f"{fmt}_hand_DF1"
+            w.mkdir()
+            (w / "bench_step.c").write_text(df1_source(design, fmt))
+            (w / "bench_main.c").write_text(
+                _main_c(fmt, f"{TYPES[fmt][0]} bench_step({TYPES[fmt][0]} y);")
+            )
+            srcs = [w / "bench_step.c", w / "bench_main.c"]
+            base = {"hand DF1": {t: _count(srcs, t, w, [firmware_dir()]) for t in ("m4f", "m0")}}
             rows.append({"format": fmt, "realizations": res, "baselines": base})
     return rows
 
 
 def report(rows: list[dict]) -> str:
     out = [
-        "| format | realization | MACs | M4F instr/step | M0 instr/step | vs today's dense (M4F / M0) | "
-        "vs hand DF1 (M4F / M0) | predicted M4F / M0 | max error LSB random / worst |",
+        "| format | realization | MACs | M4F instr/step | M0 instr/step | vs generated dense "
+        "(M4F / M0) | vs hand DF1 (M4F / M0) | predicted M4F / M0 | max error LSB random / worst |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        b = r["baselines"]
-        for label in ("legacy dense", "hand DF1"):
-            out.append(
-                f"| {r['format']} | {label} (baseline) | | {b[label]['m4f']:.1f} | {b[label]['m0']:.1f} | | | | |"
-            )
+        b = r["baselines"]["hand DF1"]
+        out.append(
+            f"| {r['format']} | hand DF1 (baseline) | | {b['m4f']:.1f} | {b['m0']:.1f} | | | | |"
+        )
+        dense = r["realizations"]["dense"]["pil"]
         for real, x in r["realizations"].items():
             p = x["pil"]
             e = x["err"]
             es = f"{e['random']:.2f} / {e['worst']:.2f}" if e else "-"
             out.append(
                 f"| {r['format']} | {real} | {x['macs']} | {p['m4f']:.1f} | {p['m0']:.1f} | "
-                f"{p['m4f'] / b['legacy dense']['m4f']:.3f} / {p['m0'] / b['legacy dense']['m0']:.3f} | "
-                f"{p['m4f'] / b['hand DF1']['m4f']:.3f} / {p['m0'] / b['hand DF1']['m0']:.3f} | "
+                f"{p['m4f'] / dense['m4f']:.3f} / {p['m0'] / dense['m0']:.3f} | "
+                f"{p['m4f'] / b['m4f']:.3f} / {p['m0'] / b['m0']:.3f} | "
                 f"{x['pred']['m4f']:.0f} / {x['pred']['m0']:.0f} | {es} |"
             )
     return "\n".join(out)

@@ -1,4 +1,4 @@
-# Unity tests of the firmware runtime.  make test UNITY_DIR=... [SAN=1]
+# Unity tests of the firmware runtime (dob_fixed.h, dob_link.c).  make test UNITY_DIR=... [SAN=1]
 CC ?= gcc
 FW = ../firmware
 WARN = -std=c99 -Wall -Wextra -Werror -pedantic
@@ -12,9 +12,9 @@ endif
 .PHONY: test clean
 test: $(OUT)
 	./$(OUT)
-$(OUT): test_dob_fixed.c m0_mac.c $(FW)/*.c $(FW)/*.h
+$(OUT): test_dob_fixed.c m0_mac.c $(FW)/dob_link.c $(FW)/*.h
 	@test -n "$(UNITY_DIR)" || (echo "set UNITY_DIR" >&2; exit 2)
 	@mkdir -p build
-	$(CC) $(WARN) $(CFLAGS) -I$(FW) -I$(UNITY_DIR) test_dob_fixed.c m0_mac.c $(FW)/dob_rows_f32.c $(FW)/dob_rows_q31.c $(FW)/dob_rows_q15.c $(UNITY_DIR)/unity.c -o $@
+	$(CC) $(WARN) $(CFLAGS) -I$(FW) -I$(UNITY_DIR) test_dob_fixed.c m0_mac.c $(FW)/dob_link.c $(UNITY_DIR)/unity.c -o $@
 clean:
 	rm -rf build

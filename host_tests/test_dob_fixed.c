@@ -1,8 +1,9 @@
-/* Unity tests of the hand-written runtime: helpers at their edges and the row kernels. */
+/* Unity tests of the hand-written runtime: the fixed-point helpers at their edges (dob_fixed.h)
+ * and the CAN link framing (dob_link.c). */
 #include <stdint.h>
 #include "unity.h"
 #include "dob_fixed.h"
-#include "dob_rows.h"
+#include "dob_link.h"
 
 void setUp(void) {}
 void tearDown(void) {}
@@ -55,38 +56,6 @@ static void test_saturating_sub_and_mul(void)
     TEST_ASSERT_TRUE(dob_mul_q31(1 << 30, 1 << 30) == (1 << 29));       /* 0.5 * 0.5 */
     TEST_ASSERT_EQUAL_INT(INT16_MAX, dob_mul_q15(INT16_MIN, INT16_MIN));
     TEST_ASSERT_EQUAL_INT(-8192, dob_mul_q15(-16384, 16384));           /* -0.5 * 0.5 */
-}
-
-static void test_rows_q31_shift_and_saturation(void)
-{
-    /* row 0: [1.5, -0.25] in Q29 (shift 2); row 1: [-1.0, -1.0] in Q30 (shift 1) */
-    const int32_t coef[4] = {3 << 28, -(1 << 27), -(1 << 30), -(1 << 30)};
-    const int8_t shift[2] = {2, 1};
-    const int32_t v[2] = {1 << 30, INT32_MIN};   /* 0.5, -1.0 */
-    int32_t out[2];
-    dob_rows_q31(coef, shift, 2, 2, v, out);
-    TEST_ASSERT_TRUE(out[0] == INT32_MAX);          /* 1.5 * 0.5 + 0.25 = 1.0: saturates */
-    TEST_ASSERT_TRUE(out[1] == (1 << 30));          /* -0.5 + 1.0 = 0.5 */
-}
-
-static void test_rows_q15_negative_rounding(void)
-{
-    const int16_t coef[2] = {-(1 << 14), 1};       /* Q15 (shift 0): -0.5, 2^-15 */
-    const int8_t shift[1] = {0};
-    const int16_t v[2] = {1, 1};
-    int16_t out[1];
-    dob_rows_q15(coef, shift, 1, 2, v, out);
-    /* acc = -16384 + 1 = -16383; >> 15 with rounding: -0.49997 -> 0 */
-    TEST_ASSERT_EQUAL_INT(0, out[0]);
-}
-
-static void test_rows_f32(void)
-{
-    const float coef[3] = {0.5f, -2.0f, 1.0f};
-    const float v[3] = {2.0f, 0.25f, -3.0f};
-    float out[1];
-    dob_rows_f32(coef, 1, 3, v, out);
-    TEST_ASSERT_TRUE(out[0] == -2.5f);
 }
 
 /* reference: floor((acc + 2^(s-1)) / 2^s) by integer division, then clamp; no intermediate
@@ -201,6 +170,75 @@ static void test_finite_f32(void)
     TEST_ASSERT_FALSE(dob_finite_f32(zero / zero));
 }
 
+/* CRC-8 with polynomial 0x07, init 0, no reflection (CRC-8/SMBUS): its published check value
+ * over the ASCII digits "123456789" is 0xF4; the empty message gives the init value */
+static void test_crc8_check_value(void)
+{
+    const uint8_t digits[9] = {'1', '2', '3', '4', '5', '6', '7', '8', '9'};
+    TEST_ASSERT_EQUAL_HEX8(0xF4, dob_crc8(digits, 9));
+    TEST_ASSERT_EQUAL_HEX8(0x00, dob_crc8(digits, 0));
+}
+
+static void test_link_pack_layout_and_round_trip(void)
+{
+    uint8_t f[DOB_LINK_DLC];
+    uint8_t seq;
+    uint8_t flags;
+    uint32_t value;
+    uint8_t aux;
+    dob_link_pack(f, 0xA5u, DOB_ST_SAT | DOB_ST_DO_ON, 0x80000001u, 7u);
+    /* little endian value in bytes 2-5, CRC over bytes 0-6 in byte 7 */
+    TEST_ASSERT_EQUAL_HEX8(0xA5, f[0]);
+    TEST_ASSERT_EQUAL_HEX8(0x11, f[1]);
+    TEST_ASSERT_EQUAL_HEX8(0x01, f[2]);
+    TEST_ASSERT_EQUAL_HEX8(0x00, f[3]);
+    TEST_ASSERT_EQUAL_HEX8(0x00, f[4]);
+    TEST_ASSERT_EQUAL_HEX8(0x80, f[5]);
+    TEST_ASSERT_EQUAL_HEX8(7, f[6]);
+    TEST_ASSERT_EQUAL_HEX8(dob_crc8(f, 7), f[7]);
+    TEST_ASSERT_EQUAL_INT(0, dob_link_unpack(f, &seq, &flags, &value, &aux));
+    TEST_ASSERT_EQUAL_HEX8(0xA5, seq);
+    TEST_ASSERT_EQUAL_HEX8(0x11, flags);
+    TEST_ASSERT_TRUE(value == 0x80000001u);
+    TEST_ASSERT_EQUAL_HEX8(7, aux);
+}
+
+/* a CRC-8 with a nonzero polynomial detects every single-bit error in a frame this short */
+static void test_link_unpack_detects_every_single_bit_error(void)
+{
+    uint8_t f[DOB_LINK_DLC];
+    uint8_t seq;
+    uint8_t flags;
+    uint32_t value;
+    uint8_t aux;
+    int byte;
+    int bit;
+    long missed = 0;
+    dob_link_pack(f, 3u, 0u, 0x12345678u, 0u);
+    for (byte = 0; byte < DOB_LINK_DLC; byte++) {
+        for (bit = 0; bit < 8; bit++) {
+            f[byte] ^= (uint8_t)(1u << bit);
+            if (dob_link_unpack(f, &seq, &flags, &value, &aux) != -1) {
+                missed++;
+            }
+            f[byte] ^= (uint8_t)(1u << bit);
+        }
+    }
+    TEST_ASSERT_EQUAL_INT(0, missed);
+    TEST_ASSERT_EQUAL_INT(0, dob_link_unpack(f, &seq, &flags, &value, &aux));
+}
+
+static void test_link_seq_gap_across_the_wrap(void)
+{
+    TEST_ASSERT_EQUAL_INT(0, dob_link_seq_gap(10u, 10u));     /* in order */
+    TEST_ASSERT_EQUAL_INT(1, dob_link_seq_gap(10u, 11u));     /* one frame lost */
+    TEST_ASSERT_EQUAL_INT(2, dob_link_seq_gap(255u, 1u));     /* 255 -> 0 -> 1: across the wrap */
+    TEST_ASSERT_EQUAL_INT(127, dob_link_seq_gap(0u, 127u));   /* the largest gap counted */
+    TEST_ASSERT_EQUAL_INT(-1, dob_link_seq_gap(0u, 128u));    /* the past half: out of order */
+    TEST_ASSERT_EQUAL_INT(-1, dob_link_seq_gap(11u, 10u));    /* a duplicate of the last one */
+    TEST_ASSERT_EQUAL_INT(-1, dob_link_seq_gap(1u, 255u));    /* before the wrap */
+}
+
 int main(void)
 {
     UNITY_BEGIN();
@@ -208,12 +246,13 @@ int main(void)
     RUN_TEST(test_sat_q15_edges);
     RUN_TEST(test_rounding_shift_ties_up_including_negatives);
     RUN_TEST(test_saturating_sub_and_mul);
-    RUN_TEST(test_rows_q31_shift_and_saturation);
-    RUN_TEST(test_rows_q15_negative_rounding);
-    RUN_TEST(test_rows_f32);
     RUN_TEST(test_rnd_sat_q31_matches_floor_division);
     RUN_TEST(test_rnd_sat_q15_matches_floor_division);
     RUN_TEST(test_finite_f32);
     RUN_TEST(test_m0_mac_and_rounding_match_int64);
+    RUN_TEST(test_crc8_check_value);
+    RUN_TEST(test_link_pack_layout_and_round_trip);
+    RUN_TEST(test_link_unpack_detects_every_single_bit_error);
+    RUN_TEST(test_link_seq_gap_across_the_wrap);
     return UNITY_END();
 }

@@ -187,5 +187,5 @@ def test_runtime_unity_tests():
             capture_output=True,
             text=True,
         )
-        assert "11 Tests 0 Failures 0 Ignored" in r.stdout, r.stdout + r.stderr
+        assert "12 Tests 0 Failures 0 Ignored" in r.stdout, r.stdout + r.stderr
         assert r.returncode == 0

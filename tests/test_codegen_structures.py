@@ -106,7 +106,6 @@ def test_straight_line_code_has_no_loops_or_runtime_tables(gen):
     for line in c.splitlines():
         if line.startswith("static "):
             assert line.startswith("static const "), line
-    assert not (d / "dob_rows_q31.c").exists()  # no run-time kernel any more
 
 
 def test_two_controllers_of_one_format_link_into_one_image_and_cxx_links(gen, disc_json, tmp_path):
@@ -154,13 +153,14 @@ def test_two_controllers_of_one_format_link_into_one_image_and_cxx_links(gen, di
 
 
 def test_design_named_like_a_runtime_file_does_not_overwrite_it(gen, disc_json, tmp_path):
-    """The name check refuses ``dob_rows`` up front; codegen's own file plan cannot collide either."""
+    """The name check refuses ``dob_link`` (a runtime file) up front; codegen's own file plan
+    cannot collide either."""
     from dobgen.app.resources import firmware_dir
     from dobgen.codegen.generate import generate
     from dobgen.codegen.output import output_files
 
     data = json.loads(disc_json.read_text())
-    data["name"] = "dob_rows"
+    data["name"] = "dob_link"
     p = tmp_path / "d.json"
     p.write_text(json.dumps(data))
     with pytest.raises(CodegenError, match="collides with dobgen's runtime"):

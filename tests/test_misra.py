@@ -107,9 +107,10 @@ def test_no_required_rule_violated(generated, fmt, arch):
     assert {r for _, r in found} <= _documented_advisory()
 
 
-def test_runtime_kernels_have_no_required_violation():
+def test_runtime_has_no_required_violation():
+    """The hand-written runtime C beside the generated controller (the CAN link framing)."""
     fw = ROOT / "firmware"
-    found = _misra(fw, ["dob_rows_q31.c", "dob_rows_q15.c", "dob_rows_f32.c", "dob_link.c"])
+    found = _misra(fw, ["dob_link.c"])
     assert sorted({(f, r) for f, r in found if r not in ADVISORY}) == []
 
 
