@@ -148,15 +148,14 @@ def test_pil_never_deletes_or_writes_through_a_link_in_its_folder(built, watched
     watched.unchanged()
 
 
-@pytest.mark.slow
 def test_pil_report_is_not_written_through_a_link(built, watched):
     cdir = copy_codegen(built, watched.out)  # the folder the command writes in
     (cdir / "pil_report.md").symlink_to(watched.sentinel / "precious.txt")
     watched.freeze()
-    r = dobgen("pil", cdir, "--target", "m4f", timeout=900)
-    assert r.returncode in (0, 5) and "Traceback" not in r.stderr, r.stderr
+    r = dobgen("pil", cdir, "--target", "m4f")
+    refused(r, 9, "pil_report.md is a symbolic link")  # the folder is refused before any build
     watched.unchanged()
-    assert (cdir / "pil_report.md").is_file() and not (cdir / "pil_report.md").is_symlink()
+    assert (cdir / "pil_report.md").is_symlink() and not (cdir / "pil").exists()
 
 
 def test_unity_build_refuses_a_link_in_the_folder(built, watched):
