@@ -249,3 +249,22 @@ def test_an_infeasible_stroke_names_the_binding_case_and_the_smallest_allowance(
     assert m, r.output
     assert 0.1 < float(m.group(1)) < float(m.group(2))
     assert not (tmp_path / "out" / "design.json").exists()
+
+
+@pytest.mark.slow
+def test_codegen_multi_takes_the_do_from_design_json(designed, tmp_path):
+    """``dobgen codegen-multi --do DIR/design.json``: the DO read is the file's, and a damaged
+    file is a codegen error (exit 4) before any C is written."""
+    from dobgen.cli.multi import _do, codegen_multi_cmd
+
+    _, d, _, _ = designed
+    g, ref = _do(str(d / "a" / "design.json")), do_system(read(d / "a" / "design.json"))
+    assert np.array_equal(g.A, ref.A) and np.array_equal(g.B, ref.B) and g.dt == ref.dt
+    bad = tmp_path / "design.json"
+    bad.write_text(
+        (d / "a" / "design.json").read_text().replace('"format_version": 1', '"format_version": 7')
+    )
+    r = invoke(codegen_multi_cmd, ["hdd_dual_stage", "--format", "q31", "--out", tmp_path / "c",
+                                   "--do", bad])  # fmt: skip
+    assert r.exit_code == 4 and "format_version" in r.output
+    assert not (tmp_path / "c").exists()
