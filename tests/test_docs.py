@@ -50,11 +50,6 @@ KNOWN_DOCSTRING_GAPS = {  # name -> what is missing
     "dobgen.multi.loop_figures": "no Parameters, no Returns section",
     "dobgen.multi.lift_loop": "no Parameters, no Returns section",
     "dobgen.multi.lift_plant": "no Parameters, no Returns section",
-    "dobgen.app.progress.current": "no Returns section",
-    "dobgen.app.progress.reporting": "parameters not documented",
-    "dobgen.app.progress.stage": "parameters not documented",
-    "dobgen.app.progress.detail": "parameters not documented",
-    "dobgen.app.progress.bar": "parameters not documented",
 }
 
 
@@ -253,11 +248,17 @@ def _figures(text: str) -> set[str]:
     return {n for n in found if len(n.replace(".", "").lstrip("0")) >= 3}
 
 
+# a block a script writes into a page: ``<!-- NAME: what -->`` ... ``<!-- /NAME: what -->``
+GENERATED_BLOCK = re.compile(r"<!-- ([\w-]+): [^>]*-->.*?<!-- /\1[:\s][^>]*-->", re.DOTALL)
+
+
 def test_no_benchmark_figure_copied_into_readme_or_docs():
     """A figure of bench/RESULTS.md (written by bench/run_all.sh) is linked, never typed into
-    the README or a docs page, where it would go stale at the next run."""
+    the README or a docs page, where it would go stale at the next run (a block that a script
+    writes between markers is that script's output, not typed)."""
     results = _figures((ROOT / "bench" / "RESULTS.md").read_text())
     assert len(results) > 20  # the check has figures to look for
     pages = [README, *sorted(DOCS.glob("*.md"))]
-    copied = {p.name: sorted(_figures(p.read_text()) & results) for p in pages}
+    typed = {p.name: GENERATED_BLOCK.sub("", p.read_text()) for p in pages}
+    copied = {name: sorted(_figures(text) & results) for name, text in typed.items()}
     assert not any(copied.values()), {k: v for k, v in copied.items() if v}
