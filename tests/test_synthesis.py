@@ -85,3 +85,16 @@ def test_do_improves_pes_and_shapes_low_frequency_sensitivity(hdd_design):
         assert abs(S1 / S0) <= bound * (1 + 1e-6), f
         if f == 1.0:
             assert 20 * np.log10(abs(S1 / S0)) < -13.5  # at least the weight's -14 dB, less gamma
+
+
+def test_lmi_stage_status_comes_from_the_point_not_the_stopping_test():
+    # a solver's "inaccurate" stop whose point meets its constraints to ACCEPT_RESIDUAL is the
+    # same stage as an "optimal" one (which of the two a BLAS kernel prints is roundoff's);
+    # a point that violates them more keeps the solver's word, and a failure stays a failure
+    from dobgen.hinf.lmi import ACCEPT_RESIDUAL, STATUS_WORDS, _status_word
+
+    assert _status_word("optimal_inaccurate", 0.5 * ACCEPT_RESIDUAL) == "optimal"
+    assert _status_word("optimal", 0.0) == "optimal"
+    bad = _status_word("optimal_inaccurate", 2 * ACCEPT_RESIDUAL)
+    assert bad == STATUS_WORDS["optimal_inaccurate"] and bad.startswith("inaccurate")
+    assert _status_word("infeasible", 0.0) == "infeasible"
