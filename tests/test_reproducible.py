@@ -211,8 +211,10 @@ STILL_DIFFERS = {
     # cvxpy's "Solution may be inaccurate" from the BRL bisection (hinf/certificate.py)
     "hdd_mslimit": "caught-warning count from the BRL bisection (13 vs 11)",
     # DO 4.2e-11; the robust bandwidth search's trial at 100 Hz reports worst Ms 7.380 vs
-    # 7.372 dB (that trial's DO is not yet determined), and the caught-warning count (scipy's
-    # Lyapunov "eigenvalue pair whose sum is very close to zero") is 45 vs 49
+    # 7.372 dB (that trial's DO is not determined: likely its stage-2 bound on a 4-digit
+    # rounding boundary as in hdd; the final design's stage-1 gamma is 1.03908 / 1.03918, its
+    # bound 1.060 on both but flagged near the boundary on one), and the caught-warning count
+    # (scipy's Lyapunov "eigenvalue pair whose sum is very close to zero") is 45 vs 49
     "hdd_population_hinf": "a bandwidth-search trial's Ms (7.380 / 7.372 dB), warning count",
 }
 
