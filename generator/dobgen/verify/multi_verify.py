@@ -234,5 +234,6 @@ def render(s: dict, actuators) -> str:
     ]
     out += case_table(names, [c["without_do"] for c in s["cases"]],
                       [c["with_do"] for c in s["cases"]], actuators, sims)  # fmt: skip
-    out += ["", headline(s).removeprefix("dobgen: verify: ").capitalize() + ".", ""]
+    line = headline(s).removeprefix("dobgen: verify: ")
+    out += ["", line[:1].upper() + line[1:] + ".", ""]
     return "\n".join(out) + "\n"
