@@ -136,7 +136,7 @@ def bar(label: str, total: int) -> Iterator[Callable[..., None]]:
 
     Yields
     ------
-    callable
+    collections.abc.Callable
         ``advance(n=1)``: n more steps done.
     """
     r = _current.get()
