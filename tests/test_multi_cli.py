@@ -268,3 +268,45 @@ def test_codegen_multi_takes_the_do_from_design_json(designed, tmp_path):
                                    "--do", bad])  # fmt: skip
     assert r.exit_code == 4 and "format_version" in r.output
     assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("what", ["nan", "big", "fifo", "states"])
+def test_codegen_multi_refuses_a_bad_do_file_at_once(tmp_path, what):
+    """``--do`` an .npz: non-finite or huge entries, too many states, or a FIFO (which must
+    not block): a codegen error naming --do (exit 4), nothing written."""
+    import os
+
+    from dobgen.cli.multi import codegen_multi_cmd
+    from dobgen.multi.design_file import MAX_ORDER
+
+    f = tmp_path / "do.npz"
+    n = MAX_ORDER + 1 if what == "states" else 1
+    A = np.full((n, n), {"nan": np.nan, "big": 1e300}.get(what, 0.0))
+    if what == "fifo":
+        os.mkfifo(f)
+    else:
+        np.savez(f, A=A, B=np.zeros((n, 3)), C=np.zeros((2, n)), D=np.zeros((2, 3)), dt=bm.TS)
+    r = invoke(codegen_multi_cmd, ["hdd_dual_stage", "--format", "q31", "--out", tmp_path / "c",
+                                   "--do", f])  # fmt: skip
+    assert r.exit_code == 4 and "--do" in r.output, r.output
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_sweep_too_large_is_refused_before_dask(tmp_path):
+    from dobgen.errors import UsageError
+    from dobgen.verify.multi_sweep import run_multi_sweep
+
+    spec = small_spec(tmp_path, keep=("case2_",))
+    with pytest.raises(UsageError, match="population.*at most 10000"):
+        run_multi_sweep(spec, n_sets=10**9, workers=1)
+
+
+def test_a_spec_nested_too_deeply_is_a_spec_error(tmp_path):
+    from dobgen.errors import SpecError
+    from dobgen.multi.spec import read_doc
+
+    p = tmp_path / "deep.toml"
+    p.write_text("a = " + "[" * 100000 + "]" * 100000 + "\n")
+    with pytest.raises(SpecError, match="nested too deeply"):
+        read_doc(p)
+    assert not is_multi_spec(p)

@@ -12,11 +12,6 @@ from dobgen.multi.spec import data_files, load, read_doc
 from test_multi_cli import EX, SMALL_DESIGN
 
 
-@pytest.mark.xfail(
-    reason="dobgen example copies only the .toml until app/examples.py copies the data a "
-    "multi-actuator spec names (requested)",
-    strict=False,
-)
 def test_example_copies_the_data_it_names(tmp_path):
     from dobgen.app.examples import write_example
 

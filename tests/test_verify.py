@@ -29,7 +29,7 @@ from dobgen.verify.population import verify_design
 
 def _loop(d, K=True):
     s = d.sampled
-    return s.P_d, running_controller(s.C_d, s.K_d if K else None, s.delay)
+    return s.loop.P_d, running_controller(s.loop.C_d, s.K_d if K else None, s.loop.delay)
 
 
 def test_entry_maps_are_s_ps_and_t(hdd_discrete):

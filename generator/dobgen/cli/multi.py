@@ -141,11 +141,22 @@ def _do(path: str | None):
 
         return do_system(read(path, CodegenError))
 
+    import io
+
+    from dobgen.errors import SpecError
+    from dobgen.multi.design_file import MAX_BYTES, check_system
+    from dobgen.spec.reader import read_regular
+
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return StateSpace(z["A"], z["B"], z["C"], z["D"], float(z["dt"]))
-    except (OSError, KeyError, ValueError) as e:
+        raw = read_regular(path, "--do", MAX_BYTES)  # a FIFO or device is refused at once
+    except SpecError as e:
+        raise CodegenError(f"--do {path}: {e.message}") from None
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            g = StateSpace(z["A"], z["B"], z["C"], z["D"], float(z["dt"]))
+    except (OSError, KeyError, ValueError, TypeError) as e:
         raise CodegenError(f"--do {path}: expected an .npz with A, B, C, D and dt ({e})") from None
+    return check_system(g, f"--do {path}", CodegenError)
 
 
 @main.command("codegen-multi")

@@ -11,7 +11,8 @@
    (eigenvalues, Hamiltonian Ms, Lyapunov variance, RRO periodic state); where a case is
    unstable or over its Ms limit, grid points are added around the offending frequency and
    that case's gamma is tightened by the excess, and the problem is solved again; where the
-   exact variance of a command exceeds its effort cap, that cap is tightened by the excess.
+   exact variance of a command exceeds its effort cap, or the exact peak bound of an
+   actuator (with the RRO's periodic part) its stroke, that cap is tightened by the excess.
 """
 
 from __future__ import annotations
@@ -115,7 +116,8 @@ def _limits(p: Problem, data0, opts: Options, tight=None) -> dict:
     out = {}
     for act in p.actuators:
         if act.stroke_m is not None:
-            out[f"stroke_{act.name}"] = (act.stroke_m / opts.stroke_k) ** 2
+            cap = (act.stroke_m / opts.stroke_k) ** 2
+            out[f"stroke_{act.name}"] = cap * tight.get(f"stroke_{act.name}", 1.0)
     if opts.effort_factor:
         grp = {a.name: data0.groups[f"effort_{a.name}"] for a in p.actuators}
         base = {n: float(np.sum(g.wt * g.a0)) for n, g in grp.items()}
@@ -143,10 +145,26 @@ def _effort_excess(p: Problem, loops, do, v0, opts: Options) -> dict:
     r = np.max(v1, axis=0) / np.maximum(v0, 1e-300)
     capped = effort_capped(list(v0), p.names)
     return {
-        f"effort_{n}": float(r[a])
+        f"effort_{n}": (float(r[a]), opts.effort_factor / float(r[a]))
         for a, n in enumerate(p.names)
         if n in capped and r[a] > opts.effort_factor * (1 + 1e-6)
     }
+
+
+def _stroke_excess(p: Problem, figs) -> dict:
+    """Actuators whose exact peak bound (periodic part + k sigma, every case) exceeds the
+    stroke, with the factor on the variance cap that would bring the noise part into the room
+    the periodic part leaves (the solve caps k^2 var only, without the periodic peak)."""
+    out = {}
+    for act in p.actuators:
+        if act.stroke_m is not None:
+            f = max(figs, key=lambda f: f.act_peak_bound[act.name])
+            pk, per = f.act_peak_bound[act.name], f.act_periodic.get(act.name, 0.0)
+            r = pk / act.stroke_m
+            if r > 1.0 + 1e-6:  # the noise part must shrink to the room the periodic part leaves
+                room = max(act.stroke_m - per, 0.5 * act.stroke_m) / max(pk - per, 1e-300)
+                out[f"stroke_{act.name}"] = (r, min(room, 1.0 / r) ** 2)
+    return out
 
 
 def _grid(p, loops, poles, opts, extra):
@@ -293,7 +311,7 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
         theta = sol.theta
         do = do_block(R, Ab, Bb, theta)
         figs, bad = _check(p, loops, do, limit, v)
-        over = _effort_excess(p, loops, do, v0, opts) if not bad else {}
+        over = {} if bad else _effort_excess(p, loops, do, v0, opts) | _stroke_excess(p, figs)
         log(
             f"  exact check: worst 3 sigma {max(f.three_sigma_pct for f in figs):.3f} % Tp, "
             f"violations {[p.cases[i].name for i in bad] + sorted(over)}",
@@ -301,9 +319,9 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
         )
         if not bad and not over:
             break
-        for name, r in over.items():
-            tight[name] = tight.get(name, 1.0) * opts.effort_factor / r * (1 - 2e-3)
-            notes.append(f"round {rnd}: {name} exact ratio {r:.4f} over {opts.effort_factor:g}")
+        for name, (r, factor) in over.items():
+            tight[name] = tight.get(name, 1.0) * factor * (1 - 2e-3)
+            notes.append(f"round {rnd}: {name} exact {r:.4f} x its cap; cap tightened")
         for i in bad:
             f = figs[i]
             if f.stable:
@@ -323,7 +341,7 @@ def design(p: Problem, opts: Options = Options(), loops=None, base=None) -> Desi
     else:
         if opts.strict:
             raise DesignError(
-                "no DO met every Ms limit, effort cap and stability after "
+                "no DO met every Ms limit, stroke, effort cap and stability after "
                 f"{opts.refine} refinements: " + "; ".join(notes[-len(p.cases) :])
             )
         notes.append("NOT MET after the last refinement (strict = False): see the figures")

@@ -32,6 +32,9 @@ __all__ = [
     "FORMAT_VERSION",
     "KIND",
     "MAX_BYTES",
+    "MAX_ENTRY",
+    "MAX_ORDER",
+    "check_system",
     "schema",
     "figures_row",
     "spec_record",
@@ -45,6 +48,10 @@ __all__ = [
 KIND = "dobgen-multi-design"
 FORMAT_VERSION = 1
 MAX_BYTES = 64 << 20
+#: the largest matrix entry accepted (larger ones overflow the realizations)
+MAX_ENTRY = 1e100
+#: the largest DO order accepted on read (the multirate C is meant for a few hundred states)
+MAX_ORDER = 400
 _NUM = {"type": ["number", "null"]}
 _MAT = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
 
@@ -57,9 +64,8 @@ def _obj(props: dict, required=None) -> dict:
     }
 
 
-def schema() -> dict:
-    """The JSON Schema of a multi-actuator design.json."""
-    fig = _obj(
+def _figure_schema() -> dict:
+    return _obj(
         {
             "case": {"type": "string"},
             "stable": {"type": "boolean"},
@@ -72,6 +78,28 @@ def schema() -> dict:
             "act_peak_bound_nm": {"type": "object", "additionalProperties": _NUM},
         }
     )
+
+
+def _do_schema() -> dict:
+    return _obj(
+        {
+            "kind": {"const": "multi_actuator_do"},
+            "dt": {"type": "number", "exclusiveMinimum": 0},
+            "rate_hz": {"type": "number"},
+            "inputs": {"type": "array", "items": {"type": "string"}},
+            "outputs": {"type": "array", "items": {"type": "string"}},
+            "order": {"type": "integer", "minimum": 0},
+            "reduced_from": {"type": ["integer", "null"]},
+            "A": _MAT,
+            "B": _MAT,
+            "C": _MAT,
+            "D": _MAT,
+            "note": {"type": "string"},
+        }
+    )
+
+
+def _verdict_schemas() -> tuple[dict, dict]:
     check_row = _obj(
         {
             "name": {"type": "string"},
@@ -88,22 +116,13 @@ def schema() -> dict:
             "detail": {"type": "string"},
         }
     )
-    do = _obj(
-        {
-            "kind": {"const": "multi_actuator_do"},
-            "dt": {"type": "number", "exclusiveMinimum": 0},
-            "rate_hz": {"type": "number"},
-            "inputs": {"type": "array", "items": {"type": "string"}},
-            "outputs": {"type": "array", "items": {"type": "string"}},
-            "order": {"type": "integer", "minimum": 0},
-            "reduced_from": {"type": ["integer", "null"]},
-            "A": _MAT,
-            "B": _MAT,
-            "C": _MAT,
-            "D": _MAT,
-            "note": {"type": "string"},
-        }
-    )
+    return check_row, target
+
+
+def schema() -> dict:
+    """The JSON Schema of a multi-actuator design.json."""
+    fig = _figure_schema()
+    check_row, target = _verdict_schemas()
     top = {
         "kind": {"const": KIND},
         "format_version": {"const": FORMAT_VERSION},
@@ -128,7 +147,7 @@ def schema() -> dict:
         "cases": {"type": "array", "minItems": 1, "items": {"type": "string"}},
         "nominal": {"type": "string"},
         "options": {"type": "object"},
-        "do": do,
+        "do": _do_schema(),
         "without_do": {"type": "array", "items": fig},
         "with_do": {"type": "array", "items": fig},
         "worst": _obj(
@@ -238,6 +257,8 @@ def _shape(m, label, error):
         raise error(f"{label}: not a matrix")
     if not np.all(np.isfinite(a)):
         raise error(f"{label}: non-finite entries")
+    if a.size and np.max(np.abs(a)) > MAX_ENTRY:
+        raise error(f"{label}: an entry above {MAX_ENTRY:g} in magnitude")
     return a.reshape(a.shape if a.ndim == 2 else (0, 0))
 
 
@@ -265,6 +286,8 @@ def check(data, where: str = "design.json", error: type[DobgenError] = SpecError
     A, B = _shape(do["A"], "do.A", fail), _shape(do["B"], "do.B", fail)
     C, D = _shape(do["C"], "do.C", fail), _shape(do["D"], "do.D", fail)
     k = A.shape[0]
+    if k > MAX_ORDER:
+        raise fail(f"do: {k} states; at most {MAX_ORDER} (reduce it first)")
     if A.shape != (k, k) or B.shape != (k, n + 1) or C.shape != (n, k) or D.shape != (n, n + 1):
         raise fail(
             f"do: shapes A {A.shape}, B {B.shape}, C {C.shape}, D {D.shape} do not fit "
@@ -293,6 +316,22 @@ def read(path, error: type[DobgenError] = SpecError) -> dict:
         msg = f"not valid JSON: {exc}"
         raise (error(str(path), msg) if error is SpecError else error(f"{path}: {msg}")) from None
     return check(data, str(path), error)
+
+
+def check_system(g: StateSpace, where: str, error: type[DobgenError]) -> StateSpace:
+    """A DO given as matrices (an .npz): finite entries of bounded size, dt finite > 0, at
+    most :data:`MAX_ORDER` states; ``error(message)`` otherwise."""
+    for name in ("A", "B", "C", "D"):
+        m = np.asarray(getattr(g, name), float)
+        if not np.all(np.isfinite(m)):
+            raise error(f"{where}: {name} has non-finite entries")
+        if m.size and np.max(np.abs(m)) > MAX_ENTRY:
+            raise error(f"{where}: {name} has an entry above {MAX_ENTRY:g} in magnitude")
+    if not (math.isfinite(g.dt) and g.dt > 0):
+        raise error(f"{where}: dt must be finite and > 0 (got {g.dt})")
+    if g.n > MAX_ORDER:
+        raise error(f"{where}: {g.n} states; at most {MAX_ORDER} (reduce it first)")
+    return g
 
 
 def do_system(data: dict) -> StateSpace:

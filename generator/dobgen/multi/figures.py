@@ -13,7 +13,7 @@ sensitivity peak, stability.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -50,6 +50,7 @@ class Figures:
     ms_hz: float
     radius: float
     stable: bool
+    act_periodic: dict = field(default_factory=dict)  # max |periodic part| per actuator (m)
 
 
 def state_covariance(g: StateSpace, Wcov: np.ndarray) -> np.ndarray:
@@ -119,11 +120,12 @@ def loop_figures(
 
     s_fine = np.sqrt(sig2(o["e_fine"]))
     s_pes = np.sqrt(sig2(o["pes"]))
-    act_s, act_pk = {}, {}
+    act_s, act_pk, act_per = {}, {}, {}
     for nme in names:
         sl = o[f"y_{nme}"]
         act_s[nme] = np.sqrt(sig2(sl))
-        act_pk[nme] = float(np.max(np.abs(per[sl])) + PEAK_K * np.sqrt(np.max(cov[sl])))
+        act_per[nme] = float(np.max(np.abs(per[sl])))
+        act_pk[nme] = act_per[nme] + PEAK_K * float(np.sqrt(np.max(cov[sl])))
     ms, hz = sensitivity_peak(L, grid)
     return Figures(
         3 * s_fine,
@@ -136,4 +138,5 @@ def loop_figures(
         hz,
         radius,
         True,
+        act_per,
     )

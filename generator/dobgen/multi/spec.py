@@ -226,6 +226,8 @@ def read_doc(path) -> dict:
         raise SpecError(str(path), f"not UTF-8 text: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(str(path), f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise SpecError(str(path), "nested too deeply to be a spec") from None
 
 
 def load(path) -> Problem:

@@ -33,7 +33,11 @@ from dobgen.verify.grid import parse_grid, points
 from dobgen.verify.multi_verify import seed_set
 from dobgen.verify.sweep import MAX_GRID_POINTS, client_for, pin_threads
 
+#: simulations of one sweep (points x cases x seed sets)
+MAX_SIM_TASKS = 10_000
+
 __all__ = [
+    "MAX_SIM_TASKS",
     "MultiSweep",
     "multi_design_task",
     "multi_sim_task",
@@ -142,6 +146,13 @@ def run_multi_sweep(
     if n_sets < 1:
         raise UsageError("--population", "at least one seed set")
     pts = points(axes)
+    n_tasks = len(pts) * len(p.cases) * n_sets
+    if n_tasks > MAX_SIM_TASKS:
+        raise UsageError(
+            "--population",
+            f"{len(pts)} point(s) x {len(p.cases)} cases x {n_sets} seed sets = {n_tasks} "
+            f"simulations; at most {MAX_SIM_TASKS} (each is a {seconds:g} s run at ts/n_fine)",
+        )
     for pt in pts:
         point_problem(p, pt)
     client, cluster = client_for(workers, scheduler)
@@ -159,11 +170,21 @@ def run_multi_sweep(
         designs = [_design_summary(d) for d in client.gather(dfut)]
         wall = time.perf_counter() - t0
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _close(client, cluster)
     rows = sorted(rows, key=lambda r: (r["point"], r["case_index"], r["seed_set"]))
     return MultiSweep(tuple(pts), tuple(designs), tuple(rows), nw, len(dfut) + len(futs), wall)
+
+
+def _close(client, cluster) -> None:
+    """Close with short timeouts and no exception of its own: a signal's cleanup (SIGTERM
+    during a sweep) must not wait a minute on the scheduler or end in a traceback."""
+    for obj in (client, cluster):
+        if obj is None:
+            continue
+        try:
+            obj.close(timeout=5)
+        except (TimeoutError, OSError, RuntimeError):
+            pass
 
 
 def _f(x, fmt=".3f"):

@@ -126,10 +126,10 @@ def design_task(base: dict, point: dict, population_n: int | None) -> dict:
         s = d.sampled
         out = {
             "ok": True,
-            "C_d": s.C_d.to_dict(),
+            "C_d": s.loop.C_d.to_dict(),
             "K_d": s.K_d.to_dict(),
-            "delay": s.delay,
-            "shaping": s.shaping.to_dict() if s.shaping is not None else None,
+            "delay": s.loop.delay,
+            "shaping": s.loop.shaping.to_dict() if s.loop.shaping is not None else None,
             "nominal_pes_change_pct": -s.pes_improvement_pct,
             "nominal_ms_increase_db": s.with_do.ms_db - s.without.ms_db,
             "chosen_bandwidth_hz": (d.ms_search or {}).get("chosen_bandwidth_hz"),
