@@ -177,7 +177,17 @@ def actuators() -> tuple:
 
 
 def hdd_dual_stage(data_dir: Path = DATA_DIR) -> Problem:
-    """The benchmark problem, with the example controllers as the outer loop."""
+    """The benchmark problem, with the example controllers as the outer loop.
+
+    Parameters
+    ----------
+    data_dir : pathlib.Path
+        The folder of ``ieej2022_example_controllers.json`` and ``ieej2022_rro_420.csv``.
+
+    Returns
+    -------
+    Problem
+    """
     c = load_controllers(Path(data_dir) / "ieej2022_example_controllers.json")
     return Problem(
         actuators=actuators(),

@@ -102,8 +102,25 @@ def sensitivity_peak(L: Lifted, grid: bool = True) -> tuple[float, float]:
 def loop_figures(
     L: Lifted, rro: np.ndarray, track_pitch: float, names, grid: bool = True
 ) -> Figures:
-    """All figures of one lifted loop (see the module docstring); ``grid``: see
-    :func:`sensitivity_peak`."""
+    """All figures of one lifted loop (see the module docstring).
+
+    Parameters
+    ----------
+    L : Lifted
+        The lifted closed loop (inputs w and rro; outputs pes, e_fine, y_<actuator>).
+    rro : numpy.ndarray
+        The RRO profile, one value per sector (m).
+    track_pitch : float
+        The track pitch (m), for the figures in % Tp.
+    names : list of str
+        The actuator names.
+    grid : bool
+        Also evaluate Ms on a packed grid and keep the larger value (``sensitivity_peak``).
+
+    Returns
+    -------
+    Figures
+    """
     radius = float(np.max(np.abs(L.sys.poles())))
     if radius >= 1.0:
         nan = float("nan")

@@ -90,11 +90,12 @@ def dc_gain(table: ModeTable, gain: float = 1.0) -> float:
 
 @dataclass(frozen=True)
 class ModalActuator:
-    """One actuator: a mode table, a gain, an optional |G(0)| = 1 normalisation, a stroke limit.
+    """One actuator: a mode table, a gain, an optional ``|G(0)| = 1`` normalisation, a stroke
+    limit.
 
-    ``normalize_dc``: the sum of modes is divided by its |G(0)| after the case's frequency and
-    damping factors and before the case's gain factor (the benchmark's PZT rule).
-    ``stroke_m``: the largest allowed |displacement| of this actuator (m), or None.
+    ``normalize_dc``: the sum of modes is divided by its ``|G(0)|`` after the case's frequency
+    and damping factors and before the case's gain factor (the benchmark's PZT rule).
+    ``stroke_m``: the largest allowed ``|displacement|`` of this actuator (m), or None.
     """
 
     name: str

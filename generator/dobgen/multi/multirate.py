@@ -118,7 +118,18 @@ def _period(fp: FinePlant, p: Problem, z0: np.ndarray, xi_w, u_of, record) -> np
 
 
 def lift_loop(p: Problem, case: Case) -> Lifted:
-    """The closed loop of ``case`` with the outer controllers and the multirate filters."""
+    """The closed loop of ``case`` with the outer controllers and the multirate filters.
+
+    Parameters
+    ----------
+    p : Problem
+    case : Case
+
+    Returns
+    -------
+    Lifted
+        One LTI system at ts (see the module docstring for its inputs and outputs).
+    """
     fp = fine_plant(p, case)
     Cd = stack(list(p.controllers))
     Fm = stack(list(p.filters))
@@ -171,7 +182,18 @@ def lift_loop(p: Problem, case: Case) -> Lifted:
 
 def lift_plant(p: Problem, case: Case) -> StateSpace:
     """The plant model the PES rate sees: multirate filters, hold and plant, from the held
-    commands v (n) to the sampled head position y(k ts) (no disturbances)."""
+    commands v (n) to the sampled head position y(k ts) (no disturbances).
+
+    Parameters
+    ----------
+    p : Problem
+    case : Case
+
+    Returns
+    -------
+    StateSpace
+        At ts, n inputs, one output.
+    """
     fp = fine_plant(p, case, with_noise=False)
     Fm = stack(list(p.filters))
     nX, nm, n = fp.F.shape[0], Fm.n, p.n
