@@ -8,7 +8,9 @@ Classes here: the ``.dobgen-output`` marker (paths outside the folder, a marker 
 a folder, a FIFO, not JSON, deeply nested), links in place of files dobgen rewrites, links named
 like staging folders or temporaries, the folders ``pil``, ``test`` and ``sil`` build in,
 non-regular input files, sizes refused before work, malformed addresses, signals.  Tampered
-files and malformed specs are in test_hostile_inputs.py.
+files and malformed specs are in test_hostile_inputs.py; the same classes command by command
+(every command with --out, test/sil/pil/prove folders, codegen-multi, the multi dispatch) in
+test_hostile_commands.py.
 
 A case whose fix is pending in a module owned elsewhere is a strict xfail naming the module and
 the owner: it fails loudly once the fix lands (then the mark goes).  The long sets are marked

@@ -250,38 +250,7 @@ def _npz(path, **kw):
     return path
 
 
-@pytest.mark.parametrize(
-    "kind",
-    [
-        pytest.param(
-            "fifo",
-            marks=[
-                pytest.mark.slow,
-                pytest.mark.xfail(
-                    strict=True,
-                    reason="np.load opens a FIFO --do and blocks (cli/multi.py _do: "
-                    "spec.reader.read_regular first), requested from dual",
-                ),
-            ],
-        ),
-        pytest.param(
-            "nan",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="a non-finite --do entry ends in scipy's ValueError, exit 1 "
-                "(cli/multi.py _do: finite, |x| <= 1e100), requested from dual",
-            ),
-        ),
-        pytest.param(
-            "huge",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="a --do entry of 1e300 ends in balance.py's ValueError, exit 1 "
-                "(cli/multi.py _do: finite, |x| <= 1e100), requested from dual",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("kind", ["fifo", "nan", "huge"])
 def test_codegen_multi_refuses_a_do_file_it_cannot_use(watched, kind):
     import numpy as np
 
@@ -291,7 +260,7 @@ def test_codegen_multi_refuses_a_do_file_it_cannot_use(watched, kind):
         p = _npz(watched.root / "do.npz", A=np.array([[np.nan if kind == "nan" else 1e300]]))
     watched.freeze()
     args = ["codegen-multi", "hdd_dual_stage", "--format", "q31", "--out", watched.out]
-    r = dobgen(*args, "--do", p, timeout=90)
+    r = dobgen(*args, "--do", p)
     refused(r, 4, "--do")
     watched.unchanged()
     assert not watched.out.exists()
@@ -348,16 +317,11 @@ def test_codegen_of_a_multi_actuator_design_json_names_codegen_multi(watched):
     assert not watched.out.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="no size guard on noise seed sets x cases x grid before Dask starts "
-    "(verify/multi_sweep.py run_multi_sweep), requested from dual",
-)
 @pytest.mark.slow
 def test_a_multi_actuator_sweep_of_a_billion_seed_sets_is_refused_before_work(watched):
     watched.freeze()
     spec = ROOT / "examples" / "hdd_dual_stage.toml"
-    r = dobgen("sweep", spec, "--population", 10**9, "--workers", 1, timeout=120)
+    r = dobgen("sweep", spec, "--population", 10**9, "--workers", 1)
     assert r.returncode in (2, 8), r.stderr
     refused(r, r.returncode, "population")
     watched.unchanged()
