@@ -21,7 +21,7 @@ from pathlib import Path
 from dobgen.app.folders import checked_folder, scratch_dir
 from dobgen.app.resources import firmware_dir
 from dobgen.errors import VerificationError
-from dobgen.pipeline.schema import load_model_json
+from dobgen.pipeline.schema import load_model_json, read_json
 
 __all__ = [
     "BENCH_STEPS",
@@ -298,21 +298,47 @@ def _bench(cdir: Path, prefix: str, kern: str, tgt: str, bdir: Path, opt: str, b
     return n / BENCH_STEPS, max(per, default=0)
 
 
+_PREFIX = re.compile(r"[a-z][a-z0-9_]{0,63}")  # model.schema.json's prefix: a C identifier
+
+
+def _multi_controller(cdir: Path) -> dict:
+    """prefix and format of a ``dobgen codegen-multi`` folder (its multi.json), checked."""
+    data = read_json(cdir / "multi.json", VerificationError)
+    where = cdir / "multi.json"
+    if not isinstance(data, dict):
+        raise VerificationError(f"{where} is not a JSON object")
+    prefix, fmt = data.get("prefix"), data.get("format")
+    if fmt not in ("float32", "q31"):
+        raise VerificationError(f"{where}: format {str(fmt)[:40]!r} is not float32 or q31")
+    if not (isinstance(prefix, str) and _PREFIX.fullmatch(prefix) and prefix.endswith("_" + fmt)):
+        raise VerificationError(
+            f"{where}: prefix {str(prefix)[:80]!r} is not a lower-case C identifier ending in "
+            f"_{fmt}: the file was altered, regenerate the folder"
+        )
+    return {"prefix": prefix, "format": fmt}
+
+
 def _controller(cdir: str | Path) -> tuple[str, str]:
-    """The controller's prefix and kernel name from its checked model.json (never from file
-    names found in the folder): the prefix is a C identifier, so every path built from it
-    stays in the folder."""
+    """The controller's prefix and kernel name from its checked model.json (``dobgen
+    codegen``) or multi.json (``dobgen codegen-multi``), never from file names found in the
+    folder: the prefix is a C identifier, so every path built from it stays in the folder."""
     cdir = Path(cdir)
-    if not (cdir / "model.json").exists() or not (cdir / "pil_main.c").exists():
+    if not (cdir / "pil_main.c").exists():
         raise VerificationError(f"{cdir} is not a `dobgen codegen` output directory")
-    model = load_model_json(cdir / "model.json")
+    if (cdir / "model.json").exists():
+        model = load_model_json(cdir / "model.json")
+    elif (cdir / "multi.json").exists():
+        model = _multi_controller(cdir)
+    else:
+        raise VerificationError(
+            f"{cdir} is not a `dobgen codegen` output directory (no model.json or multi.json)"
+        )
     prefix, fmt = model["prefix"], model["format"]
-    missing = [
-        n for n in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h") if not (cdir / n).is_file()
-    ]
+    names = (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h")
+    missing = [n for n in names if not (cdir / n).is_file()]
     if missing:
         raise VerificationError(
-            f"{cdir}: {', '.join(missing)} missing (model.json names the controller {prefix!r}): "
+            f"{cdir}: {', '.join(missing)} missing (the folder names the controller {prefix!r}): "
             f"regenerate the folder with `dobgen codegen`"
         )
     return prefix, {"float32": "f32"}.get(fmt, fmt)
