@@ -37,20 +37,12 @@ ENV = {
 KNOWN_WARNINGS = {
     "dobgen.loop.population.PopulationReport:": "the |S| envelope: write ``|S|``",
     "dobgen.api.verification.codegen_multi:": "MultiSpec, MultiGenerated: qualify the names",
-    "docs/dual_stage.md:": "a ```toml block that is not TOML",
-    "dobgen.multi.modal.ModalActuator:": "|G(0)|, |displacement|: write ``|G(0)|`` (substitutions)",
-    "dobgen.multi.figures.loop_figures:": ":func:`sensitivity_peak` is not in the reference",
 }
 
 # numpydoc.validate codes every public function must pass: a docstring with a summary, every
 # parameter documented with a type and none unknown, a Returns section when it returns a value.
 CODES = {"GL08", "SS01", "PR01", "PR02", "PR04", "RT01"}
-KNOWN_DOCSTRING_GAPS = {  # name -> what is missing
-    "dobgen.multi.hdd_dual_stage": "no Parameters, no Returns section",
-    "dobgen.multi.loop_figures": "no Parameters, no Returns section",
-    "dobgen.multi.lift_loop": "no Parameters, no Returns section",
-    "dobgen.multi.lift_plant": "no Parameters, no Returns section",
-}
+KNOWN_DOCSTRING_GAPS: dict[str, str] = {}  # name -> what is missing
 
 
 def _public_functions() -> list[str]:

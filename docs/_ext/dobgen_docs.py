@@ -157,9 +157,10 @@ def resolve_reexports(app, env, node, contnode):
     """Resolve a Python name by the object it names, wherever that object is documented.
 
     Docstrings name a type or function by the path they import it from (``dobgen.api.load_design``,
-    ``dobgen.spec.parse.Spec``, a bare ``Spec`` in its own module); the reference documents it
-    once, under its defining module (the package's API: under ``dobgen``).  A name that names
-    no object, or an object the reference does not document, stays a warning.
+    ``dobgen.spec.parse.Spec``, a bare ``StateSpace`` that the docstring's module imports); the
+    reference documents it once, under its defining module (the package's API: under
+    ``dobgen``).  A name that names no object, or an object the reference does not document,
+    stays a warning.
     """
     if node.get("refdomain") != "py":
         return None
@@ -167,6 +168,12 @@ def resolve_reexports(app, env, node, contnode):
     module = node.get("py:module") or ""
     candidates = [target] if "." in target else []
     candidates += [f"{module}.{target}", f"dobgen.api.{target}"] if module else []
+    # a bare name in a docstring means what it means in the module that docstring is in
+    source = str(node.source or "")
+    if "." not in target and "docstring of " in source:
+        owner = _lookup(source.rsplit("docstring of ", 1)[1].strip())
+        home = getattr(owner, "__module__", None) if owner is not None else None
+        candidates += [f"{home}.{target}"] if home else []
     domain = env.get_domain("py")
     for candidate in candidates:
         obj = _lookup(candidate)
