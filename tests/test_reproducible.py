@@ -196,20 +196,18 @@ def _assert_same_design(row, name):
 
 # Generated C: the code generator's section order is decided on near-tied costs (a coefficient
 # within rounding of a quantization step moves the q31 cost by an LSB).
-C_NOT_YET = "codegen/structures.py decides section order on near-tied costs (.coord/det.md)"
+C_NOT_YET = "codegen decides structure and section order on near-tied costs (.coord/det.md)"
 
 # Examples whose design still differs between the kernels, each with its measured reason (not
 # strict: which side of a boundary a kernel falls on is not fixed). The convex examples
 # (central-path point, canonical balanced reduction: ois_convex DO 5.7e-12, hdd_convex 1.1e-11,
 # hdd_population 5.1e-10) and the H-inf examples whose stage status, stage-1 DO column and
-# LMI warnings were roundoff's (hdd_peak, hdd_frd) are no longer listed.
+# LMI and BRL-bisection warnings were roundoff's (hdd_peak, hdd_frd, hdd_mslimit) are no
+# longer listed.
 STILL_DIFFERS = {
     # the stage-1 infimum (true value 1) comes out 1.00294 vs 1.00301 and the 4-digit
     # rounding of the stage-2 bound falls on its boundary (1.023 vs 1.024)
     "hdd": "stage-1 gamma on a rounding boundary",
-    # DO 9.5e-12, report identical; the terminal's count of caught warnings is 13 vs 11:
-    # cvxpy's "Solution may be inaccurate" from the BRL bisection (hinf/certificate.py)
-    "hdd_mslimit": "caught-warning count from the BRL bisection (13 vs 11)",
     # DO 4.2e-11; the robust bandwidth search's trial at 100 Hz reports worst Ms 7.380 vs
     # 7.372 dB (that trial's DO is not determined: likely its stage-2 bound on a 4-digit
     # rounding boundary as in hdd; the final design's stage-1 gamma is 1.03908 / 1.03918, its

@@ -8,6 +8,7 @@ idealized continuous loop and the discretization that runs.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -74,7 +75,11 @@ def search_bandwidth(loop: Loop, spec: Spec) -> tuple[Spec, dict | None]:
 
 def _certified(G: GeneralizedPlant, syn: Synthesis, spec: Spec) -> Certificate:
     progress.stage("certificate (bounded-real lemma, Riccati cross-check)")
-    cert = certify(G, syn, spec.synthesis.noise_for_riccati)
+    with warnings.catch_warnings():
+        # the BRL bisection's points are verified numerically, not by the solver's word:
+        # whether its stopping test passed is roundoff's (hdd_mslimit: 13 vs 11 such warnings)
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        cert = certify(G, syn, spec.synthesis.noise_for_riccati)
     progress.detail(
         f"certificate: solver status {cert.status}; Riccati cross-check: {cert.riccati_note}"
     )
