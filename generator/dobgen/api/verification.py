@@ -202,10 +202,12 @@ def run_pil(generated, targets=("m4f", "m0"), core_mhz: float = 100.0) -> Verifi
     if res:
         # read as a bounded regular file; its schema check (load_model_json) once codegen
         # writes model.json's format_version everywhere
-        model = read_json(cdir / "model.json", VerificationError)
+        name = "model.json" if (cdir / "model.json").exists() else "multi.json"
+        model = read_json(cdir / name, VerificationError)  # run_pil checked it already
         if not isinstance(model, dict):
-            raise VerificationError(f"{cdir / 'model.json'} is not a JSON object")
-        text = render(model["prefix"], list(res), model["fs"], core_mhz * 1e6)
+            raise VerificationError(f"{cdir / name} is not a JSON object")
+        fs = model["fs"] if name == "model.json" else 1.0 / float(model["ts"])  # PES rate
+        text = render(model["prefix"], list(res), fs, core_mhz * 1e6)
     code = EXIT_OK if res and passed == len(res) else EXIT_VERIFICATION
     return Verification("pil", passed, len(res) - passed, code, text, res)
 
