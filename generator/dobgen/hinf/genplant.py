@@ -18,10 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dobgen.balance import balanced_truncation
-from dobgen.lti import StateSpace
+from dobgen.lti import StateSpace, d2c_bilinear
 
 __all__ = [
     "minimal_plant",
+    "bilinear_plant",
     "Channel",
     "GeneralizedPlant",
     "close_loop",
@@ -181,3 +182,51 @@ def minimal_plant(G: GeneralizedPlant, tol: float = 1e-9) -> GeneralizedPlant:
         (),
         G.fixed_modes,
     )
+
+
+def bilinear_plant(G: GeneralizedPlant) -> tuple[GeneralizedPlant, np.ndarray]:
+    """Continuous plant with the same H-inf problem (z = (1 + s)/(1 - s)); returns it with D22 set
+    to 0 and the D22 that the controller must absorb."""
+    nw = [G.B1.shape[1]] + [c.B1.shape[1] for c in G.extra]
+    nz = [G.C1.shape[0]] + [c.C1.shape[0] for c in G.extra]
+    B = np.hstack([G.B1] + [c.B1 for c in G.extra] + [G.B2])
+    C = np.vstack([G.C1] + [c.C1 for c in G.extra] + [G.C2])
+    nu, ny = G.B2.shape[1], G.C2.shape[0]
+    D = np.zeros((sum(nz) + ny, sum(nw) + nu))
+    blocks = [(G.D11, G.D12, G.D21)] + [(c.D11, c.D12, c.D21) for c in G.extra]
+    r0 = c0 = 0
+    for (d11, d12, d21), a, b in zip(blocks, nz, nw):
+        D[r0 : r0 + a, c0 : c0 + b] = d11
+        D[r0 : r0 + a, -nu:] = d12
+        D[-ny:, c0 : c0 + b] = d21
+        r0, c0 = r0 + a, c0 + b
+    D[-ny:, -nu:] = G.D22
+    g = d2c_bilinear(StateSpace(G.A, B, C, D, G.dt))
+    cw = np.cumsum([0] + nw)
+    cz = np.cumsum([0] + nz)
+    part = [
+        (
+            g.B[:, cw[k] : cw[k + 1]],
+            g.C[cz[k] : cz[k + 1]],
+            g.D[cz[k] : cz[k + 1], cw[k] : cw[k + 1]],
+            g.D[cz[k] : cz[k + 1], -nu:],
+            g.D[-ny:, cw[k] : cw[k + 1]],
+        )
+        for k in range(len(nw))
+    ]
+    extra = tuple(Channel(*part[k + 1], c.bound, c.label) for k, c in enumerate(G.extra))
+    Gc = GeneralizedPlant(
+        g.A,
+        part[0][0],
+        g.B[:, -nu:],
+        part[0][1],
+        g.C[-ny:],
+        part[0][2],
+        part[0][3],
+        part[0][4],
+        np.zeros((ny, nu)),
+        0.0,
+        extra,
+        (),
+    )
+    return Gc, g.D[-ny:, -nu:]

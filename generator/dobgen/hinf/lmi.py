@@ -45,14 +45,14 @@ from dobgen.canonical import near_boundary, round_up
 from dobgen.errors import DesignError
 from dobgen.hinf import determinism
 from dobgen.hinf.conditioning import scale_plant
-from dobgen.hinf.genplant import Channel, GeneralizedPlant, close_loop, minimal_plant
+from dobgen.hinf.genplant import GeneralizedPlant, bilinear_plant, close_loop, minimal_plant
 from dobgen.hinf.reconstruct import (
     LmiSolution,
     reconstruct,
     reconstruct_conditioned,
     unscale_controller,
 )
-from dobgen.lti import StateSpace, c2d_bilinear, d2c_bilinear, hinf_norm
+from dobgen.lti import StateSpace, c2d_bilinear, hinf_norm
 
 __all__ = [
     "EPS",
@@ -345,54 +345,6 @@ class SolverFailure(DesignError):
     """The LMI solver failed numerically (as opposed to reporting infeasibility)."""
 
 
-def _bilinear_plant(G: GeneralizedPlant) -> tuple[GeneralizedPlant, np.ndarray]:
-    """Continuous plant with the same H-inf problem (z = (1 + s)/(1 - s)); returns it with D22 set
-    to 0 and the D22 that the controller must absorb."""
-    nw = [G.B1.shape[1]] + [c.B1.shape[1] for c in G.extra]
-    nz = [G.C1.shape[0]] + [c.C1.shape[0] for c in G.extra]
-    B = np.hstack([G.B1] + [c.B1 for c in G.extra] + [G.B2])
-    C = np.vstack([G.C1] + [c.C1 for c in G.extra] + [G.C2])
-    nu, ny = G.B2.shape[1], G.C2.shape[0]
-    D = np.zeros((sum(nz) + ny, sum(nw) + nu))
-    blocks = [(G.D11, G.D12, G.D21)] + [(c.D11, c.D12, c.D21) for c in G.extra]
-    r0 = c0 = 0
-    for (d11, d12, d21), a, b in zip(blocks, nz, nw):
-        D[r0 : r0 + a, c0 : c0 + b] = d11
-        D[r0 : r0 + a, -nu:] = d12
-        D[-ny:, c0 : c0 + b] = d21
-        r0, c0 = r0 + a, c0 + b
-    D[-ny:, -nu:] = G.D22
-    g = d2c_bilinear(StateSpace(G.A, B, C, D, G.dt))
-    cw = np.cumsum([0] + nw)
-    cz = np.cumsum([0] + nz)
-    part = [
-        (
-            g.B[:, cw[k] : cw[k + 1]],
-            g.C[cz[k] : cz[k + 1]],
-            g.D[cz[k] : cz[k + 1], cw[k] : cw[k + 1]],
-            g.D[cz[k] : cz[k + 1], -nu:],
-            g.D[-ny:, cw[k] : cw[k + 1]],
-        )
-        for k in range(len(nw))
-    ]
-    extra = tuple(Channel(*part[k + 1], c.bound, c.label) for k, c in enumerate(G.extra))
-    Gc = GeneralizedPlant(
-        g.A,
-        part[0][0],
-        g.B[:, -nu:],
-        part[0][1],
-        g.C[-ny:],
-        part[0][2],
-        part[0][3],
-        part[0][4],
-        np.zeros((ny, nu)),
-        0.0,
-        extra,
-        (),
-    )
-    return Gc, g.D[-ny:, -nu:]
-
-
 def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> Synthesis:
     """Discrete synthesis through the bilinear map: the continuous LMIs on the mapped plant
     (same H-inf norm, same stability), the controller mapped back exactly.
@@ -400,7 +352,7 @@ def _bilinear_synthesis(G, solver, regularize, gamma_relax, xy_margin) -> Synthe
     The continuous LMI has half the size of the discrete one (2n + 2 against 4n + 2 rows)
     and its scaled problem is well conditioned even with slow stable poles (|z| -> 1 maps to
     s -> 0, and the time scaling of :func:`scale_plant` brings them to unit size)."""
-    Gc, D22 = _bilinear_plant(G)
+    Gc, D22 = bilinear_plant(G)
 
     def back(K0: StateSpace) -> StateSpace:
         # u = K0 (y - D22 u)  =>  u = (I + K0 D22)^-1 K0 y, realized with the feedback through D22
@@ -516,6 +468,20 @@ def _unstable_reconstruction(G, Kf, cond: dict) -> DesignError:
     )
 
 
+def _stage1_reference(G, Gs, s1, sc, back):
+    """The stage-1 optimum's DO, shown for reference, or None: near the optimum I - X Y may be
+    singular, so it is shown only when well determined (hdd_frd: cond 2.4e9, its figures moved
+    in the 4th digit between BLAS kernels) and stabilizing."""
+    try:
+        K1raw, c1 = reconstruct_conditioned(Gs, s1)
+        if c1["cond_I_minus_XY"] > STAGE1_COND_MAX:
+            return None
+        K1 = well_conditioned(back(unscale_controller(K1raw, sc)))[0]
+        return K1 if _verify(G, K1)[0] else None
+    except (DesignError, np.linalg.LinAlgError, ValueError):
+        return None
+
+
 def _two_stage(
     G, Gw, back, solver, regularize, gamma_relax, xy_margin, pole_radius, extra, route
 ) -> Synthesis:
@@ -527,16 +493,7 @@ def _two_stage(
     fb = "scs"
     s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra, allow_fallback=fb)
     stages = [dict(s1.record(), time_s=s1.solve_time_s)]
-    try:  # the stage-1 optimum is shown for reference; near the optimum I - X Y may be singular
-        K1raw, c1 = reconstruct_conditioned(Gs, s1)
-        K1 = None
-        # shown only when well determined (hdd_frd: cond 2.4e9, its figures moved in the 4th
-        # digit between BLAS kernels) and stabilizing
-        if c1["cond_I_minus_XY"] <= STAGE1_COND_MAX:
-            K1 = well_conditioned(back(unscale_controller(K1raw, sc)))[0]
-            K1 = K1 if _verify(G, K1)[0] else None
-    except (DesignError, np.linalg.LinAlgError, ValueError):
-        K1 = None
+    K1 = _stage1_reference(G, Gs, s1, sc, back)
     final, total = s1, s1.solve_time_s
     if regularize:
         # stage 2 asks [[X, I], [I, Y]] >= margin I; a margin the problem cannot give (the solver
