@@ -34,10 +34,7 @@ ENV = {
 # listed fails the build test; while any listed warning remains, the build test is an expected
 # failure naming them (an entry whose warning is gone is named too, to be removed here; the
 # files are edited by others, so a fix there must not turn this test red).
-KNOWN_WARNINGS = {
-    "dobgen.loop.population.PopulationReport:": "the |S| envelope: write ``|S|``",
-    "dobgen.api.verification.codegen_multi:": "MultiSpec, MultiGenerated: qualify the names",
-}
+KNOWN_WARNINGS: dict[str, str] = {}  # none today
 
 # numpydoc.validate codes every public function must pass: a docstring with a summary, every
 # parameter documented with a type and none unknown, a Returns section when it returns a value.
@@ -208,10 +205,7 @@ def test_cli_page_exit_code_table_has_every_code_once():
 
 
 # classes of the reference pages that have no docstring of their own today
-KNOWN_UNDOCUMENTED = {
-    "dobgen.loop.outer.OuterLoop",
-    "dobgen.codegen.multi_generate.MultiGenerated",
-}
+KNOWN_UNDOCUMENTED: set[str] = set()  # none today
 
 
 def _reference_classes() -> list[str]:

@@ -273,7 +273,7 @@ def codegen_multi(problem_or_dict, fmt: str, out: str | Path, **options):
 
     Parameters
     ----------
-    problem_or_dict : dobgen.multi.Problem, dict or MultiSpec
+    problem_or_dict : dobgen.multi.Problem, dict or dobgen.codegen.multi_blocks.MultiSpec
         The outer controllers, the multirate filters and the channel names.
     fmt : {"float32", "q31"}
     out : str or pathlib.Path
@@ -285,7 +285,8 @@ def codegen_multi(problem_or_dict, fmt: str, out: str | Path, **options):
 
     Returns
     -------
-    MultiGenerated
+    dobgen.codegen.multi_generate.MultiGenerated
+        The folder written, its files, the compiled program of every block and the figures.
     """
     from dobgen.codegen.multi_generate import generate_multi
 

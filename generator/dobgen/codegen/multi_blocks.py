@@ -42,8 +42,9 @@ NAME_RE = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 
 @dataclass(frozen=True, eq=False)
 class MultiSpec:
-    """See the module docstring. ``do`` is SIMO (1 input e, n outputs) at ``ts`` or ``ts / m``,
-    or None; ``filters[j]`` may be None (no multirate filter on channel j)."""
+    """A multi-actuator controller to generate: the outer controllers per channel (at ``ts``),
+    the multirate filters (``filters[j]`` may be None: no filter on channel j; commands at
+    ``ts / m``) and the DO, SIMO (1 input e, n outputs) at ``ts`` or ``ts / m``, or None."""
 
     name: str
     ts: float

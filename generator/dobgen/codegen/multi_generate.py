@@ -39,6 +39,10 @@ FORMATS = ("float32", "q31")
 
 @dataclass(frozen=True, eq=False)
 class MultiGenerated:
+    """What ``generate_multi`` wrote: the controller's symbol prefix (model name and
+    format), the format, the output folder, the files written, the compiled integer/float
+    program of every block, and the figures also written to ``multi.json``."""
+
     prefix: str
     fmt: str
     out: Path

@@ -46,6 +46,10 @@ Pole = PolePair | RealPole
 
 @dataclass(frozen=True, eq=False)
 class OuterLoop:
+    """The estimator-based outer loop designed on the nominal plant: the controller ``C``
+    (y -> u_C, the minus sign included: u_C = C y), the state-feedback gain ``K`` and the
+    estimator gain ``L`` with the poles each places, and the loop figures on the full plant."""
+
     C: StateSpace  # y -> u_C (includes the minus sign: u_C = C y)
     K: np.ndarray  # state-feedback gain (1 x n)
     L: np.ndarray  # estimator gain (n x 1)

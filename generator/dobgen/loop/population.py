@@ -97,8 +97,8 @@ class Envelope:
 
 @dataclass(frozen=True, eq=False)
 class PopulationReport:
-    """Every member's result, the |S| envelope and the uncertainty check; ``summary()`` for the
-    figures."""
+    """Every member's result, the envelope of the sensitivity magnitude and the uncertainty
+    check; ``summary()`` for the figures."""
 
     results: tuple[MemberResult, ...]
     channels: tuple[str, ...]
