@@ -102,8 +102,8 @@ def test_warnings_say_what_the_checks_say(request, name):
             assert (f"{names[k]} " in w) == (k in missed)
     verdicts = [c.verdict for c in d.do.checks]
     assert d.verdicts.certificate_ok == all(v == "yes" for v in verdicts)
-    if hasattr(d.certificate, "ok"):
-        assert d.certificate.ok == all(v == "yes" for v in verdicts)
+    assert d.certificate.ok == all(v == "yes" for v in verdicts)  # either method's certificate
+
     counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("yes", "no", "not established"))
     assert d.verdicts.lines[0].startswith(f"dobgen: certificate: {counts}")
     for w in d.warnings:  # every warning is on the terminal too

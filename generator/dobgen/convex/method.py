@@ -31,7 +31,7 @@ from dobgen.hinf.problem import weights
 from dobgen.loop.analysis import disturbance_loop
 from dobgen.loop.disturbances import pes_variance
 from dobgen.loop.evaluation import Sampled
-from dobgen.loop.method import NO, YES, Check, DoResult, register
+from dobgen.loop.method import NO, YES, Check, DoResult, checks_ok, register
 from dobgen.loop.running import Loop
 from dobgen.loop.sampled import running_controller
 from dobgen.lti import StateSpace, hinf_norm, output_variance, series
@@ -74,6 +74,12 @@ class ConvexCertificate:
     @property
     def checks(self) -> tuple[str, ...]:
         return tuple(c.name for c in self.verdicts)
+
+    @property
+    def ok(self) -> bool:
+        """Every check ran and passed: True only when each verdict is "yes" (as the H-inf
+        certificate's ``ok``; ``dobgen design`` prints the same count)."""
+        return checks_ok(self.verdicts)
 
     def as_dict(self) -> dict:
         """design.json's certificate object: one key set for every method (the keys of the
