@@ -137,6 +137,13 @@ def build_candidate(
     parts = tuple(fmt.prepare(lab, p, l, yfs, ufs) for lab, p, l in zip(("C", "DO"), progs, l1s))
     if fmt.fixed:
         rc = [fmt.bound_lsb(r) for r in parts]
+        wide = fmt.u_full_scale(ufs, UFS_MARGIN, rc)
+        if wide > ufs:  # u = u_C - u_DO plus the parts' errors must stay below full scale
+            ufs = wide
+            parts = tuple(
+                fmt.prepare(lab, p, l, yfs, ufs) for lab, p, l in zip(("C", "DO"), progs, l1s)
+            )
+            rc = [fmt.bound_lsb(r) for r in parts]
         rnd, coef = sum(r for r, _ in rc), sum(c for _, c in rc)
         bound = rnd + coef
     else:
