@@ -289,7 +289,7 @@ def spec_from_dict(
         raise CodegenError(f"ts and m must be numbers (got {d['ts']!r}, {d['m']!r})") from None
     if not (m_given.is_integer() and m_given >= 1):
         raise CodegenError(
-            f"m (commands per PES sample) must be a positive integer, got {d['m']!r}"
+            f"m (command updates per PES sample) must be a positive integer, got {d['m']!r}"
         )
     m = int(m_given)
     return MultiSpec(
