@@ -105,7 +105,8 @@ def templates_dir() -> Path:
 
 
 def firmware_dir() -> Path:
-    """What runs on the target: row kernels, fixed-point helpers, CAN link framing, PIL startup."""
+    """What runs on the target beside the generated controller: fixed-point helpers, CAN link
+    framing, PIL startup."""
     return data_dir("firmware")
 
 
