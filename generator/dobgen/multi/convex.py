@@ -171,11 +171,7 @@ def solve(
         per.append(expr)
         cons.append(expr <= t)
         idx = np.arange(len(Phi_ms)) if active is None else np.asarray(active[i], int)
-        if idx.size:
-            S0, lrow, d = ms_rows(cd, Phi_ms, n)
-            S0, lrow, d = S0[idx], lrow[idx] * D[None, :], d[idx] * D[None, :]
-            X = cp.vstack([S0.real + lrow.real @ th, S0.imag + lrow.imag @ th])
-            cons.append(cp.norm(X, 2, axis=0) <= gammas[i] * (1 - d @ th))
+        cons += _ms_cones(cd, Phi_ms, n, idx, D, th, gammas[i])
     prob = cp.Problem(cp.Minimize(t), cons)
     try:
         prob.solve(solver=opts.solver)
@@ -189,6 +185,17 @@ def solve(
     return Solution(
         (D * th.value).reshape(n, nb), float(t.value), vals, prob.status, seconds=time.time() - t0
     )
+
+
+def _ms_cones(cd, Phi_ms, n: int, idx: np.ndarray, D: np.ndarray, th, gamma: float) -> list:
+    """The Ms constraints of one case at the grid points ``idx``: |S(theta)| <= gamma written
+    as second-order cones in the scaled parameter ``th`` (theta = D th)."""
+    if not idx.size:
+        return []
+    S0, lrow, d = ms_rows(cd, Phi_ms, n)
+    S0, lrow, d = S0[idx], lrow[idx] * D[None, :], d[idx] * D[None, :]
+    X = cp.vstack([S0.real + lrow.real @ th, S0.imag + lrow.imag @ th])
+    return [cp.norm(X, 2, axis=0) <= gamma * (1 - d @ th)]
 
 
 def stroke_floor(data, Phi, Phi_ms, gammas, n, limits, opts, active, scale):
@@ -212,12 +219,7 @@ def stroke_floor(data, Phi, Phi_ms, gammas, n, limits, opts, active, scale):
                 cons.append(expr <= t)
             else:
                 cons.append(expr <= 1.0)
-        idx = np.asarray(active[i], int)
-        if idx.size:
-            S0, lrow, d = ms_rows(cd, Phi_ms, n)
-            S0, lrow, d = S0[idx], lrow[idx] * D[None, :], d[idx] * D[None, :]
-            X = cp.vstack([S0.real + lrow.real @ th, S0.imag + lrow.imag @ th])
-            cons.append(cp.norm(X, 2, axis=0) <= gammas[i] * (1 - d @ th))
+        cons += _ms_cones(cd, Phi_ms, n, np.asarray(active[i], int), D, th, gammas[i])
     prob = cp.Problem(cp.Minimize(t), cons)
     try:
         prob.solve(solver=opts.solver)
