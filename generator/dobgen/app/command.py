@@ -28,6 +28,21 @@ __all__ = ["SETTINGS", "common_options", "force_option", "settings", "echo", "ru
 SETTINGS = ("quiet", "verbose", "threads")
 
 
+def _exit_now(code: int) -> None:
+    """Exit at once after a signal, once every cleanup has run.
+
+    A signal can arrive while a native library (BLAS, a solver) holds threads or locks; letting
+    the interpreter finalize then can abort (SIGABRT) after dobgen's own cleanup is done. The
+    output folders are already removed, so the process flushes its streams and leaves.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 def _remember(key):
     def cb(ctx, param, value):
         root = ctx.find_root()
@@ -141,10 +156,10 @@ def run(body):
         raise
     except Terminated as e:  # SIGTERM / SIGHUP: staging folders are already removed
         click.echo(f"dobgen: {e}; nothing was written", err=True)
-        sys.exit(128 + e.signum)
+        _exit_now(128 + e.signum)
     except KeyboardInterrupt:
         click.echo("dobgen: interrupted", err=True)
-        sys.exit(130)
+        _exit_now(130)
     except MemoryError:
         click.echo(
             "dobgen: error: out of memory (the problem is too large for this machine; see the size "
