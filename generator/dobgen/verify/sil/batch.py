@@ -17,6 +17,7 @@ import traceback
 from dobgen.app import progress
 from dobgen.verify.sil.bus import BusConfig
 from dobgen.verify.sil.harness import run_job, run_pingpong
+from dobgen.verify.sil.multi_harness import run_multi_job
 
 __all__ = ["main", "run_batch", "LineReporter"]
 
@@ -75,11 +76,9 @@ def run_batch(argv: list[str]) -> int:
             f"{job.get('inject') or ''}".rstrip()
         )
         try:
-            results.append(
-                run_pingpong(job, channel)
-                if job.get("kind") == "pingpong"
-                else run_job(job, channel)
-            )
+            kind = job.get("kind")
+            run = {"pingpong": run_pingpong, "multi": run_multi_job}.get(kind, run_job)
+            results.append(run(job, channel))
         except Exception as e:  # report, never hang: the next job still runs
             progress.stage(f"job {i + 1} failed: {type(e).__name__}: {e}")
             results.append(

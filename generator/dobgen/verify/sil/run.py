@@ -21,6 +21,7 @@ from dobgen.verify.sil.batch import run_batch
 from dobgen.verify.sil.bus import BusConfig
 from dobgen.verify.sil.frames import write_dbc
 from dobgen.verify.sil.harness import Faults
+from dobgen.verify.sil.multi_run import checked_multi, is_multi_folder, run_multi
 
 __all__ = [
     "SilOptionError",
@@ -407,6 +408,9 @@ def sil(
                 "--candump: candump is not installed (Debian: apt install can-utils)"
             )
     od = as_output(out, "sil") if out else None  # refuses a directory holding user files
+    multi = [is_multi_folder(d) for d in dirs]
+    if any(multi):
+        return _sil_multi(dirs, multi, steps, inject, transport, od, candump, bus)
     nodes = [checked_node(d) for d in dirs]  # every folder and model.json before any build
     prefixes = [m["prefix"] for _, m in nodes]
     if len(set(prefixes)) != len(prefixes):
@@ -452,3 +456,39 @@ def _run_and_report(nodes, steps, inject, transport, outp, bus, candump, od):
                 if f.is_file() and f.name not in ("jobs.json", "results.json"):
                     shutil.copyfile(f, tmp / f.name)
     return results, used, wall, text
+
+
+def _sil_multi(dirs, multi, steps, inject, transport, od, candump, bus) -> tuple[int, str]:
+    """``dobgen sil`` on ``dobgen codegen-multi`` folders (:mod:`dobgen.verify.sil.multi_run`):
+    the plant is the IEEJ benchmark's nominal case."""
+    if not all(multi):
+        raise SilOptionError(
+            "CDIRS", "codegen-multi folders and single-actuator folders cannot share one run"
+        )
+    if candump:
+        raise SilOptionError("--candump", "not available for codegen-multi folders")
+    nodes = [checked_multi(d) for d in dirs]
+    prefixes = [f["prefix"] for _, f in nodes]
+    if len(set(prefixes)) != len(prefixes):
+        raise SilOptionError(
+            "CDIRS", f"two folders hold the same controller ({', '.join(prefixes)})"
+        )
+    outp = Path(tempfile.mkdtemp(prefix="dobgen-sil-"))
+    try:
+        code, text, _ = run_multi(nodes, steps, inject, transport, outp, bus, run_jobs=run_jobs)
+        if od is not None:
+            with od.staging() as tmp:
+                for f in outp.iterdir():
+                    if (
+                        f.is_file()
+                        and f.suffix in (".md", ".json", ".dbc")
+                        and f.name
+                        not in (
+                            "jobs.json",
+                            "results.json",
+                        )
+                    ):
+                        shutil.copyfile(f, tmp / f.name)
+    finally:
+        shutil.rmtree(outp, ignore_errors=True)
+    return code, f"dobgen sil: codegen-multi\n{text}"
