@@ -76,19 +76,33 @@ def _dobgen() -> list[str]:
     return [sys.executable, "-m", "dobgen"]
 
 
-def run_config(name: str, kernel: str, threads: int, formats: tuple[str, ...], work: Path) -> dict:
-    """Design and generate one example under one configuration; the paths of what it wrote."""
+def run_config(
+    name: str,
+    kernel: str,
+    threads: int,
+    formats: tuple[str, ...],
+    work: Path,
+    reuse: bool = False,
+) -> dict:
+    """Design and generate one example under one configuration; the paths of what it wrote.
+
+    ``reuse``: a design already in ``work`` (design.json and terminal.txt of an earlier run
+    of the same configuration) is kept and only the code is generated again."""
     out = work / f"{name}-{kernel}-{threads}"
     env = _env(kernel, threads)
-    r = subprocess.run(
-        _dobgen() + ["design", str(EXAMPLES / f"{name}.toml"), "--out", str(out / "design")],
-        env=env,
-        capture_output=True,
-        text=True,
-    )
-    res = {"rc": r.returncode, "terminal": r.stdout + r.stderr, "dir": out, "c": {}}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "terminal.txt").write_text(res["terminal"])
+    done = out / "design" / "design.json"
+    if reuse and done.is_file() and (out / "terminal.txt").is_file():
+        res = {"rc": 0, "terminal": (out / "terminal.txt").read_text(), "dir": out, "c": {}}
+    else:
+        r = subprocess.run(
+            _dobgen() + ["design", str(EXAMPLES / f"{name}.toml"), "--out", str(out / "design")],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        res = {"rc": r.returncode, "terminal": r.stdout + r.stderr, "dir": out, "c": {}}
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "terminal.txt").write_text(res["terminal"])
     if r.returncode != 0:
         return res
     for fmt in formats:
@@ -303,6 +317,11 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--keep", type=Path, default=None, help="keep the outputs in this folder")
     ap.add_argument("--verbose", action="store_true", help="print every differing line")
+    ap.add_argument(
+        "--reuse",
+        action="store_true",
+        help="keep the designs already in --keep DIR, generate the code again",
+    )
     a = ap.parse_args()
     names = [n for n in a.examples.split(",") if n] or sorted(
         p.stem for p in EXAMPLES.glob("*.toml")
@@ -313,7 +332,7 @@ def main() -> int:
     work.mkdir(parents=True, exist_ok=True)
     with cf.ThreadPoolExecutor(max_workers=a.jobs) as pool:
         futs = {
-            (n, k, t): pool.submit(run_config, n, k, t, formats, work)
+            (n, k, t): pool.submit(run_config, n, k, t, formats, work, a.reuse)
             for n in names
             for k, t in configs
         }

@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from dobgen.canonical import pow2
+from dobgen.convex.kkt import NewtonSystem
 
 __all__ = ["GAP_REL", "CentralPoint", "central_point"]
 
@@ -46,6 +46,8 @@ MAX_NEWTON = 60  # Newton steps per stage (quadratic convergence: a few dozen in
 DECREMENT_TOL = 1e-16  # lambda^2 / 2 below this: converged to roundoff ...
 STALL_STEPS = 3  # ... or the decrement did not fall for this many steps (the roundoff floor)
 ACCEPT_DECREMENT = 1e-6  # the point is the minimizer: lambda^2 / 2 below this (floor: 1e-8)
+PATH_DECREMENT = 1e-3  # a stage before the last ends here: near enough the path for the next
+FLOOR_RATIO = 100.0  # below ACCEPT_DECREMENT, a decrement that fell by less: the roundoff floor
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,14 +93,22 @@ class _Cones:
             val -= np.sum(np.log(v[:, 0] ** 2 - np.sum(v[:, 1:] ** 2, 1)))
         return float(val)
 
-    def derivatives(self, s: np.ndarray):
-        """Gradient and (block-diagonal, sparse) Hessian of the barrier in s."""
-        m = s.size
-        g = np.zeros(m)
-        lin = slice(self.nz, self.nz + self.nl)
-        g[lin] = -1 / s[lin]
+    def pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and columns of the barrier Hessian's entries, in the order of
+        :meth:`derivatives`' values (nonnegative diagonal, then each cone block row-major)."""
         rows = [np.arange(self.nz, self.nz + self.nl)]
         cols = [rows[0]]
+        for d, idx in self.groups:
+            rows.append(np.repeat(idx, d, axis=1).ravel())
+            cols.append(np.tile(idx, (1, d)).ravel())
+        return np.concatenate(rows), np.concatenate(cols)
+
+    def derivatives(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient of the barrier in s and its block-diagonal Hessian's entries (in the
+        order of :meth:`pattern`)."""
+        g = np.zeros(s.size)
+        lin = slice(self.nz, self.nz + self.nl)
+        g[lin] = -1 / s[lin]
         vals = [1 / s[lin] ** 2]
         for d, idx in self.groups:
             v = s[idx]
@@ -109,13 +119,8 @@ class _Cones:
             J = np.diag(np.r_[1.0, -np.ones(d - 1)])
             Hb = 4 * Jv[:, :, None] * Jv[:, None, :] / (q**2)[:, None, None]
             Hb -= 2 * J[None] / q[:, None, None]
-            rows.append(np.repeat(idx, d, axis=1).ravel())
-            cols.append(np.tile(idx, (1, d)).ravel())
             vals.append(Hb.ravel())
-        W = sp.csr_array(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m)
-        )
-        return g, W
+        return g, np.concatenate(vals)
 
 
 def _start(P, c, A, b, dims, cones: _Cones):
@@ -139,24 +144,15 @@ def _start(P, c, A, b, dims, cones: _Cones):
 
 
 def _newton_step(P, c, A, b, mu, cones: _Cones, z, eq):
-    """The (infeasible-start) Newton step of f / mu + Phi at z under A_eq z = b_eq."""
+    """The (infeasible-start) Newton step of f / mu + Phi at z under A_eq z = b_eq, and the
+    decrement dz' H dz / 2 (``eq``: the equalities' rows, right-hand side and the problem's
+    :class:`~dobgen.convex.kkt.NewtonSystem`)."""
     s = b - A @ z
-    gs, W = cones.derivatives(s)
+    gs, w = cones.derivatives(s)
     g = (P @ z + c) / mu - A.T @ gs
-    H = (P / mu + A.T @ W @ A).tocsc()
-    Aeq, beq = eq
-    n, k = z.size, Aeq.shape[0]
-    h = H.diagonal()  # Jacobi scaling of the KKT system (a variable only equalities fix: 1)
-    d = np.where(h > 0, 1 / np.sqrt(np.where(h > 0, h, 1.0)), 1.0)
-    D = sp.diags_array(d)
-    K = sp.block_array([[D @ H @ D, (Aeq @ D).T], [Aeq @ D, None]], format="csc")
-    rhs = np.concatenate([-d * g, beq - Aeq @ z]) if k else -d * g
-    lu = spla.splu(K)
-    y = lu.solve(rhs)
-    for _ in range(2):  # iterative refinement: the step to the accuracy of the residual
-        y = y + lu.solve(rhs - K @ y)
-    dz = d * y[:n]
-    return dz, float(dz @ (H @ dz)) / 2
+    Aeq, beq, system = eq
+    dz, quad = system.solve(w, mu, g, beq - Aeq @ z)
+    return dz, quad / 2
 
 
 def central_point(problem, variable) -> CentralPoint:
@@ -190,12 +186,14 @@ def central_point(problem, variable) -> CentralPoint:
     z = _start(P, c, A, b, data["dims"], cones)
     if z is None:
         raise ValueError("no strictly feasible start for the central point")
-    eq = (A[: cones.nz].tocsc(), b[: cones.nz])
+    Aeq = A[: cones.nz].tocsc()
+    eq = (Aeq, b[: cones.nz], NewtonSystem(P, A, Aeq, *cones.pattern()))
     fstar = float(z @ (P @ z) / 2 + c @ z)
     mu = pow2(GAP_REL * max(abs(fstar), 1e-12) / cones.nu)
     total = 0
     for k in range(PATH_STEPS, 0, -1):  # the central path from mu * 100^(PATH_STEPS - 1) to mu
-        z, steps, dec, ok = _center(P, c, A, b, mu * PATH_FACTOR ** (k - 1), cones, z, eq)
+        tol = DECREMENT_TOL if k == 1 else PATH_DECREMENT
+        z, steps, dec, ok = _center(P, c, A, b, mu * PATH_FACTOR ** (k - 1), cones, z, eq, tol)
         total += steps
         if not ok:
             break
@@ -205,20 +203,25 @@ def central_point(problem, variable) -> CentralPoint:
     return _result(z, off, variable, ok, total, dec, mu, P, c)
 
 
-def _center(P, c, A, b, mu, cones: _Cones, z, eq):
-    """Newton steps to the barrier minimizer at mu: (z, steps, last decrement, converged)."""
+def _center(P, c, A, b, mu, cones: _Cones, z, eq, tol: float = DECREMENT_TOL):
+    """Newton steps to the barrier minimizer at mu: (z, steps, last decrement, converged).
+
+    Ends when the decrement is below ``tol``, or at the roundoff floor: the decrement was
+    below ACCEPT_DECREMENT and the next one did not fall by FLOOR_RATIO (a Newton step in its
+    quadratic phase squares it), or did not fall for STALL_STEPS steps."""
 
     def F(zz):
         return float(zz @ (P @ zz) / 2 + c @ zz) / mu + cones.barrier(b - A @ zz)
 
-    f, best, stall, steps = F(z), np.inf, 0, 0
+    f, best, stall, steps, prev = F(z), np.inf, 0, 0, np.inf
     for steps in range(1, MAX_NEWTON + 1):  # noqa: B007 (steps: returned)
         dz, dec = _newton_step(P, c, A, b, mu, cones, z, eq)
         if not np.isfinite(dec) or dec < 0:  # the step is not a descent step: roundoff wins
             return z, steps, np.inf, False
-        if dec < DECREMENT_TOL:
+        if dec < tol or (prev < ACCEPT_DECREMENT and dec * FLOOR_RATIO > prev):
             best = min(best, dec)
             break
+        prev = dec
         # the roundoff floor: near the minimizer, the decrement no longer falls (3 steps in a row)
         stall = stall + 1 if dec >= best and dec < ACCEPT_DECREMENT else 0
         best = min(best, dec)
@@ -235,7 +238,7 @@ def _center(P, c, A, b, mu, cones: _Cones, z, eq):
         else:
             break
         z, f = zn, fn
-    return z, steps, best, best < ACCEPT_DECREMENT
+    return z, steps, best, best < max(tol, ACCEPT_DECREMENT)
 
 
 def _result(z, off, variable, converged, steps, dec, mu, P, c) -> CentralPoint:
