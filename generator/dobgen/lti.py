@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ss
 
 __all__ = [
     "StateSpace",
@@ -30,6 +29,8 @@ __all__ = [
     "d2c_bilinear",
     "c2d_bilinear",
 ]
+
+CHUNK_BYTES = 1 << 26  # frequency responses: at most 64 MB of matrices per batch of frequencies
 
 
 def _ro(a) -> np.ndarray:
@@ -124,8 +125,51 @@ def tf2ss(num, den) -> StateSpace:
         return StateSpace(
             np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[-1] / den[0]]])
         )
-    A, B, C, D = ss.tf2ss(num, den)
-    return StateSpace(A, B, C, D)
+    return StateSpace(*_controller_form(num, den))
+
+
+def _controller_form(num: np.ndarray, den: np.ndarray):
+    """scipy.signal.tf2ss's controller canonical form, the same operations in the same order
+    (bit-identical), without importing scipy.signal (0.8 s of start-up: it loads scipy.stats).
+    The cases that scipy warns about or refuses (a numerator longer than the denominator, an
+    all-zero or nearly zero leading numerator coefficient) go to scipy itself."""
+    if len(num) == 0 or len(den) < 2 or len(num) > len(den):
+        return _signal().tf2ss(num, den)
+    num, den = num / den[0], den / den[0]
+    if abs(num[0]) <= 1e-14:  # scipy trims it with a BadCoefficients warning
+        return _signal().tf2ss(num, den)
+    K = len(den)
+    num = np.hstack((np.zeros(K - len(num)), num))[None, :]
+    D = np.atleast_2d(num[:, 0])
+    A = np.r_[-np.array([den[1:]]), np.eye(K - 2, K - 1)]
+    B = np.eye(K - 1, 1)
+    C = num[:, 1:] - np.outer(num[:, 0], den[1:])
+    return A, B, C, D.reshape((C.shape[0], B.shape[1]))
+
+
+def _signal():
+    import scipy.signal  # noqa: PLC0415 (loaded only where needed: its import is slow)
+
+    return scipy.signal
+
+
+def _zoh(a, b, dt: float):
+    """scipy.signal.cont2discrete(..., method="zoh")'s Ad, Bd (the same operations)."""
+    em_upper = np.hstack((a, b))
+    em_lower = np.hstack((np.zeros((b.shape[1], a.shape[0])), np.zeros((b.shape[1], b.shape[1]))))
+    ms = sla.expm(dt * np.vstack((em_upper, em_lower)))[: a.shape[0], :]
+    return ms[:, 0 : a.shape[1]], ms[:, a.shape[1] :]
+
+
+def _tustin(a, b, c, d, dt: float):
+    """scipy.signal.cont2discrete(..., method="bilinear") (gbt with alpha 1/2, the same
+    operations)."""
+    alpha = 0.5
+    ima = np.eye(a.shape[0]) - alpha * dt * a
+    ad = sla.solve(ima, np.eye(a.shape[0]) + (1.0 - alpha) * dt * a)
+    bd = sla.solve(ima, dt * b)
+    cd = sla.solve(ima.transpose(), c.transpose()).transpose()
+    return ad, bd, cd, d + alpha * np.dot(c, bd)
 
 
 def series(*systems: StateSpace) -> StateSpace:
@@ -180,16 +224,32 @@ def freqresp(g: StateSpace, w: np.ndarray) -> np.ndarray:
             return r
     H, Q = sla.hessenberg(Ab, calc_q=True)
     Bq, Cq = Q.T @ Bb, Cb @ Q
-    eye = np.eye(g.n)
-    M = s[:, None, None] * eye[None] - H[None]
-    X = np.linalg.solve(M, np.broadcast_to(Bq, (len(w),) + Bq.shape))
-    return Cq[None] @ X + g.D[None]
+    return _chunked_solve(H, Bq, Cq, g.D, s)
+
+
+def _chunk(n: int, m: int) -> int:
+    """Frequencies per batch: the batch's n x n complex matrices within CHUNK_BYTES."""
+    return max(1, CHUNK_BYTES // (16 * max(n * (n + m), 1)))
+
+
+def _chunked_solve(H, B, C, D, s) -> np.ndarray:
+    """C (s_k I - H)^-1 B + D for every s_k, in batches of frequencies: the memory is bounded
+    by CHUNK_BYTES (a 250-state loop at 20,000 frequencies needs 20 GB in one batch), and each
+    frequency's solve is the same LAPACK call as in one batch (the results are identical)."""
+    n, m = B.shape
+    out = np.empty((len(s), C.shape[0], m), complex)
+    eye = np.eye(n)
+    step = _chunk(n, m)
+    for i in range(0, len(s), step):
+        sk = s[i : i + step]
+        M = sk[:, None, None] * eye[None] - H[None]
+        X = np.linalg.solve(M, np.broadcast_to(B, (len(sk),) + B.shape))
+        out[i : i + step] = C[None] @ X + D[None]
+    return out
 
 
 def _dense(A, B, C, D, s):
-    M = s[:, None, None] * np.eye(A.shape[0])[None] - A[None]
-    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (len(s),) + B.shape))
-    return C[None] @ X + D[None]
+    return _chunked_solve(A, B.astype(complex), C, D, s)
 
 
 def _modal_response(A, B, C, D, s, cond_max: float = 1e6, check_tol: float = 1e-9):
@@ -223,15 +283,15 @@ def _zoh_stiff(g: StateSpace, dt: float, limit: float = 40.0) -> StateSpace:
     n = g.n
     Tm, Z, k = sla.schur(g.A, output="real", sort=lambda re, im: abs(complex(re, im)) * dt <= limit)
     if k == n:
-        A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt, method="zoh")
-        return StateSpace(A, B, C, D, dt)
+        A, B = _zoh(g.A, g.B, dt)
+        return StateSpace(A, B, g.C, g.D, dt)
     T11, T12, T22 = Tm[:k, :k], Tm[:k, k:], Tm[k:, k:]
     Xs = sla.solve_sylvester(T11, -T22, -T12) if k else np.zeros((0, n - k))
     S = Z @ np.block([[np.eye(k), Xs], [np.zeros((n - k, k)), np.eye(n - k)]])
     Bt = np.linalg.solve(S, g.B)
     Ct = g.C @ S
     if k:
-        A1, B1, _, _, _ = ss.cont2discrete((T11, Bt[:k], Ct[:, :k], g.D), dt, method="zoh")
+        A1, B1 = _zoh(T11, Bt[:k], dt)
     else:
         A1, B1 = np.zeros((0, 0)), np.zeros((0, g.B.shape[1]))
     Bf = -np.linalg.solve(T22, Bt[k:])
@@ -272,7 +332,7 @@ def _c2d_raw(g: StateSpace, fs: float, method: str, prewarp_rad_s: float | None)
         if prewarp_rad_s:
             # scale time so that the prewarp frequency maps exactly
             dt_eff = dt * np.tan(prewarp_rad_s * dt / 2) * 2 / (prewarp_rad_s * dt)
-        A, B, C, D, _ = ss.cont2discrete((g.A, g.B, g.C, g.D), dt_eff, method="bilinear")
+        A, B, C, D = _tustin(g.A, g.B, g.C, g.D, dt_eff)
         return StateSpace(A, B, C, D, dt)
     raise ValueError(f"unknown discretization {method!r}; valid: zoh, tustin")
 

@@ -38,6 +38,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from dobgen.canonical import round_up
+from dobgen.hinf.affine import Unsupported, affine_coefficients
 
 __all__ = ["CenterResult", "analytic_center", "center"]
 
@@ -97,8 +98,19 @@ def _block_expr(c) -> cp.Expression:
 
 
 def _affine_maps(variables, exprs):
-    """F_j(x) = F_j0 + sum_k x_k F_jk for every block expression (exact for affine expressions)."""
+    """F_j(x) = F_j0 + sum_k x_k F_jk for every block expression (exact for affine expressions):
+    one batched walk of the expression trees (:mod:`dobgen.hinf.affine`), or, for an atom it
+    does not handle, the expressions evaluated at every basis element."""
     bases = [_basis(v) for v in variables]
+    try:
+        F0, Fk = affine_coefficients(variables, bases, exprs)
+    except Unsupported:
+        return _evaluated_maps(variables, exprs, bases)
+    return bases, F0, Fk
+
+
+def _evaluated_maps(variables, exprs, bases):
+    """The affine maps by evaluating every expression at zero and at each basis element."""
     zero = [np.zeros(v.shape) if v.shape else 0.0 for v in variables]
     for v, z in zip(variables, zero):
         v.value = z
