@@ -1,9 +1,10 @@
 """The multi-actuator, multirate track-following problem as data, validated on construction.
 
-A problem holds n actuators (sums of modes) with one position measurement, the given outer
-controllers (one per actuator, from the error e at the PES period ``ts``), the multirate
-filters (one per actuator, at ``ts / m``, stepped m times per PES sample on the held
-controller output), the population cases, the disturbance sources and the RRO profile.
+A problem holds n actuators (sums of modes, or continuous state spaces) with one position
+measurement, the given outer controllers (one per actuator, from the error e at the PES
+period ``ts``), the multirate filters (one per actuator, at ``ts / m``, stepped m times per
+PES sample on the held controller output), the population cases, the disturbance sources
+and the RRO profile.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from dobgen.errors import SpecError
 from dobgen.lti import StateSpace
 from dobgen.multi.modal import ModalActuator
+from dobgen.multi.ssact import StateSpaceActuator
 
 __all__ = ["Case", "NoiseSource", "Problem", "RATE_RTOL"]
 
@@ -100,8 +102,10 @@ def validate(p: Problem) -> None:
     n = len(p.actuators)
     if n < 1:
         raise SpecError("plant.actuators", "at least one actuator is needed")
-    if not all(isinstance(a, ModalActuator) for a in p.actuators):
-        raise SpecError("plant.actuators", "every actuator must be a ModalActuator")
+    if not all(isinstance(a, (ModalActuator, StateSpaceActuator)) for a in p.actuators):
+        raise SpecError(
+            "plant.actuators", "every actuator must be a ModalActuator or a StateSpaceActuator"
+        )
     if len(set(a.name for a in p.actuators)) != n:
         raise SpecError("plant.actuators", "actuator names must be unique")
     for what, seq in (("controllers", p.controllers), ("multirate.filters", p.filters)):

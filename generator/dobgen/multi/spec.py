@@ -20,6 +20,7 @@ from dobgen.lti import StateSpace, tf2ss
 from dobgen.multi.benchmark import load_rro
 from dobgen.multi.modal import ModalActuator, ModeTable
 from dobgen.multi.problem import Case, NoiseSource, Problem
+from dobgen.multi.ssact import StateSpaceActuator
 from dobgen.spec.reader import read_regular
 
 __all__ = [
@@ -60,8 +61,18 @@ def _floats(v, path: str) -> list:
     return [float(x) for x in v]
 
 
-def _actuator(name: str, d: dict) -> ModalActuator:
+def _actuator(name: str, d: dict, base: Path) -> ModalActuator | StateSpaceActuator:
+    """A sum of modes (``modes``) or a continuous state space (``state_space``: inline A, B,
+    C, D or ``file`` + ``key``)."""
     path = f"plant.actuators.{name}"
+    stroke = _get(d, "stroke", path, float, None)
+    if ("modes" in d) == ("state_space" in d):
+        raise SpecError(path, "give one of 'modes' (a sum of modes) or 'state_space'")
+    if "state_space" in d:
+        g = _system(_get(d, "state_space", path, dict), f"{path}.state_space", base, 0.0)
+        if g.dt:
+            raise SpecError(f"{path}.state_space", f"must be continuous (got dt = {g.dt:g})")
+        return StateSpaceActuator(name, g, stroke)
     modes = _get(d, "modes", path, dict)
     table = ModeTable(
         *(
@@ -69,7 +80,6 @@ def _actuator(name: str, d: dict) -> ModalActuator:
             for k in ("f_hz", "zeta", "kappa")
         )
     )
-    stroke = _get(d, "stroke", path, float, None)
     return ModalActuator(
         name,
         table,
@@ -176,7 +186,7 @@ def parse(doc: dict, base: Path) -> Problem:
     ts = _get(drive, "ts", "drive", float)
     acts_d = _get(_get(doc, "plant", "", dict), "actuators", "plant", dict)
     names = list(acts_d)
-    acts = tuple(_actuator(n, d) for n, d in acts_d.items())
+    acts = tuple(_actuator(n, d, base) for n, d in acts_d.items())
     ctrl = _get(doc, "controllers", "", dict)
     mr = _get(doc, "multirate", "", dict)
     m = _get(mr, "m", "multirate", int)
@@ -247,9 +257,17 @@ def is_multi(doc: dict) -> bool:
 
 
 def data_files(doc: dict) -> list[str]:
-    """The files a multi-actuator document names, in order of first mention: the controllers'
-    and filters' ``file``, ``disturbances.rro_file`` and ``drive.notice`` (the data's licence)."""
+    """The files a multi-actuator document names, in order of first mention: the actuators'
+    ``state_space.file``, the controllers' and filters' ``file``, ``disturbances.rro_file``
+    and ``drive.notice`` (the data's licence)."""
     names = []
+    acts = doc.get("plant", {}).get("actuators", {})
+    if isinstance(acts, dict):
+        names += [
+            a["state_space"].get("file")
+            for a in acts.values()
+            if isinstance(a, dict) and isinstance(a.get("state_space"), dict)
+        ]
     for table in (doc.get("controllers"), doc.get("multirate", {}).get("filters")):
         if isinstance(table, dict):
             names += [d.get("file") for d in table.values() if isinstance(d, dict)]
