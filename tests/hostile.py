@@ -247,15 +247,17 @@ def signal_when_staging(watched: Watched, args: list, sig) -> subprocess.Complet
             seen = set(watched.root.glob(STAGING_PREFIX + "*"))
             time.sleep(0.05)
             if seen & set(watched.root.glob(STAGING_PREFIX + "*")):  # staging, not a probe
-                os.kill(p.pid, sig)
-                sent = True
+                # a run that ended meanwhile (a zombie takes a signal silently) is not signalled
+                if os.waitid(os.P_PID, p.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is None:
+                    os.kill(p.pid, sig)
+                    sent = True
                 break
         out, err = p.communicate(timeout=300)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.communicate()
-    assert sent, f"the run ended (exit {p.returncode}) before a staging folder was seen:\n{err}"
+    assert sent, f"the run ended (exit {p.returncode}) before it could be signalled:\n{err}"
     return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
 

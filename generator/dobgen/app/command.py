@@ -12,13 +12,20 @@ Python traceback; an unexpected exception is reported as an internal error (exit
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import traceback
 
 import click
 
 from dobgen._version import __version__
-from dobgen.app.outdir import Terminated, clean_on_signals
+from dobgen.app.outdir import (
+    Terminated,
+    clean_on_signals,
+    forget_signals,
+    published,
+    received_signal,
+)
 from dobgen.app.progress import ConsoleReporter, collect_warnings, reporting
 from dobgen.app.threads import limited_threads, thread_count
 from dobgen.errors import EXIT_INTERNAL, DobgenError, UsageError
@@ -41,6 +48,21 @@ def _exit_now(code: int) -> None:
         except (OSError, ValueError):
             pass
     os._exit(code)
+
+
+def _signalled(signum: int) -> None:
+    """Exit 128 + signal (130 for SIGINT) saying what was written: nothing, or complete outputs
+    (a signal that arrived while they were moved into place waits until the move is done)."""
+    name = signal.Signals(signum).name
+    done = published()
+    if done:
+        where = ", ".join(f"{p}/" for p in done)
+        what = f"after writing {where} (complete: every file and its marker)"
+    else:
+        what = "nothing was written"
+    words = "interrupted" if signum == signal.SIGINT else f"terminated by {name}"
+    click.echo(f"dobgen: {words}; {what}", err=True)
+    _exit_now(128 + int(signum))
 
 
 def _remember(key):
@@ -122,6 +144,7 @@ def run(body):
     s = settings()
     quiet, verbose = bool(s.get("quiet")), bool(s.get("verbose"))
     code = 0
+    forget_signals()
     try:
         if quiet and verbose:
             raise UsageError("--quiet/--verbose", "give one of them, not both")
@@ -145,6 +168,8 @@ def run(body):
             limited_threads(threads if threads else 0),
         ):
             code = body() or 0
+        if received_signal() is not None:  # caught, its exception swallowed on the way
+            _signalled(received_signal())
         if caught.count and not quiet:
             click.echo(
                 f"dobgen: note: {caught.summary()}" + ("" if verbose else "; --verbose lists them"),
@@ -155,11 +180,9 @@ def run(body):
     except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
         raise
     except Terminated as e:  # SIGTERM / SIGHUP: staging folders are already removed
-        click.echo(f"dobgen: {e}; nothing was written", err=True)
-        _exit_now(128 + e.signum)
+        _signalled(e.signum)
     except KeyboardInterrupt:
-        click.echo("dobgen: interrupted", err=True)
-        _exit_now(130)
+        _signalled(signal.SIGINT)
     except MemoryError:
         click.echo(
             "dobgen: error: out of memory (the problem is too large for this machine; see the size "

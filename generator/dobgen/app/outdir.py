@@ -79,7 +79,10 @@ __all__ = [
     "as_output",
     "checked_folder",
     "clean_on_signals",
+    "forget_signals",
     "path_component",
+    "published",
+    "received_signal",
     "prepare_output",
     "publish",
     "scratch_dir",
@@ -113,10 +116,48 @@ def _umask() -> int:
 # signals
 
 
-def _raise_on_signal(signum, frame):
+# Signals the handler saw, in order, and the outputs this process moved into place. A raise
+# from a signal handler can be swallowed by code it interrupts (a finalizer, a library's broad
+# except), and a signal can be delivered to another thread while the main thread defers it:
+# the record lets staging refuse to publish and the command exit 128 + signal all the same.
+_RECEIVED: list[int] = []
+_PUBLISHED: list[Path] = []
+_DEFER = [0]  # depth of _signals_deferred blocks: the handler records, the block's end raises
+
+
+def _raise(signum: int):
     if signum == signal.SIGINT:
         raise KeyboardInterrupt
     raise Terminated(signum)
+
+
+def _raise_on_signal(signum, frame):
+    _RECEIVED.append(signum)
+    if _DEFER[0]:
+        return  # raised when the deferred block ends
+    _raise(signum)
+
+
+def received_signal() -> int | None:
+    """The first SIGTERM/SIGHUP/SIGINT this process caught (None: none)."""
+    return _RECEIVED[0] if _RECEIVED else None
+
+
+def forget_signals() -> None:
+    """Start a command afresh: no signal caught, nothing published (one process, many runs)."""
+    _RECEIVED.clear()
+    _PUBLISHED.clear()
+
+
+def published() -> tuple[Path, ...]:
+    """The output directories this process published (complete, with their markers)."""
+    return tuple(_PUBLISHED)
+
+
+def _check_signals() -> None:
+    """Raise for a signal that was caught but whose exception did not reach this point."""
+    if _RECEIVED:
+        _raise(_RECEIVED[0])
 
 
 @contextlib.contextmanager
@@ -143,15 +184,24 @@ def clean_on_signals() -> Iterator[None]:
 
 @contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Signals wait until the block is done (the move of complete files into place)."""
+    """Signals wait until the block is done (the move of complete files into place).
+
+    The main thread blocks them; one delivered to another thread meanwhile is only recorded
+    by the handler, and raised when the block ends.
+    """
     main = threading.current_thread() is threading.main_thread()
+    seen = len(_RECEIVED)
     if main:
         signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    _DEFER[0] += 1
     try:
         yield
     finally:
+        _DEFER[0] -= 1
         if main:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)  # a blocked one raises here
+    if not _DEFER[0] and len(_RECEIVED) > seen:
+        _raise(_RECEIVED[seen])
 
 
 # ---------------------------------------------------------------------------
@@ -291,6 +341,7 @@ class OutputDir:
                 except OSError as e:
                     raise OutputError(f"cannot write {self.path}: {e.strerror}") from None
                 yield tmp
+                _check_signals()  # a signal whose exception was swallowed: publish nothing
                 publish(tmp, self)
                 done = True
             finally:
@@ -423,6 +474,7 @@ def publish(tmp: Path, out: OutputDir | str | os.PathLike) -> None:
             target.parent.mkdir(parents=True, exist_ok=True)
             with _signals_deferred():
                 os.rename(tmp, target)
+                _PUBLISHED.append(target)
         except OSError as e:
             raise OutputError(f"cannot create {target}: {e.strerror}") from None
         return
@@ -456,5 +508,6 @@ def publish(tmp: Path, out: OutputDir | str | os.PathLike) -> None:
             _write_marker(target, {**keep, **{n: owned[n] for n in stale}, **entries})
             _move_into(tmp, target, new, stale, owned)
             _write_marker(target, {**keep, **entries})
+            _PUBLISHED.append(target)
     except OSError as e:
         raise OutputError(f"writing {target} failed: {e.strerror}") from None
