@@ -161,9 +161,12 @@ def run_phase(link: BlockLink, job: dict, plant: BusPlant, steps: int):
     bar.bar_start(f"SIL steps over the bus ({fmt}, {n} x {m} commands)", steps)
     decode = fr.decode_value
     scale = None if fmt == "float32" else np.asarray(us, float)[None, :] / 2.0**31
+    stall = job.get("stall_at")  # the plant goes silent here (the node's watchdog is tested)
     for k in range(steps):
         if k % 100 == 99:
             bar.bar_advance(100)
+        if k == stall:
+            time.sleep(int(job.get("watchdog_ms", WATCHDOG_MS)) / 1000.0 + 2.0)
         eq = quantize_e(fmt, plant.pes(), efs)
         E[k] = eq
         link.send_sensor(k, eq, res)
