@@ -1,4 +1,5 @@
-"""The batched affine maps of the analytic center against evaluating each basis element."""
+"""The batched affine maps of the analytic center against evaluating each basis element
+(cvxpy's own evaluation, one point at a time)."""
 
 import cvxpy as cp
 import numpy as np
@@ -41,8 +42,8 @@ def test_batched_maps_equal_the_evaluated_ones():
     p = sum(len(b) for b in bases)
     for f0, g0, fk, gk in zip(F0, G0, Fk, Gk):
         assert fk.shape == gk.shape and fk.shape[0] == p
-        assert np.max(np.abs(f0 - g0)) <= 1e-14 * np.max(np.abs(g0))
-        assert np.max(np.abs(fk - gk)) <= 1e-14 * max(np.max(np.abs(gk)), 1.0)
+        # the same operations on the same numbers: identical to the last bit
+        assert np.array_equal(f0, g0) and np.array_equal(fk, gk)
         assert np.array_equal(fk, np.swapaxes(fk, 1, 2))  # symmetrized
 
 

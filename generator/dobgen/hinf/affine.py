@@ -4,10 +4,10 @@ The analytic center (:mod:`dobgen.hinf.determinism`) needs, for each constraint 
 constant term and the coefficient matrix of every coordinate of the variables.  Evaluating
 the cvxpy expression once per basis element costs one walk of the expression tree per
 coordinate (a few hundred walks of a tree of a few hundred nodes); here the tree is walked
-once with every node carried as the pair (constant, coefficients), the coefficients stacked
-along a leading axis of length p (the number of coordinates).  Each coefficient is then the
-exact linear part: it is not obtained as the difference F(E_k) - F(0), which would round
-every entry where the constant term is nonzero.
+once with every node carried as its values at all the points at once, stacked
+along a leading axis: the point 0 and every basis element E_k.  Every node applies the
+operation of cvxpy's own ``numeric`` to the whole stack, so that F_k = F(E_k) - F(0) is the
+same number, to the last bit, as evaluating the expression at each point in turn.
 
 Only the atoms that the synthesis LMIs use are handled (sums, negation, products with a
 constant, division by a constant, transposes, horizontal and vertical stacks, scalar
@@ -16,6 +16,9 @@ falls back to evaluating the expression at each basis element.
 """
 
 from __future__ import annotations
+
+import operator as op
+from functools import reduce
 
 import cvxpy as cp
 import numpy as np
@@ -34,94 +37,106 @@ def _const(value) -> np.ndarray:
     return np.asarray(value, float)
 
 
-def _lin(node, p: int):
-    """The node's coefficient stack, zeros for a constant node."""
-    c, L = node
-    return np.zeros((p,) + np.shape(c)) if L is None else L
+class _Batch:
+    """A node's values at the q points (leading axis); ``shape`` is the node's own shape."""
+
+    __slots__ = ("v", "shape")
+
+    def __init__(self, v: np.ndarray, shape: tuple):
+        self.v, self.shape = v, tuple(shape)
+
+    def aligned(self, ndim: int) -> np.ndarray:
+        """The values with singleton axes inserted so that numpy broadcasts the node's own
+        axes as cvxpy does (trailing alignment against an operand of ``ndim`` axes)."""
+        extra = ndim - len(self.shape)
+        if extra <= 0:
+            return self.v
+        return self.v.reshape((self.v.shape[0],) + (1,) * extra + self.shape)
 
 
-def _matmul(a, b, p: int):
-    (ca, La), (cb, Lb) = a, b
-    if np.ndim(ca) != 2 or np.ndim(cb) != 2:
-        raise Unsupported("a product of non-matrix operands")
-    if La is not None and Lb is not None:
+def _operands(args):
+    r = max(len(a.shape) if isinstance(a, _Batch) else np.ndim(a) for a in args)
+    return [a.aligned(r) if isinstance(a, _Batch) else a for a in args], r
+
+
+def _result(v: np.ndarray, shape) -> _Batch:
+    return _Batch(v, shape)
+
+
+def _binary(e, args, fn):
+    """``fn`` applied to the operands, batched where any operand is."""
+    if not any(isinstance(a, _Batch) for a in args):
+        return fn(*args)
+    ops, _ = _operands(args)
+    return _result(fn(*ops), e.shape)
+
+
+def _matmul(e, a, b):
+    if isinstance(a, _Batch) and isinstance(b, _Batch):
         raise Unsupported("a product of two variable expressions (not affine)")
-    c = ca @ cb
-    if La is None and Lb is None:
-        return c, None
-    return c, (ca @ Lb if La is None else La @ cb)
+    sa = a.shape if isinstance(a, _Batch) else np.shape(a)
+    sb = b.shape if isinstance(b, _Batch) else np.shape(b)
+    if sa == () or sb == ():
+        return _binary(e, [a, b], np.multiply)
+    if len(sa) != 2 or len(sb) != 2:
+        raise Unsupported("a product of non-matrix operands")
+    if isinstance(a, _Batch):
+        return _result(a.v @ b, e.shape)
+    if isinstance(b, _Batch):
+        return _result(a @ b.v, e.shape)
+    return a @ b
 
 
-def _multiply(a, b):
-    (ca, La), (cb, Lb) = a, b
-    if La is not None and Lb is not None:
-        raise Unsupported("an elementwise product of two variable expressions")
-    c = ca * cb
-    if La is None and Lb is None:
-        return c, None
-    return c, (ca * Lb if La is None else La * cb)
-
-
-def _stack(nodes, axis: int, p: int):
-    if any(np.ndim(n[0]) != 2 for n in nodes):
+def _stack(e, args, axis: int, q: int):
+    shapes = [a.shape if isinstance(a, _Batch) else np.shape(a) for a in args]
+    if any(len(sh) != 2 for sh in shapes):
         raise Unsupported("a stack of non-matrix blocks")
-    c = np.concatenate([n[0] for n in nodes], axis=axis)
-    if all(n[1] is None for n in nodes):
-        return c, None
-    return c, np.concatenate([_lin(n, p) for n in nodes], axis=axis + 1)
+    if not any(isinstance(a, _Batch) for a in args):
+        return np.hstack(args) if axis == 1 else np.vstack(args)
+    vs = [a.v if isinstance(a, _Batch) else np.broadcast_to(a, (q,) + np.shape(a)) for a in args]
+    return _result(np.concatenate(vs, axis=axis + 1), e.shape)
 
 
-def _walk(e, slots: dict, p: int):
-    """(constant, coefficients or None) of expression ``e``."""
+def _walk(e, slots: dict, q: int):
+    """The values of expression ``e`` at the q points: an array (the same at every point) or a
+    :class:`_Batch`; every operation is the one cvxpy's ``numeric`` applies."""
     if isinstance(e, cp.Variable):
         if id(e) not in slots:
             raise Unsupported(f"variable {e.name()} is not among the variables given")
-        return np.zeros(e.shape), slots[id(e)]
+        return slots[id(e)]
     if isinstance(e, (cp.Constant, cp.Parameter)):
-        return _const(e.value), None
-    args = [_walk(a, slots, p) for a in e.args]
+        return _const(e.value)
+    args = [_walk(a, slots, q) for a in e.args]
     name = type(e).__name__
     if name == "AddExpression":
-        c = sum(a[0] for a in args)
-        c = np.broadcast_to(c, e.shape).copy()
-        if all(a[1] is None for a in args):
-            return c, None
-        L = sum(np.broadcast_to(_lin(a, p), (p,) + e.shape) for a in args if a[1] is not None)
-        return c, L
+        return _binary(e, args, lambda *vs: reduce(op.add, vs))
     if name == "NegExpression":
-        c, L = args[0]
-        return -c, (None if L is None else -L)
+        a = args[0]
+        return _Batch(-a.v, a.shape) if isinstance(a, _Batch) else -a
     if name == "MulExpression":
-        return _matmul(args[0], args[1], p)
-    if name == "multiply":
-        return _multiply(args[0], args[1])
-    if name == "DivExpression":
-        (c, L), (cd, Ld) = args
-        if Ld is not None:
+        return _matmul(e, args[0], args[1])
+    if name in ("multiply", "DivExpression"):
+        if name == "DivExpression" and isinstance(args[1], _Batch):
             raise Unsupported("a division by a variable expression")
-        return c / cd, (None if L is None else L / cd)
+        return _binary(e, args, np.multiply if name == "multiply" else np.divide)
     if name == "transpose":
-        c, L = args[0]
-        if np.ndim(c) != 2 or getattr(e, "axes", None) not in (None, (1, 0), [1, 0]):
+        a = args[0]
+        shape = a.shape if isinstance(a, _Batch) else np.shape(a)
+        if len(shape) != 2 or getattr(e, "axes", None) not in (None, (1, 0), [1, 0]):
             raise Unsupported("a transpose other than of a matrix")
-        return c.T, (None if L is None else np.swapaxes(L, 1, 2))
-    if name == "Hstack":
-        return _stack(args, 1, p)
-    if name == "Vstack":
-        return _stack(args, 0, p)
+        return _Batch(np.swapaxes(a.v, 1, 2), e.shape) if isinstance(a, _Batch) else a.T
+    if name in ("Hstack", "Vstack"):
+        return _stack(e, args, 1 if name == "Hstack" else 0, q)
     if name == "Promote":
-        c, L = args[0]
-        if np.size(c) != 1:
-            raise Unsupported("a promotion of a non-scalar")
-        cs = np.full(e.shape, float(np.ravel(c)[0]))
-        if L is None:
-            return cs, None
-        Lf = L.reshape(p)
-        return cs, np.broadcast_to(Lf.reshape((p,) + (1,) * len(e.shape)), (p,) + e.shape).copy()
+        a = args[0]
+        if not isinstance(a, _Batch):
+            return np.ones(e.shape) * a
+        return _result(np.ones(e.shape) * a.v.reshape((q,) + (1,) * len(e.shape)), e.shape)
     if name == "index":
-        c, L = args[0]
-        key = e.get_data()[0]
-        return np.asarray(c[key]), (None if L is None else L[(slice(None),) + tuple(key)])
+        a, key = args[0], e.get_data()[0]
+        if not isinstance(a, _Batch):
+            return np.asarray(a[key])
+        return _result(a.v[(slice(None),) + tuple(key)], e.shape)
     raise Unsupported(f"atom {name}")
 
 
@@ -150,21 +165,23 @@ def affine_coefficients(variables, bases, exprs):
         An atom or shape the batched walk does not handle.
     """
     p = sum(len(b) for b in bases)
-    slots, k = {}, 0
+    q = p + 1  # the point 0 and every basis element
+    slots, k = {}, 1
     for v, basis in zip(variables, bases):
         if not v.shape or len(v.shape) != 2:
             raise Unsupported("a variable that is not a matrix")
-        L = np.zeros((p,) + v.shape)
-        L[k : k + len(basis)] = np.stack(basis)
-        slots[id(v)] = L
+        V = np.zeros((q,) + v.shape)
+        V[k : k + len(basis)] = np.stack(basis)
+        slots[id(v)] = _Batch(V, v.shape)
         k += len(basis)
     F0, Fk = [], []
     for e in exprs:
-        c, L = _walk(e, slots, p)
-        if np.ndim(c) > 2:
+        val = _walk(e, slots, q)
+        V = val.v if isinstance(val, _Batch) else np.broadcast_to(val, (q,) + np.shape(val))
+        if V.ndim > 3:
             raise Unsupported("an expression of more than two dimensions")
-        c = np.atleast_2d(c)
-        L = np.zeros((p,) + c.shape) if L is None else L.reshape((p,) + c.shape)
-        F0.append((c + c.T) / 2)
-        Fk.append((L + np.swapaxes(L, 1, 2)) / 2)
+        V = V.reshape((q, 1, 1)) if V.ndim == 1 else V.reshape((q, 1, -1)) if V.ndim == 2 else V
+        f0 = (V[0] + V[0].T) / 2
+        F0.append(f0)
+        Fk.append((V[1:] + np.swapaxes(V[1:], 1, 2)) / 2 - f0)
     return F0, Fk
