@@ -16,11 +16,12 @@ import scipy.linalg as sla
 
 from dobgen.balance import balanced
 from dobgen.errors import DesignError, SpecError
-from dobgen.lti import StateSpace, series, siso, tf2ss
+from dobgen.lti import StateSpace, c2d, series, siso, tf2ss
 from dobgen.plant.frd import fitted_plant
+from dobgen.plant.modal import ModeSet, check_realization, modal_ss
 from dobgen.spec.schema import Section, Spec, StateSpaceData
 
-__all__ = ["PlantModels", "build_plant", "zoh_inverse"]
+__all__ = ["PlantModels", "build_plant", "modal_plant", "zoh_inverse"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,8 +84,21 @@ def _model(ssd: StateSpaceData | None, what: str) -> StateSpace:
     return StateSpace(A, B, np.array(ssd.C, float), np.array(ssd.D, float))
 
 
+def modal_plant(spec: Spec, ms: ModeSet, label: str) -> StateSpace:
+    """The modal realization of ``ms``, checked against its mode table (continuous and ZOH at
+    the spec's rate)."""
+    P = modal_ss(ms)
+    check_realization(ms, P, c2d(P, spec.sample_rate_hz, "zoh"), spec.sample_rate_hz, label)
+    return P
+
+
 def build_plant(spec: Spec) -> PlantModels:
-    """Realize P as the series connection of all sections and Pn of the nominal ones."""
+    """Realize P as the series connection of all sections and Pn of the nominal ones (a
+    ``[plant.modes]`` plant: the modal form of all modes and of the nominal ones, kept as is)."""
+    if spec.plant_modes is not None:
+        P = modal_plant(spec, ModeSet.of(spec.plant_modes), "plant.modes")
+        nm = ModeSet.of(spec.plant_modes, spec.nominal)
+        return PlantModels(P=P, Pn=modal_plant(spec, nm, "plant.nominal"))
     if spec.plant_frd is not None:  # measured frequency response: fitted models (dobgen.plant.frd)
         fit, nfit = fitted_plant(spec.plant_frd)
         P = fit.model

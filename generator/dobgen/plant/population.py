@@ -16,6 +16,10 @@ Perturbations of one section H(s) = num(s) / den(s) (relative factors, applied i
   series form P = P_rest H this flips the sign of the mode's contribution P_rest (H - H(0)),
   which is what "the mode's gain changes sign" means in the modal form sum_i k_i / (s^2 + ...).
 
+A ``[plant.modes]`` plant (a sum of modes) is varied mode by mode (``[[population.modes]]``):
+each mode's frequency, damping ratio and residue times its own factor, and the member is
+realized in the checked modal form of :mod:`dobgen.plant.modal` (never through polynomials).
+
 ``loop_gain`` multiplies the whole plant.  The member list is: the nominal plant first,
 then the corners (every combination of the lower and upper ends of each non-zero range and,
 for a ``sign_flip`` section, of flipped / not flipped), then ``samples`` members drawn
@@ -33,12 +37,14 @@ import numpy as np
 from dobgen.balance import balanced
 from dobgen.errors import DesignError, SpecError
 from dobgen.lti import StateSpace, c2d, series, tf2ss
-from dobgen.plant.build import build_plant
+from dobgen.plant.build import build_plant, modal_plant
 from dobgen.plant.frd import fit_order, load_frd
+from dobgen.plant.modal import ModeSet
 from dobgen.spec.checks import check_variations
 from dobgen.spec.schema import PopulationSpec, Section, Spec
 
 __all__ = [
+    "MODE_KEY",
     "Member",
     "scale_frequency",
     "scale_damping",
@@ -149,6 +155,8 @@ def _scaled(g: StateSpace, k: float) -> StateSpace:
 # ---------------------------------------------------------------------------
 # the dimensions of the uncertainty
 
+MODE_KEY = "mode:"  # parameter keys of a [plant.modes] plant's mode: "mode:<name>.frequency"
+
 
 @dataclass(frozen=True)
 class _Dim:
@@ -169,19 +177,36 @@ def _dims(pop: PopulationSpec) -> list[_Dim]:
                 out.append(_Dim(f"{s.name}.{k}", 1 + lo, 1 + hi))
         if s.sign_flip:
             out.append(_Dim(f"{s.name}.sign_flip", 0.0, 1.0, True))
+    for m in pop.modes:
+        for k in ("frequency", "damping", "gain"):
+            lo, hi = getattr(m, k)
+            if (lo, hi) != (0.0, 0.0):
+                out.append(_Dim(f"{MODE_KEY}{m.name}.{k}", 1 + lo, 1 + hi))
     return out
+
+
+def _modal_member(spec: Spec, name: str, by_mode: dict) -> StateSpace:
+    """The ``[plant.modes]`` plant with each mode's factors, realized and checked."""
+    if spec.plant_modes is None:
+        raise SpecError("population.modes", "the plant has no [plant.modes] table to vary")
+    ms = ModeSet.of(spec.plant_modes).varied(by_mode)
+    return modal_plant(spec, ms, f"population member {name}")
 
 
 def build_member(spec: Spec, name: str, values: dict) -> Member:
     """The plant with the given factors (keys as in :class:`Member.params`)."""
     fs = spec.sample_rate_hz
     by_section: dict[str, dict] = {}
+    by_mode: dict[str, dict] = {}
     for k, v in values.items():
         if k == "loop_gain":
             continue
-        sec, what = k.split(".", 1)
-        by_section.setdefault(sec, {})[what] = v
-    if by_section:
+        into = by_mode if k.startswith(MODE_KEY) else by_section
+        sec, what = k.removeprefix(MODE_KEY).rsplit(".", 1)
+        into.setdefault(sec, {})[what] = v
+    if by_mode:
+        P = _modal_member(spec, name, by_mode)
+    elif by_section:
         if not spec.sections:
             raise SpecError(
                 "population.sections",

@@ -39,6 +39,7 @@ RESERVED_NAMES = ("dob", "sil", "pil", "test", "model", "codegen", "makefile", "
 MAX_PLANT_ORDER = 20
 MAX_NOMINAL_ORDER = 12
 MAX_GENERALIZED_ORDER = 26
+MAX_CONVEX_PLANT_ORDER = 120  # the convex method: no LMI, the loop's maps carry the plant
 
 
 def check_name(name: str, path: str = "name") -> str:
@@ -84,14 +85,24 @@ def _orders(sp: Spec) -> tuple[int, int]:
         return frd.order or frd.max_order, n_n
     if sp.plant_ss is not None:
         return len(sp.plant_ss.A), len(sp.nominal_ss.A)
+    pm = getattr(sp, "plant_modes", None)
+    if pm is not None:
+        return 2 * len(pm.f_hz), 2 * len(set(sp.nominal))
     return (
         sum(len(x.den) - 1 for x in sp.sections),
         sum(len(x.den) - 1 for x in sp.sections if x.name in sp.nominal),
     )
 
 
-def _modes(sections, names, ss) -> list[tuple[str, complex]]:
-    """(where, pole) for every pole of the given sections (or the state space)."""
+def _modes(sections, names, ss, table=None) -> list[tuple[str, complex]]:
+    """(where, pole) for every pole of the given sections (or the state space, or the modes of
+    a ``[plant.modes]`` table among ``names``)."""
+    if table is not None:
+        return [
+            (f"mode {m!r}", complex(-z * 2 * np.pi * f, 2 * np.pi * f * np.sqrt(1 - z * z)))
+            for m, f, z in zip(table.names, table.f_hz, table.zeta)
+            if m in names
+        ]
     if ss is not None:
         return [("state space", complex(r)) for r in np.linalg.eigvals(np.array(ss.A))]
     return [
@@ -109,11 +120,22 @@ def check_sizes(sp: Spec) -> None:
     """
     n_p, n_n = _orders(sp)
     where = "plant.state_space" if sp.plant_ss is not None else "plant.sections"
+    if sp.plant_modes is not None:
+        where = "plant.modes"
     frd = getattr(sp, "plant_frd", None)
     if (
         frd is not None
     ):  # a measured plant: the fit order (or its upper limit) is what sets the size
         where = "plant.fit.order" if frd.order else "plant.fit.max_order"
+    if sp.synthesis.method == "convex":  # no LMI: the convex problem has its own size guard
+        if n_p > MAX_CONVEX_PLANT_ORDER:
+            raise SpecError(
+                where,
+                f"the plant has order {n_p}; the convex method handles at most "
+                f"{MAX_CONVEX_PLANT_ORDER} (every closed-loop map of the Youla problem carries "
+                "the plant's states): reduce the model first",
+            )
+        n_p = 0  # the LMI limits below are not this method's
     if n_p > MAX_PLANT_ORDER:
         raise SpecError(
             where,
@@ -131,6 +153,8 @@ def check_sizes(sp: Spec) -> None:
             f"the synthesis problem): use a low-order nominal model of the dominant dynamics",
         )
     w = sp.weight
+    if sp.synthesis.method == "convex":
+        return
     n_g = n_p + n_n + sp.implementation.delay_samples + w.order + 2 * len(w.peaks)
     if n_g > MAX_GENERALIZED_ORDER:
         raise SpecError(
@@ -147,7 +171,7 @@ def check_sampling(sp: Spec) -> None:
     fs = sp.sample_rate_hz
     nyq = np.pi * fs  # rad/s
     ny = f"Nyquist {fs / 2:g} Hz at sample_rate_hz = {fs:g}"
-    for where, r in _modes(sp.sections, sp.nominal, sp.nominal_ss):
+    for where, r in _modes(sp.sections, sp.nominal, sp.nominal_ss, sp.plant_modes):
         if abs(r.imag) > nyq:
             raise SpecError(
                 "plant.nominal" if sp.plant_ss is None else "plant.nominal_state_space",
@@ -196,10 +220,12 @@ def sampling_notes(sp: Spec) -> list[str]:
     """Facts about the sampling a user should know but that are not errors (printed by the CLI)."""
     fs = sp.sample_rate_hz
     names = tuple(x.name for x in sp.sections)
+    if sp.plant_modes is not None:
+        names = sp.plant_modes.names
     above = sorted(
         {
             float(f"{abs(r) / 2 / np.pi:.4g}")
-            for _, r in _modes(sp.sections, names, sp.plant_ss)
+            for _, r in _modes(sp.sections, names, sp.plant_ss, sp.plant_modes)
             if abs(r.imag) > np.pi * fs
         }
     )

@@ -111,6 +111,21 @@ def _section() -> dict:
     return _table(props, ("name", "kind"))
 
 
+def _modes() -> dict:
+    nums = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+    return _table(
+        {
+            "gain": _num("gain multiplying every residue"),
+            "freq_hz": nums | {"description": "mode frequencies (Hz); 0: the rigid body"},
+            "zeta": nums | {"description": "damping ratios (0 for the rigid body)"},
+            "residue": nums | {"description": "residues: P = gain sum r / (s^2 + 2 z w s + w^2)"},
+            "names": {"type": "array", "items": {"type": "string"}, "description": "mode names"},
+        },
+        ("freq_hz", "zeta", "residue"),
+        desc="the plant as a sum of modes (modal form)",
+    )
+
+
 def _plant() -> dict:
     fit = {
         "order": _int("fitted plant order (0: the smallest that fits)", 0, 40),
@@ -132,11 +147,12 @@ def _plant() -> dict:
             "nominal_state_space": _STATE_SPACE,
             "frd": _str("measured frequency response: a .csv, .npz or .mat file"),
             "fit": _table(fit, desc="the fit of plant.frd"),
+            "modes": _modes(),
             "input_full_scale": _num("full scale of the plant input u", exclusiveMinimum=0),
             "u_unit": unit | {"description": "unit of u (DBC, C comments)"},
             "y_unit": unit | {"description": "unit of y (DBC, C comments)"},
         },
-        desc="the plant: sections with nominal, a state space with its nominal, or frd",
+        desc="the plant: sections with nominal, a state space with its nominal, frd, or modes",
     )
 
 
@@ -263,6 +279,17 @@ def _population() -> dict:
             "seed": _int("random seed", 0, 2**31 - 1),
             "max_corners": _int("most corners", 1, 1 << 20),
             "sections": _array(variation),
+            "modes": _array(
+                _table(
+                    {
+                        "name": _str("a mode of plant.modes, or * for every flexible mode"),
+                        "frequency": _RANGE,
+                        "damping": _RANGE,
+                        "gain": _RANGE,
+                    },
+                    ("name",),
+                )
+            ),
             "variants": _array(variant),
             "design": _str("nominal, or robust over the members", ("nominal", "robust")),
             "ms_allowance_db": _num(

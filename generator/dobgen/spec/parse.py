@@ -131,8 +131,9 @@ def parse_spec(data: dict, sha256: str = "") -> Spec:
     can = attempt(lambda: parse_can(t.get("can", {})))
     notes = attempt(t.string, "notes", "")
     names = tuple(x.name for x in plant.sections) if plant is not None else None
+    modes = plant.plant_modes if plant is not None else None
     pop = attempt(
-        lambda: parse_population(t.get("population"), names) if t.has("population") else None
+        lambda: parse_population(t.get("population"), names, modes) if t.has("population") else None
     )
     dset = attempt(
         lambda: (
@@ -148,7 +149,7 @@ def parse_spec(data: dict, sha256: str = "") -> Spec:
         name, desc, fs, plant.sections, plant.nominal, plant.plant_ss, plant.nominal_ss,
         outer, weight, synth, plant.input_full_scale, impl, dist, base, can, notes, sha256,
         population=pop, disturbance_set=dset, convex=cvx, plant_frd=plant.plant_frd,
-        units=plant.units, codegen=cgen,
+        units=plant.units, codegen=cgen, plant_modes=plant.plant_modes,
     )  # fmt: skip
     check_tables(sp)
     check_proper(sp)

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from dobgen.errors import SpecError
+from dobgen.spec.modes import parse_mode_variations
 from dobgen.spec.reader import (
     MAX_DATA_BYTES,
     Table,
@@ -22,6 +23,7 @@ from dobgen.spec.reader import (
 from dobgen.spec.schema import (
     DisturbanceSetSpec,
     FlutterSpec,
+    ModalPlantSpec,
     PlantVariant,
     PopulationSpec,
     SectionVariation,
@@ -81,9 +83,13 @@ def _variants(t: Table) -> list[PlantVariant]:
     return variants
 
 
-def parse_population(v: Any, section_names: tuple[str, ...] | None) -> PopulationSpec:
-    """Validate ``[population]`` (``section_names`` None: not known, not checked)."""
+def parse_population(
+    v: Any, section_names: tuple[str, ...] | None, modes: ModalPlantSpec | None = None
+) -> PopulationSpec:
+    """Validate ``[population]`` (``section_names`` None: not known, not checked; ``modes``:
+    the ``[plant.modes]`` table the ``[[population.modes]]`` refer to)."""
     t = Table(v, "population")
+    mode_vars = parse_mode_variations(t, modes)
     secs = []
     for s in read_tables(t, "sections"):
         name = s.string("name")
@@ -117,6 +123,7 @@ def parse_population(v: Any, section_names: tuple[str, ...] | None) -> Populatio
         max_corners=read_int(t, "max_corners", 4096, 1, 1 << 20),
         sections=tuple(secs),
         variants=tuple(variants),
+        modes=mode_vars,
         design=t.string("design", "nominal", choices=("nominal", "robust")),
         ms_allowance_db=t.number("ms_allowance_db", 0.5, nonneg=True, hi=20.0),
         objective=t.string("objective", "bandwidth", choices=("bandwidth", "pes_3sigma")),
@@ -231,7 +238,11 @@ def parse_population_tables(data: dict, spec: Spec) -> Spec:
         data = {k: data[k] for k in ("population", "disturbance_set") if k in data}
     t = Table(data, "")
     names = tuple(x.name for x in spec.sections)
-    pop = parse_population(t.get("population"), names) if t.has("population") else spec.population
+    pop = (
+        parse_population(t.get("population"), names, spec.plant_modes)
+        if t.has("population")
+        else spec.population
+    )
     dset = (
         parse_disturbance_set(t.get("disturbance_set"))
         if t.has("disturbance_set")

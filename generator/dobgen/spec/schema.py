@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "Section",
+    "ModalPlantSpec",
+    "ModeVariation",
     "StateSpaceData",
     "PolePair",
     "RealPole",
@@ -51,6 +53,20 @@ class Section:
     kind: str
     num: tuple[float, ...]  # polynomial in s, highest power first
     den: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ModalPlantSpec:
+    """``[plant.modes]``: the plant as a sum of modes,
+    ``gain * sum_i residue_i / (s^2 + 2 zeta_i w_i s + w_i^2)`` (``w_i = 0``: the rigid body
+    ``residue / s^2``), as HDD benchmarks write it; ``names`` label the modes (``rigid`` for
+    f = 0, else ``mode<i>``, the table's 1-based index)."""
+
+    names: tuple[str, ...]
+    f_hz: tuple[float, ...]
+    zeta: tuple[float, ...]
+    residue: tuple[float, ...]
+    gain: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -232,6 +248,7 @@ class Spec:
     plant_frd: FrdSpec | None = None
     units: UnitsSpec = field(default_factory=lambda: UnitsSpec())
     codegen: CodegenSpec = field(default_factory=lambda: CodegenSpec())
+    plant_modes: ModalPlantSpec | None = None  # [plant.modes]: a sum of modes (modal form)
 
 
 FS_MIN_HZ = 0.1  # below: not a sampled motion-control loop
@@ -253,6 +270,17 @@ class SectionVariation:
     damping: tuple[float, float] = (0.0, 0.0)
     gain: tuple[float, float] = (0.0, 0.0)
     sign_flip: bool = False
+
+
+@dataclass(frozen=True)
+class ModeVariation:
+    """Relative variations of the modes of a ``[plant.modes]`` plant: one mode by name, or
+    ``"*"`` for every flexible mode (each with its own, independent factor)."""
+
+    name: str
+    frequency: tuple[float, float] = (0.0, 0.0)
+    damping: tuple[float, float] = (0.0, 0.0)
+    gain: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -285,6 +313,7 @@ class PopulationSpec:
         "bandwidth"  # robust: widest bandwidth | "pes_3sigma": least worst-case PES 3-sigma
     )
     pes_3sigma_max: float | None = None  # robust: worst-case PES 3-sigma (disturbance set) <= this
+    modes: tuple[ModeVariation, ...] = ()  # [[population.modes]] of a [plant.modes] plant
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from dobgen.errors import SpecError
+from dobgen.spec.modes import parse_modes
 from dobgen.spec.reader import Table, read_matrix, read_poly
-from dobgen.spec.schema import SECTION_KINDS, FrdSpec, Section, StateSpaceData, UnitsSpec
+from dobgen.spec.schema import (
+    SECTION_KINDS,
+    FrdSpec,
+    ModalPlantSpec,
+    Section,
+    StateSpaceData,
+    UnitsSpec,
+)
 
 __all__ = ["MAX_COEF", "PlantTable", "parse_plant", "parse_section", "parse_state_space"]
 
@@ -160,6 +168,7 @@ class PlantTable:
     nominal_order: int
     input_full_scale: float
     units: UnitsSpec
+    plant_modes: ModalPlantSpec | None = None
 
 
 def _sections(p: Table) -> tuple[tuple[Section, ...], tuple[str, ...], int]:
@@ -194,9 +203,16 @@ def parse_plant(v: Any) -> PlantTable:
     plant_ss = nominal_ss = None
     plant_frd = None
     nominal: tuple[str, ...] = ()
-    if sum(p.has(k) for k in ("sections", "state_space", "frd")) > 1:
-        raise SpecError("plant", "give one of plant.sections, plant.state_space or plant.frd")
-    if p.has("sections"):
+    plant_modes = None
+    if sum(p.has(k) for k in ("sections", "state_space", "frd", "modes")) > 1:
+        raise SpecError(
+            "plant", "give one of plant.sections, plant.state_space, plant.frd or plant.modes"
+        )
+    if p.has("modes"):
+        plant_modes, nominal, nominal_order = parse_modes(
+            p.get("modes"), p.get("nominal") if p.has("nominal") else None
+        )
+    elif p.has("sections"):
         sections, nominal, nominal_order = _sections(p)
     elif p.has("state_space"):
         plant_ss = parse_state_space(p.get("state_space"), "plant.state_space")
@@ -220,7 +236,8 @@ def parse_plant(v: Any) -> PlantTable:
         raise SpecError(
             "plant",
             "required: plant.sections (with plant.nominal), plant.state_space (with "
-            "plant.nominal_state_space) or plant.frd (a measured frequency response)",
+            "plant.nominal_state_space), plant.frd (a measured frequency response) or "
+            "plant.modes (a sum of modes)",
         )
     full_scale = p.number("input_full_scale", 1.0, positive=True)
     units = _units(p)
@@ -230,8 +247,10 @@ def parse_plant(v: Any) -> PlantTable:
         raise SpecError(
             e.path,
             e.message + "; a plant is given as plant.sections (with plant.nominal), "
-            "plant.state_space (with plant.nominal_state_space) or plant.frd (with plant.fit)",
+            "plant.state_space (with plant.nominal_state_space), plant.frd (with plant.fit) "
+            "or plant.modes (with plant.nominal)",
         ) from None
     return PlantTable(
-        sections, nominal, plant_ss, nominal_ss, plant_frd, nominal_order, full_scale, units
-    )
+        sections, nominal, plant_ss, nominal_ss, plant_frd, nominal_order, full_scale, units,
+        plant_modes,
+    )  # fmt: skip

@@ -162,7 +162,7 @@ def with_samples(spec: Spec, samples: int | None) -> Spec:
     if samples is None:
         return spec
     pop = spec.population or PopulationSpec()
-    if samples and not (pop.loop_gain != (0.0, 0.0) or pop.sections):
+    if samples and not (pop.loop_gain != (0.0, 0.0) or pop.sections or pop.modes):
         raise SpecError(
             "population", "--samples needs ranges to sample: the spec's [population] has none"
         )
