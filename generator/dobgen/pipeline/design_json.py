@@ -191,7 +191,8 @@ def check_design_data(data: dict, where: str = "design.json") -> None:
         raise CodegenError(f"{where}: spec_sha256 must be a string")
     _num(data, "certificate.gamma", where)
     _num(data, "certificate.hinf_norm", where)
-    if data.get("metrics", {}).get("pes_improvement_pct") != "nan":  # "nan": not established
+    metrics = data.get("metrics")
+    if not (isinstance(metrics, dict) and metrics.get("pes_improvement_pct") == "nan"):
         _num(data, "metrics.pes_improvement_pct", where)
     systems = data.get("systems")
     if not isinstance(systems, dict):
