@@ -38,13 +38,19 @@ __all__ = ["design", "codegen", "tradeoff_cmd", "example_cmd", "schema_cmd"]
     "DO (the outputs are written all the same)",
 )
 @click.option(
+    "--relax",
+    is_flag=True,
+    help="when the outer-loop targets are not reachable, design with the nearest reachable set "
+    "the search found (printed, and stated in report.md) instead of refusing",
+)
+@click.option(
     "--fast",
     is_flag=True,
     help="skip the limit-of-performance solve and the time-domain check of the PES variance "
     "(same DO and figures; those checks are reported as not established), for iterating",
 )
 @common_options
-def design(spec, out, force, as_json, compare, strict, fast):
+def design(spec, out, force, as_json, compare, strict, relax, fast):
     """Design the DO for SPEC (TOML) in the spec's domain (synthesis.domain)."""
 
     def body():
@@ -54,7 +60,7 @@ def design(spec, out, force, as_json, compare, strict, fast):
         from dobgen.spec.parse import load_spec, sampling_notes
 
         if is_multi_spec(spec):  # plant.actuators: n actuators, one measurement
-            for flag, given in (("--compare", compare), ("--fast", fast)):
+            for flag, given in (("--compare", compare), ("--fast", fast), ("--relax", relax)):
                 if given:
                     raise UsageError(
                         flag,
@@ -70,7 +76,7 @@ def design(spec, out, force, as_json, compare, strict, fast):
 
         for n in sampling_notes(sp):
             echo(f"dobgen: note: {n}", err=True)
-        d = run_design(sp, fast=fast)
+        d, relaxed = _design_relaxed(run_design, sp, fast, relax)
         rows = None
         if compare:
             from dobgen.pipeline.design import compare_baselines
@@ -82,7 +88,7 @@ def design(spec, out, force, as_json, compare, strict, fast):
 
             progress.stage("writing the report and plots")
             with od.staging() as tmp:
-                for note in write_outputs(d, tmp, rows):
+                for note in write_outputs(d, tmp, rows, relaxed=relaxed):
                     echo(f"dobgen: note: {note}", err=True)
         if as_json:
             m = d.metrics()
@@ -97,7 +103,7 @@ def design(spec, out, force, as_json, compare, strict, fast):
         else:
             from dobgen.report.design import render_report
 
-            echo(render_report(d, rows))
+            echo(render_report(d, rows, relaxed=relaxed))
         v = d.verdicts  # the same facts as Design.warnings
         for line in v.lines:
             echo(line, err=bool(as_json))
@@ -107,6 +113,27 @@ def design(spec, out, force, as_json, compare, strict, fast):
         return 0
 
     run(body)
+
+
+def _design_relaxed(run_design, sp, fast: bool, relax: bool):
+    """The design of ``sp``; with ``relax``, unreachable outer-loop targets are replaced by the
+    nearest reachable set the search found (the changes are returned, for the report)."""
+    import dataclasses
+
+    from dobgen.loop.outer import UnreachableTargets
+
+    try:
+        return run_design(sp, fast=fast), ()
+    except UnreachableTargets as e:
+        if not relax or e.proposal is None:
+            raise
+        echo(
+            "dobgen: --relax: the outer-loop targets are not reachable; designing with the "
+            f"nearest reachable set found: {'; '.join(e.changes)}",
+            err=True,
+        )
+        sp = dataclasses.replace(sp, outer_loop=e.proposal)
+        return run_design(sp, fast=fast), e.changes
 
 
 @main.command()

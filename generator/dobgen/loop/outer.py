@@ -8,7 +8,7 @@ The loop gain with negative-feedback convention is L_o = P * K (sI - A_C)^-1 L.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -24,6 +24,7 @@ __all__ = [
     "REST_MULTIPLES",
     "REST_ZETA",
     "TARGET_TOL",
+    "UnreachableTargets",
     "check_crossover",
     "controller",
     "describe_poles",
@@ -184,22 +185,143 @@ def _starts(pair: bool):
     return starts, bounds
 
 
-def _unreachable(ol: OuterLoop, want, got, used) -> DesignError:
-    names = ("fc", "GM", "PM", "Ms")
-    units = (" Hz", " dB", " deg", " dB")
-    fmt = lambda v, i: f"{names[i]} {v:.4g}{units[i]}"  # noqa: E731
-    wanted = ", ".join(fmt(want[i], i) for i in range(4) if used[i])
-    reached = ", ".join(fmt(got[i], i) for i in range(4))
-    return DesignError(
-        "outer-loop targets not reachable with estimator-based state feedback on this plant: "
-        f"wanted {wanted}; best found {reached}"
-        f"{'' if ol.figures.stable else ' (the loop is unstable)'} with controller poles "
-        f"{describe_poles(ol.controller_poles)} and estimator poles "
-        f"{describe_poles(ol.estimator_poles)} "
-        "(tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB); relax the targets, or give "
-        "outer_loop.method = "
-        f'"poles" (for example these poles, adjusted)'
-    )
+_NAMES = ("fc", "GM", "PM", "Ms")
+_UNITS = (" Hz", " dB", " deg", " dB")
+_KEYS = ("crossover_hz", "gain_margin_db", "phase_margin_deg", "sensitivity_peak_db")
+_TOL_TEXT = "tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB"
+_FAIL = (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError)
+
+
+class UnreachableTargets(DesignError):
+    """The outer-loop targets are out of reach of the search.
+
+    Attributes
+    ----------
+    binding : tuple of str
+        The targets the search misses (``fc``, ``GM``, ``PM``, ``Ms``) with the others met.
+    never : tuple of str
+        The targets no loop the search tried can meet (a GM target on loops without a phase
+        crossover, whose gain margin is infinite).
+    proposal : OuterLoopSpec or None
+        The nearest reachable set of targets the search found (the poles that reach it ride
+        along as the search's first start), None when no stable loop was found.
+    changes : tuple of str
+        The proposal against the spec, one target a line (``PM 75 -> 85.3 deg``).
+    """
+
+    def __init__(self, message: str, binding=(), never=(), proposal=None, changes=()):
+        super().__init__(message)
+        self.binding = tuple(binding)
+        self.never = tuple(never)
+        self.proposal = proposal
+        self.changes = tuple(changes)
+
+
+def _fmt(v: float, i: int) -> str:
+    return f"{_NAMES[i]} {v:.4g}{_UNITS[i]}"
+
+
+def _rounded(v: float, i: int) -> float:
+    """A reached figure at a precision well inside its tolerance (fc 4 digits, 0.01 dB, 0.1 deg)."""
+    if i == 0:
+        return float(f"{v:.4g}")
+    return round(float(v), 1 if i == 2 else 2)
+
+
+class _Targets:
+    """The target search of one spec: residuals over (log frequency ratios, damping ratios)."""
+
+    def __init__(self, P, Pn, spec: OuterLoopSpec):
+        self.P, self.Pn, self.spec, self.n = P, Pn, spec, Pn.n
+        self.wc = spec.crossover_rad_s
+        gm, ms = spec.gain_margin_db, spec.sensitivity_peak_db
+        self.want = np.array(
+            [
+                self.wc / (2 * np.pi),
+                np.nan if gm is None else gm,
+                spec.phase_margin_deg,
+                np.nan if ms is None else ms,
+            ]
+        )
+        self.used = np.isfinite(self.want)
+        tol = TARGET_TOL
+        self.scale = np.array([self.want[0] * tol["fc_rel"], tol["gm_db"], tol["pm_deg"], 0.0])
+        self.scale[3] = tol["ms_db"]
+        self.pair = self.n >= 2
+        self.stable_seen = 0  # stable loops evaluated, and those with a phase crossover
+        self.gm_seen = 0
+
+    def unpack(self, x):
+        n, wc = self.n, self.wc
+        if self.pair:
+            return dominant_poles(wc * np.exp(x[0]), x[1], n), dominant_poles(
+                wc * np.exp(x[2]), x[3], n
+            )
+        return dominant_poles(wc * np.exp(x[0]), None, n), dominant_poles(
+            wc * np.exp(x[1]), None, n
+        )
+
+    def hint(self, bounds) -> list | None:
+        """The spec's poles (a proposal's witness) as a start, when they fit the search's form."""
+        cp, ep = self.spec.controller_poles, self.spec.estimator_poles
+        if not cp or not ep:
+            return None
+        x = []
+        for poles in (cp, ep):
+            if dominant_poles(poles[0].w_rad_s, getattr(poles[0], "zeta", None), self.n) != tuple(
+                poles
+            ):
+                return None
+            x.append(np.log(poles[0].w_rad_s / self.wc))
+            if self.pair:
+                x.append(poles[0].zeta)
+        return list(np.clip(x, bounds[0], bounds[1]))
+
+    def evaluate(self, x) -> tuple[OuterLoop | None, np.ndarray]:
+        try:
+            ol = _design(self.P, self.Pn, *self.unpack(x))
+        except _FAIL:
+            return None, np.full(4, np.nan)
+        f = ol.figures
+        if f.stable:
+            self.stable_seen += 1
+            self.gm_seen += bool(np.isfinite(f.gm_db))
+        return ol, np.array([f.fc_hz, f.gm_db, f.pm_deg, f.ms_db])
+
+    def resid(self, x, used, want, weight=None):
+        ol, got = self.evaluate(x)
+        v = got[used]
+        if ol is None or not ol.figures.stable or not np.all(np.isfinite(v)):
+            return np.full(int(used.sum()), 1e3)
+        r = (v - want[used]) / self.scale[used]
+        return r if weight is None else r * weight[used]
+
+    def misses(self, got, used, want) -> np.ndarray:
+        """Per target: the miss in tolerances (0 for a target not used)."""
+        r = np.zeros(4)
+        r[used] = np.abs((got[used] - want[used]) / self.scale[used])
+        return np.where(np.isfinite(r), r, np.inf)
+
+    def minimize(self, used, want, starts, bounds, weight=None, nfev=60):
+        best = None
+        with progress.bar("outer-loop target search", total=len(starts)) as advance:
+            for x0 in starts:
+                r = least_squares(
+                    self.resid,
+                    x0,
+                    bounds=bounds,
+                    diff_step=1e-4,
+                    xtol=1e-10,
+                    ftol=1e-10,
+                    max_nfev=nfev,
+                    args=(used, want, weight),
+                )
+                advance()
+                if best is None or r.cost < best.cost:
+                    best = r
+                if np.all(np.abs(r.fun) <= 1.0) and weight is None:
+                    break
+        return best
 
 
 def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
@@ -208,80 +330,142 @@ def _search(P, Pn, spec: OuterLoopSpec) -> OuterLoop:
 
     Any nominal order: the dominant pair of each (a real pole for a first-order nominal model)
     is searched, the other poles sit at fixed multiples of its frequency (:func:`dominant_poles`).
+    Every start is tried before the targets are called unreachable; then :func:`_diagnose`
+    names the binding targets and the nearest reachable set (:class:`UnreachableTargets`).
     """
-    n = Pn.n
-    wc = spec.crossover_rad_s
-    want = np.array(
-        [
-            wc / (2 * np.pi),
-            np.nan if spec.gain_margin_db is None else spec.gain_margin_db,
-            spec.phase_margin_deg,
-            np.nan if spec.sensitivity_peak_db is None else spec.sensitivity_peak_db,
-        ]
-    )
-    used = np.isfinite(want)
-    tgt = want[used]
-    scale = np.array(
-        [
-            want[0] * TARGET_TOL["fc_rel"],
-            TARGET_TOL["gm_db"],
-            TARGET_TOL["pm_deg"],
-            TARGET_TOL["ms_db"],
-        ]
-    )[used]
-    pair = n >= 2
-
-    def unpack(x):
-        if pair:
-            return dominant_poles(wc * np.exp(x[0]), x[1], n), dominant_poles(
-                wc * np.exp(x[2]), x[3], n
-            )
-        return dominant_poles(wc * np.exp(x[0]), None, n), dominant_poles(
-            wc * np.exp(x[1]), None, n
-        )
-
-    def figures(ol):
-        f = ol.figures
-        return np.array([f.fc_hz, f.gm_db, f.pm_deg, f.ms_db])
-
-    def resid(x):
-        try:
-            ol = _design(P, Pn, *unpack(x))
-        except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError):
-            return np.full(len(tgt), 1e3)
-        v = figures(ol)[used]
-        if not ol.figures.stable or not np.all(np.isfinite(v)):
-            return np.full(len(tgt), 1e3)
-        return (v - tgt) / scale
-
-    starts, bounds = _starts(pair)
-    best, costs = None, []
-    with progress.bar("outer-loop target search", total=len(starts)) as advance:
-        for x0 in starts:
-            r = least_squares(
-                resid, x0, bounds=bounds, diff_step=1e-4, xtol=1e-10, ftol=1e-10, max_nfev=60
-            )
-            advance()
-            if best is None or r.cost < best.cost:
-                best = r
-            if np.all(np.abs(r.fun) <= 1.0):
-                break
-            # two starts ending in the same minimum, short of the targets: the targets are out of
-            # reach
-            if any(abs(c - r.cost) <= 1e-3 * max(c, 1e-12) for c in costs):
-                break
-            costs.append(r.cost)
-    try:
-        ol = _design(P, Pn, *unpack(best.x))
-    except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
+    t = _Targets(P, Pn, spec)
+    starts, bounds = _starts(t.pair)
+    hint = t.hint(bounds)
+    starts = ([hint] if hint is not None else []) + list(starts)
+    best = t.minimize(t.used, t.want, starts, bounds)
+    ol, got = t.evaluate(best.x)
+    if ol is None:
         raise DesignError(
-            f"outer-loop target search found no usable poles for this plant ({e}); "
-            f'give outer_loop.method = "poles"'
-        ) from None
-    got = figures(ol)
-    if not ol.figures.stable or not np.all(np.abs((got[used] - tgt) / scale) <= 1.0):
-        raise _unreachable(ol, want, got, used)
-    return ol
+            "outer-loop target search found no usable poles for this plant; "
+            'give outer_loop.method = "poles"'
+        )
+    if ol.figures.stable and np.all(t.misses(got, t.used, t.want) <= 1.0):
+        return ol
+    raise _diagnose(t, best.x, starts, bounds)
+
+
+def _never(t: _Targets, used) -> np.ndarray:
+    """Targets no loop of the search can meet: GM when no stable loop had a phase crossover."""
+    never = np.zeros(4, dtype=bool)
+    never[1] = bool(used[1] and t.stable_seen and not t.gm_seen)
+    return never
+
+
+def _single_binding(t: _Targets, x, used, bounds):
+    """The one target that binds alone: freed (a small pull), the others are met. Returns
+    (index, x) of the smallest relaxation, or None."""
+    ol, got = t.evaluate(x)
+    miss = t.misses(got, used, t.want)
+    found = None
+    for i in [j for j in np.argsort(-miss) if used[j] and miss[j] > 1.0][:2]:
+        w = np.ones(4)
+        w[i] = 0.02
+        r = t.minimize(used, t.want, [x], bounds, weight=w, nfev=25)
+        ol_i, g = t.evaluate(r.x)
+        m = t.misses(g, used, t.want)
+        if ol_i is not None and ol_i.figures.stable and np.all(np.delete(m, i) <= 1.0):
+            if found is None or m[i] < found[2]:
+                found = (i, r.x, m[i])
+    return None if found is None else found[:2]
+
+
+def _proposal(t: _Targets, x, used, keep) -> tuple[np.ndarray, bool]:
+    """Targets reached at x: the wanted value where ``keep`` and met, else the reached one
+    (rounded); and whether x meets them (the witness)."""
+    ol, got = t.evaluate(x)
+    prop = np.full(4, np.nan)
+    for i in np.flatnonzero(used):
+        met = t.misses(got, used, t.want)[i] <= 1.0
+        prop[i] = t.want[i] if keep[i] and met else _rounded(got[i], i)
+    ok = ol is not None and ol.figures.stable and bool(np.all(t.misses(got, used, prop) <= 1.0))
+    return prop, ok
+
+
+def _diagnose(t: _Targets, x, starts, bounds) -> UnreachableTargets:
+    """Why the targets are out of reach and the nearest set the search reaches."""
+    never = _never(t, t.used)
+    used = t.used & ~never
+    if never.any():  # search again without the target that cannot be met
+        x = t.minimize(used, t.want, [x, *starts], bounds).x
+    ol, got = t.evaluate(x)
+    if ol is None or not ol.figures.stable:
+        return _message(t, ol, got, never, (), None)
+    single = _single_binding(t, x, used, bounds)
+    if single is not None:
+        x = single[1]
+        prop, ok = _proposal(t, x, used, keep=np.arange(4) != single[0])
+    else:
+        prop, ok = _proposal(t, x, used, keep=np.ones(4, dtype=bool))
+    if not ok:  # rounding or a drift of a kept target: every target at its reached value
+        prop, ok = _proposal(t, x, used, keep=np.zeros(4, dtype=bool))
+    ol, got = t.evaluate(x)
+    binding = [i for i in np.flatnonzero(used) if t.misses(got, used, t.want)[i] > 1.0]
+    if single is not None:
+        binding = [single[0]]
+    return _message(t, ol, got, never, binding, prop if ok else None)
+
+
+def _proposal_spec(t: _Targets, prop, ol: OuterLoop) -> OuterLoopSpec:
+    return replace(
+        t.spec,
+        crossover_rad_s=float(2 * np.pi * prop[0]),
+        gain_margin_db=None if np.isnan(prop[1]) else float(prop[1]),
+        phase_margin_deg=float(prop[2]),
+        sensitivity_peak_db=None if np.isnan(prop[3]) else float(prop[3]),
+        controller_poles=ol.controller_poles,
+        estimator_poles=ol.estimator_poles,
+    )
+
+
+def _message(t: _Targets, ol, got, never, binding, prop) -> UnreachableTargets:
+    want, used = t.want, t.used
+    wanted = ", ".join(_fmt(want[i], i) for i in range(4) if used[i])
+    text = (
+        "outer-loop targets not reachable with estimator-based state feedback on this plant: "
+        f"wanted {wanted}"
+    )
+    for i in np.flatnonzero(never):
+        text += (
+            f"; {_fmt(want[i], i)} can never be met: none of the {t.stable_seen} stable loops "
+            "the search tried has a phase crossover below 0 dB (the gain margin is infinite), "
+            "drop gain_margin_db"
+        )
+    if binding:
+        text += "; binding: " + ", ".join(_NAMES[i] for i in binding)
+    never_names = tuple(_NAMES[i] for i in np.flatnonzero(never))
+    if ol is None:
+        text += '; no usable poles: give outer_loop.method = "poles"'
+        return UnreachableTargets(text, (), never_names)
+    reached = ", ".join(_fmt(got[i], i) for i in range(4))
+    text += (
+        f"; best found {reached}{'' if ol.figures.stable else ' (the loop is unstable)'} with "
+        f"controller poles {describe_poles(ol.controller_poles)} and estimator poles "
+        f"{describe_poles(ol.estimator_poles)} ({_TOL_TEXT})"
+    )
+    changes = []
+    spec = None
+    if prop is not None:
+        for i in range(4):
+            if used[i] and (np.isnan(prop[i]) or prop[i] != want[i]):
+                new = "dropped" if np.isnan(prop[i]) else f"{prop[i]:.4g}{_UNITS[i]}"
+                changes.append(f"{_NAMES[i]} {want[i]:.4g}{_UNITS[i]} -> {new}")
+        spec = _proposal_spec(t, prop, ol)
+        nearest = ", ".join(_fmt(prop[i], i) for i in range(4) if np.isfinite(prop[i]))
+        text += (
+            f"; the nearest reachable set found: {nearest} ({'; '.join(changes)}): rerun with "
+            "--relax to design with it, or set these targets, or give outer_loop.method = "
+            '"poles" with these poles'
+        )
+    else:
+        text += '; relax the targets, or give outer_loop.method = "poles"'
+    return UnreachableTargets(
+        text, tuple(_NAMES[i] for i in binding), never_names, spec, tuple(changes)
+    )
 
 
 def discrete_outer_loop(

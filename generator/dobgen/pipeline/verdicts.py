@@ -16,7 +16,7 @@ import numpy as np
 from dobgen.loop.method import NO, UNKNOWN, YES, Check, checks_ok
 from dobgen.lti import StateSpace
 
-__all__ = ["FAST_NOTE", "LOOP_CHECKS", "Verdicts", "verdicts"]
+__all__ = ["FAST_NOTE", "LOOP_CHECKS", "Verdicts", "do_stability", "verdicts"]
 
 FAST_NOTE = "skipped by --fast"
 # the loop-that-runs checks of Design.sampled.checks, with the names the terminal uses
@@ -98,15 +98,23 @@ def _loop_checks(checks: dict) -> list[str]:
     return out
 
 
-def _do_stability(K_d: StateSpace | None) -> list[str]:
+def do_stability(K_d: StateSpace | None) -> list[str]:
+    """The warning of an unstable discrete DO (empty for a stable one), with its worst pole in
+    z and as the equivalent s = fs ln z."""
     if K_d is None or K_d.n == 0:
         return []
-    rho = float(np.max(np.abs(np.linalg.eigvals(K_d.A))))
+    p = np.linalg.eigvals(K_d.A)
+    z = complex(p[np.argmax(np.abs(p))])
+    rho = abs(z)
     if rho < 1.0:
         return []
+    where = f"spectral radius {rho:.6f}"
+    if K_d.dt:
+        s = np.log(z) / K_d.dt
+        where += f", pole at z = {z.real:.6f}{z.imag:+.6f}j, s = {s.real:+.4g}{s.imag:+.4g}j rad/s"
     return [
-        f"the DO itself is unstable (spectral radius {rho:.6f}): the loop is stable with it "
-        "closed, but switching it on or off, or saturating it, is not covered"
+        f"the DO itself is unstable ({where}): the loop is stable with it closed, but switching "
+        "it on or off, or saturating it, is not covered, and dobgen codegen refuses it"
     ]
 
 
@@ -142,7 +150,7 @@ def verdicts(
     tl, tw = _targets((loop_checks or {}).get("outer_targets"))
     lines += tl
     warn += tw
-    other = _loop_checks(loop_checks or {}) + _do_stability(K_d)
+    other = _loop_checks(loop_checks or {}) + do_stability(K_d)
     if pes_ratio is not None and pes_ratio > 1.0:
         other.append(
             f"the DO makes the loop that runs worse: PES variance {100 * (pes_ratio - 1):+.2f} % "

@@ -23,6 +23,8 @@ def _bound_lines(r: ConvexResult, cs) -> list[str]:
         bl.append(f"|T| <= {b['mt_db']:.2f} dB")
     if b["noise_cap_pct"] is not None:
         bl.append(f"output-noise variance {b['noise_cap_pct']:+.1f} % at most")
+    else:  # stated, so that a reader sees the DO may amplify the sensor noise without limit
+        bl.append("output-noise variance not capped (convex.noise_cap_pct not set)")
     if b["pes_cap_pct"] is not None:
         bl.append(f"PES variance {b['pes_cap_pct']:+.1f} % at most")
     if b["effort_delta_db"] is not None:

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from dobgen.loop.data import report_lines as frd_lines
 from dobgen.loop.method import YES
 from dobgen.pipeline.design import Design
+from dobgen.pipeline.verdicts import do_stability
 from dobgen.report.certificate import report_lines as certificate_lines
 from dobgen.report.convex import limit_lines
 from dobgen.report.convex import report_lines as convex_lines
@@ -165,7 +166,7 @@ def _sampled(d: Design) -> list[str]:
         f"{_f('{:+.2f} dB', s['ms_increase_db'])}.",
         "",
     ]
-    for w in s.get("warnings", []):
+    for w in s.get("warnings", []) + do_stability(d.sampled.K_d):
         out += [f"**Warning:** {w}.", ""]
     for key, label in (
         ("ms_without", "Ms without the DO, two ways"),
@@ -267,7 +268,9 @@ PLOT_NAMES = ("weights.png", "open_loops.png", "nyquist.png", "sensitivity.png",
               "pes.png")  # fmt: skip
 
 
-def render_report(d: Design, baselines=None, plots: list[str] | None = None) -> str:
+def render_report(
+    d: Design, baselines=None, plots: list[str] | None = None, relaxed: tuple = ()
+) -> str:
     """report.md of a design.
 
     Parameters
@@ -278,6 +281,8 @@ def render_report(d: Design, baselines=None, plots: list[str] | None = None) -> 
     plots : list of str, optional
         The plot files written beside the report (None: none were written, e.g. the report
         printed to the terminal, or a core install without matplotlib; the section says so).
+    relaxed : tuple of str
+        The outer-loop targets ``dobgen design --relax`` changed (stated in their own section).
     """
     sp = d.spec
     out = [
@@ -294,6 +299,14 @@ def render_report(d: Design, baselines=None, plots: list[str] | None = None) -> 
         out += [
             f"**Designed with --fast:** skipped {' and '.join(d.skipped)} (reported below as not "
             "established or not computed); the DO and every figure are those of a full run.",
+            "",
+        ]
+    if relaxed:
+        out += [
+            "## Outer-loop targets relaxed",
+            "",
+            "The spec's outer-loop targets are not reachable; designed with `--relax` on the "
+            "nearest reachable set the target search found: " + "; ".join(relaxed) + ".",
             "",
         ]
     if sp.notes:

@@ -21,7 +21,9 @@ from dobgen.report.population import make_plots as population_plots
 __all__ = ["summary_lines", "write_outputs"]
 
 
-def write_outputs(d: Design, out_dir: str | Path, baselines: list[dict] | None = None) -> list[str]:
+def write_outputs(
+    d: Design, out_dir: str | Path, baselines: list[dict] | None = None, relaxed: tuple = ()
+) -> list[str]:
     """Write design.json, report.md and the plots of ``d`` into ``out_dir``.
 
     Parameters
@@ -31,6 +33,8 @@ def write_outputs(d: Design, out_dir: str | Path, baselines: list[dict] | None =
         An existing directory (a staging directory of :mod:`dobgen.app.outdir`).
     baselines : list of dict, optional
         The rows of :func:`dobgen.pipeline.design.compare_baselines` (``--compare``).
+    relaxed : tuple of str
+        The outer-loop targets ``--relax`` changed (``PM 75 deg -> 85.5 deg``), for the report.
 
     Returns
     -------
@@ -47,7 +51,9 @@ def write_outputs(d: Design, out_dir: str | Path, baselines: list[dict] | None =
             population_plots(d.population, out)
     except MissingExtra as e:  # the design and report stand without the figures
         notes.append(f"plots skipped: {e}")
-    (out / "report.md").write_text(render_report(d, baselines, plots))  # the plots it lists exist
+    (out / "report.md").write_text(
+        render_report(d, baselines, plots, relaxed)
+    )  # the plots it lists exist
     return notes
 
 
