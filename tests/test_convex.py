@@ -450,3 +450,24 @@ def test_the_convex_problem_size_is_refused_before_work_above_its_limit(tmp_path
     )
     with pytest.raises(SpecError, match=r"size .*n_params 200 .* 1032 population members"):
         check_size(load_spec(p))
+
+
+def test_noise_and_effort_variances_of_an_unstable_do_are_the_closed_loop_ones(hdd_loop):
+    """An optimum whose DO is unstable (the loop stays stable): do_figures' output-noise and
+    effort variances equal the affine maps' exact H2 values (no open-loop copy of the DO)."""
+    from dobgen.convex.maps import frequency_grid
+    from dobgen.convex.problem import Bounds
+    from dobgen.convex.realize import do_figures
+    from dobgen.convex.youla import do_from_q
+
+    sp, loop = hdd_loop
+    prob, s = _solve(sp, loop, ms_delta_db=1.0, noise_cap_pct=None)
+    K = do_from_q(prob.basis.q(s.theta), loop.G)
+    assert np.max(np.abs(K.poles())) > 1.0  # the case this is about
+    b = Bounds(ms=10.0, effort_var=1e30)
+    f = do_figures(loop.P_d, loop.C_d, K, loop.delay, prob.shaping, b,
+                   frequency_grid(loop.P_d, 200), exact=False)  # fmt: skip
+    assert f["stable"]
+    assert f["noise_var"] == pytest.approx(prob.noise.value(s.theta), rel=1e-7)
+    assert f["pes_var"] == pytest.approx(prob.pes.value(s.theta), rel=1e-7)
+    assert f["u_var"] == pytest.approx(prob.u_var.value(s.theta), rel=1e-7)

@@ -75,6 +75,19 @@ def _variant_rows(variants, names, C_d, K, Cu, delay, b: Bounds, S, T, cache, ex
     return vs
 
 
+def _closed(Tyw: StateSpace, Cu: StateSpace, P_d: StateSpace, which: str) -> StateSpace:
+    """A closed-loop realization (the states of :func:`disturbance_loop`, no open-loop copy
+    of the controller whose poles an unstable DO would leave unstable): ``"noise"``: the
+    measurement y_m from white output noise n (S = 1 + T_yw Cu); ``"effort"``: u = Cu y from
+    the plant-input disturbance w."""
+    n = P_d.n
+    if which == "noise":  # n enters where y does: through Cu's B and D
+        B = np.vstack([P_d.B @ Cu.D, Cu.B])
+        return StateSpace(Tyw.A, B, Tyw.C, np.ones((1, 1)), Tyw.dt)
+    C = np.hstack([Cu.D @ P_d.C, Cu.C])
+    return StateSpace(Tyw.A, Tyw.B, C.reshape(1, n + Cu.n), np.zeros((1, 1)), Tyw.dt)
+
+
 def do_figures(
     P_d,
     C_d,
@@ -121,9 +134,7 @@ def do_figures(
         if b.nrpe_var is not None:
             out["nrpe_var"] = nrpe_variance(P_d, Cu, dset)
     out["pes_var"] = output_variance(series(shaping, Tyw) if shaping is not None else Tyw)
-    noise = series(Cu, Tyw)
-    noise = StateSpace(noise.A, noise.B, noise.C, noise.D + 1.0, noise.dt)  # S = 1 + T_yw Cu
-    out["noise_var"] = output_variance(noise)
+    out["noise_var"] = output_variance(_closed(Tyw, Cu, P_d, "noise"))
     Cuw = cache["Cw"] - siso(K, w) * np.exp(-1j * w * P_d.dt * delay)
     S = 1 / (1 - cache["Pw"] * Cuw)  # L = -P Cu (u = Cu y convention)
     T = 1 - S
@@ -144,7 +155,8 @@ def do_figures(
         )
     viol.update(_cap_violations(b, out, dset is not None))
     if b.effort_var is not None:  # u = Cu y under the plant-input disturbance
-        uw = series(Tyw, Cu) if shaping is None else series(shaping, Tyw, Cu)
+        uw = _closed(Tyw, Cu, P_d, "effort")
+        uw = uw if shaping is None else series(shaping, uw)
         out["u_var"] = output_variance(uw)
         viol["effort_var_cap"] = float(10 * np.log10(out["u_var"] / b.effort_var))
     exact_ms = exact and variants_exact
