@@ -275,8 +275,12 @@ def evaluate(result: dict, job: dict, h: dict, do=None) -> dict:
         sent = traces[f"{name}_e"].astype(float)
         if fig["format"] != "float32":
             sent = sent * fig["e_full_scale"] / 2.0**31
-        ph["pes_max_abs_diff_lsb"] = float(
-            np.max(np.abs(pes[: sent.size] - sent)) / (fig["e_full_scale"] / 2.0**31)
+            lsb = np.full(sent.size, fig["e_full_scale"] / 2.0**31)
+        else:  # the wire's resolution at each value: one float32 spacing
+            lsb = np.spacing(np.abs(sent).astype(np.float32)).astype(float)
+        # the PES sent from the VM's plant against the host's recomputation, in wire LSB
+        ph["pes_max_abs_diff_lsb"] = (
+            float(np.max(np.abs(pes[: sent.size] - sent) / lsb)) if sent.size else 0.0
         )
         ph["three_sigma_pct"] = three_sigma(e_fine, p.n_fine, p.track_pitch)
         ph["pes_three_sigma_pct"] = (
