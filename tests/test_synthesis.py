@@ -1,6 +1,8 @@
 import control
 import numpy as np
 
+from dobgen.canonical import near_boundary, round_up
+from dobgen.hinf import lmi
 from dobgen.hinf.genplant import close_loop
 from dobgen.lti import StateSpace, freqresp, hinf_norm, siso
 
@@ -98,3 +100,24 @@ def test_lmi_stage_status_comes_from_the_point_not_the_stopping_test():
     bad = _status_word("optimal_inaccurate", 2 * ACCEPT_RESIDUAL)
     assert bad == STATUS_WORDS["optimal_inaccurate"] and bad.startswith("inaccurate")
     assert _status_word("infeasible", 0.0) == "infeasible"
+
+
+def test_rounding_boundaries_are_named_in_the_stage_labels(hdd_design):
+    """The 4-digit roundings of gamma_opt and of the stage-2 bound: a value within the solver's
+    accuracy of a boundary carries a note in its stage label (printed in report.md), any other
+    none; the flags follow from the stage-1 optimum as the synthesis recorded it."""
+    syn = hdd_design.synthesis
+    s1, s3 = syn.stages[0], syn.stages[-1]
+    g1 = s1["gamma"]
+    near1 = near_boundary(g1, lmi.GAMMA_ACCURACY)
+    assert s1["optimum_near_rounding_boundary"] is near1
+    assert (lmi.OPTIMUM_NOTE in s1["stage"]) is near1
+    assert s3["stage"].startswith("stage 3")
+    near3 = near_boundary((1 + syn.gamma_relax) * g1, lmi.GAMMA_ACCURACY)
+    assert s3["bound_near_rounding_boundary"] is near3
+    assert (lmi.BOUND_NOTE in s3["stage"]) is near3
+    assert syn.gamma == round_up((1 + syn.gamma_relax) * g1)
+    # the criterion itself: a value 1e-5 from a boundary is named, one mid-way is not
+    assert near_boundary(1.041 * (1 - 1e-5), lmi.GAMMA_ACCURACY)
+    assert near_boundary(1.041 * (1 + 1e-5), lmi.GAMMA_ACCURACY)
+    assert not near_boundary(1.0405, lmi.GAMMA_ACCURACY)

@@ -80,6 +80,17 @@ SOLVER_OPTS = {
 }
 STAGE1_COND_MAX = 1e8  # the stage-1 DO is shown when cond(I - X Y) is at most this
 ACCEPT_RESIDUAL = 1e-4  # a returned point with constraints met to this is "optimal"
+# the stage-1 optimum's relative accuracy (a degenerate SDP optimum: it moved by up to 1e-5
+# between two BLAS kernels); its 4-digit roundings within this of a boundary are named
+GAMMA_ACCURACY = 3e-5
+OPTIMUM_NOTE = (
+    " [gamma_opt lies within the solver's accuracy of a boundary of its 4-digit rounding: "
+    "another machine may print the neighbouring last digit]"
+)
+BOUND_NOTE = (
+    " [(1 + delta) gamma_opt lies within the solver's accuracy of a boundary of its 4-digit "
+    "rounding: another machine may take the neighbouring bound, and so a slightly different DO]"
+)
 STATUS_WORDS = {
     "optimal": "optimal",
     "optimal_inaccurate": "inaccurate (solver: solution may be inaccurate)",
@@ -493,6 +504,9 @@ def _two_stage(
     fb = "scs"
     s1 = solve_lmi(Gs, solver, pole_radius=pole_radius, extra=extra, allow_fallback=fb)
     stages = [dict(s1.record(), time_s=s1.solve_time_s)]
+    stages[0]["optimum_near_rounding_boundary"] = near_boundary(s1.gamma, GAMMA_ACCURACY)
+    if stages[0]["optimum_near_rounding_boundary"]:
+        stages[0]["stage"] += OPTIMUM_NOTE
     K1 = _stage1_reference(G, Gs, s1, sc, back)
     final, total = s1, s1.solve_time_s
     if regularize:
@@ -507,9 +521,10 @@ def _two_stage(
                 Gs, s2, s2_bound(s1.gamma, gamma_relax), margin, pole_radius, extra, stages
             )
             # the bound is a rounded figure: say when the solver's accuracy straddles a boundary
-            stages[-1]["bound_near_rounding_boundary"] = near_boundary(
-                (1 + gamma_relax) * s1.gamma, 1e-4
-            )
+            near = near_boundary((1 + gamma_relax) * s1.gamma, GAMMA_ACCURACY)
+            stages[-1]["bound_near_rounding_boundary"] = near
+            if near:
+                stages[-1]["stage"] += BOUND_NOTE
             total += spent
             xy_margin = margin
         else:
