@@ -109,6 +109,40 @@ def test_bus_plant_is_the_benchmark_simulation(problem):
     )
 
 
+@pytest.mark.parametrize("fmt", ["q31", "float32"])
+def test_fast_replay_is_the_model(fmt):
+    """The replay's residual DO (numpy) against the model's (term by term), bit for bit, on a
+    random stable 12-state DO with inputs [e, v (2)] driven over and beyond full scale."""
+    from dobgen.codegen.multi_mimo import MimoState, prepare_mimo
+    from dobgen.codegen.numformat import get_format
+    from dobgen.verify.sil.multi_replay import FastMimo
+
+    rng = np.random.default_rng(5)
+    N, n = 12, 2
+    A = rng.standard_normal((N, N))
+    A *= 0.9 / max(abs(np.linalg.eigvals(A)))
+    do = StateSpace(A, rng.standard_normal((N, n + 1)), rng.standard_normal((n, N)),
+                    np.hstack([rng.standard_normal((n, 1)), np.zeros((n, n))]), 1e-4)  # fmt: skip
+    f = get_format(fmt)
+    b = prepare_mimo(do, f, None, 1.0, [3.0, 2.0])
+    ref, fast = MimoState(b, f.frac), FastMimo(b, f.frac)
+    for k in range(400):
+        if f.fixed:
+            lim = 2**31
+            e, v = int(rng.integers(-lim, lim)), [int(x) for x in rng.integers(-lim, lim, n)]
+        else:
+            e = np.float32(rng.uniform(-1.5, 1.5))
+            v = [np.float32(x) for x in rng.uniform(-3, 3, n)]
+        a, c = ref.outputs(e), fast.outputs(e)
+        assert np.array_equal(np.asarray(a, np.float64), np.asarray(c, np.float64)), k
+        if not f.fixed:
+            assert np.array_equal(np.asarray(a, np.float32).view(np.uint32),
+                                  np.asarray(c, np.float32).view(np.uint32))  # fmt: skip
+        ref.update(e, v)
+        fast.update(e, v)
+        assert [float(x) for x in ref.x] == [float(x) for x in fast.x], k
+
+
 def test_problem_mismatch_is_refused(problem):
     with pytest.raises(VerificationError, match="does not match the plant"):
         problem_for(dict(FIG, channels=["vcm", "pzt", "ma"]), problem)

@@ -8,7 +8,8 @@ all), then judge on the host:
 
 * bit-exact: the PES values that crossed the bus, replayed through the folder's own model
   (:class:`dobgen.codegen.multi_model.MultiModel` from ``multi.json``, with the same resets and
-  DO switches), give the command values that came back, bit for bit, in every phase;
+  DO switches; :mod:`dobgen.verify.sil.multi_replay`), give the command values that came
+  back, bit for bit, in every phase;
 * the loop: the fine-instant position error recomputed from the commands applied, its
   3 sigma with and without the DO over the bus, against the model's: the benchmark's time
   simulation of the design (:func:`dobgen.multi.simulate.simulate`, float64 blocks, the same
@@ -30,7 +31,6 @@ import numpy as np
 from dobgen.app.folders import checked_folder, path_component
 from dobgen.app.resources import firmware_dir, sil_dir, templates_dir
 from dobgen.codegen.dbc import MULTI_CAN, render_multi_dbc
-from dobgen.codegen.multi_model import MultiModel
 from dobgen.errors import VerificationError
 from dobgen.lti import StateSpace
 from dobgen.multi.benchmark import hdd_dual_stage
@@ -42,6 +42,7 @@ from dobgen.multi.simulate import simulate
 from dobgen.verify.sil.harness import Faults
 from dobgen.verify.sil.multi_harness import decode_u
 from dobgen.verify.sil.multi_plant import DROP_FRACTION, fine_error, plant_tables, three_sigma
+from dobgen.verify.sil.multi_replay import replay
 
 __all__ = [
     "is_multi_folder",
@@ -204,33 +205,6 @@ def prepare_jobs(nodes, steps: int, inject, work: Path, problem=None, case=None,
     return jobs, host
 
 
-def _replay(fig: dict, traces, phases) -> dict:
-    """The model's commands on the PES values that crossed the bus, against the received."""
-    model = MultiModel.from_json(fig)
-    out = {}
-    f32 = fig["format"] == "float32"
-    for name in phases:
-        e, got = traces[f"{name}_e"], traces[f"{name}_u"]
-        model.reset()
-        model.enabled = name == "with"
-        ref = np.array([model.step(np.float32(x) if f32 else int(x)) for x in e])
-        ref = ref.reshape(got.shape)
-        if f32:
-            diff = ref.astype(np.float32).view(np.uint32) != got.astype(np.float32).view(np.uint32)
-            du = np.abs(ref.astype(float) - got)
-        else:
-            diff = ref.astype(np.int64) != got.astype(np.int64)
-            du = np.abs(ref.astype(float) - got.astype(float))
-        bad = np.flatnonzero(diff.any(axis=(1, 2)))
-        out[name] = {
-            "identical": bool(len(e) > 0 and not bad.size),
-            "mismatched_steps": int(bad.size),
-            "first_mismatch": int(bad[0]) if bad.size else None,
-            "max_abs_diff": float(du.max()) if du.size else 0.0,
-        }
-    return out
-
-
 def _do_for_sim(do: StateSpace | None, n: int) -> StateSpace | None:
     """A DO from e only (n x 1) as the simulation's [e, v] form (zero columns for v)."""
     if do is None or do.shape[1] == n + 1:
@@ -266,7 +240,7 @@ def evaluate(result: dict, job: dict, h: dict, do=None) -> dict:
     phases = [n for n in ("with", "without") if f"{n}_e" in traces]
     inj = Faults.parse(job.get("inject"))
     fig, p, tb = h["fig"], h["problem"], h["tables"]
-    rep = {} if inj.any else _replay(fig, traces, phases)
+    rep = {} if inj.any else replay(fig, traces, phases)
     model = {} if inj.any else _model_sigma(h, do, job["steps"])
     for name in phases:
         ph = result["phases"][name]
