@@ -12,13 +12,16 @@ time-domain check).
         [--cold]
 
 ``--cold`` also times each command as a fresh process (``python -m dobgen``: the imports, about
-2-7 s depending on the load, and every first-call cost are then in both figures).
+1.5 s of CPU, and every first-call cost are then in both figures).  Wall and CPU time (user +
+system, this process or the child) are both printed: on a shared machine the wall-clock ratio
+moves with the load, the CPU ratio much less.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -38,25 +41,42 @@ HEADLINE = ("pes_improvement_pct", "gamma")
 LOOP = ("fc_hz", "gm_db", "pm_deg", "ms_db", "pes_var")
 
 
-def _timed_cli(spec: Path, fast: bool) -> float:
+def _timed_cli(spec: Path, fast: bool) -> tuple[float, float]:
+    """(wall, CPU) seconds of one command in this process."""
     args = ["design", str(spec)] + (["--fast"] if fast else [])
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     r = CliRunner().invoke(main, args, catch_exceptions=False)
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, time.process_time() - c
     if r.exit_code != 0:
         raise SystemExit(f"dobgen {' '.join(args)} exited {r.exit_code}:\n{r.output}")
-    return dt
+    return dt, dc
 
 
-def _timed_process(spec: Path, fast: bool) -> float:
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _timed_process(spec: Path, fast: bool) -> tuple[float, float]:
+    """(wall, CPU: user + system) seconds of one command as a fresh process."""
     args = [sys.executable, "-m", "dobgen", "design", str(spec)] + (["--fast"] if fast else [])
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    t = time.perf_counter()
+    t, c = time.perf_counter(), _children_cpu()
     r = subprocess.run(args, capture_output=True, text=True, env=env)
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, _children_cpu() - c
     if r.returncode != 0:
         raise SystemExit(f"{' '.join(args)} exited {r.returncode}:\n{r.stderr}")
-    return dt
+    return dt, dc
+
+
+def _print_pair(label: str, full: list, fast: list) -> None:
+    """Medians of wall and CPU time, and the ratios full / fast of each."""
+    wf, wq = (statistics.median(t[0] for t in x) for x in (full, fast))
+    cf, cq = (statistics.median(t[1] for t in x) for x in (full, fast))
+    print(
+        f"{label}: wall {wf:.2f} s vs --fast {wq:.2f} s: {wf / wq:.2f} x; "
+        f"CPU {cf:.2f} s vs --fast {cq:.2f} s: {cf / cq:.2f} x"
+    )
 
 
 def _same(spec: Path) -> bool:
@@ -91,15 +111,17 @@ def main_() -> None:
     for _ in range(a.repeat):
         full.append(_timed_cli(spec, False))
         fast.append(_timed_cli(spec, True))
-    tf, tq = statistics.median(full), statistics.median(fast)
-    for label, med, runs in (("", tf, full), (" --fast", tq, fast)):
-        each = ", ".join(f"{t:.2f}" for t in runs)
-        print(f"dobgen design {spec.name}{label}: {med:7.2f} s (runs: {each})")
-    print(f"ratio full / fast (one process): {tf / tq:.2f} x")
+    for label, runs in (("", full), (" --fast", fast)):
+        each = ", ".join(f"{t[0]:.2f}" for t in runs)
+        cpu = ", ".join(f"{t[1]:.2f}" for t in runs)
+        print(f"dobgen design {spec.name}{label}: wall runs {each} s; CPU runs {cpu} s")
+    _print_pair("one process", full, fast)
     if a.cold:
-        cf = [(_timed_process(spec, False), _timed_process(spec, True)) for _ in range(a.repeat)]
-        mf, mq = statistics.median(c[0] for c in cf), statistics.median(c[1] for c in cf)
-        print(f"fresh processes: {mf:.2f} s vs --fast {mq:.2f} s: {mf / mq:.2f} x")
+        pf, pq = [], []
+        for _ in range(a.repeat):
+            pf.append(_timed_process(spec, False))
+            pq.append(_timed_process(spec, True))
+        _print_pair("fresh processes", pf, pq)
     print("same DO and headline figures:", _same(spec))
 
 
