@@ -8,6 +8,8 @@ is shipped in.  Used by the plant, the loop, both DO methods and the code genera
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -24,6 +26,9 @@ __all__ = [
     "minimal_balanced",
     "well_conditioned",
 ]
+
+# scipy's warning when LAPACK's ?trsyl perturbed the Lyapunov equation (a regular expression)
+PERTURBED = 'Input "a" has an eigenvalue pair whose sum is very close'
 
 
 def _psd_sqrt(M: np.ndarray) -> np.ndarray:
@@ -47,22 +52,39 @@ def balancing_transform(A, B, C, discrete: bool, passes: int = 2) -> np.ndarray:
 
 
 def _balancing_pass(A, B, C, discrete: bool) -> np.ndarray:
-    if discrete:
-        Wc = sla.solve_discrete_lyapunov(A, B @ B.T)
-        Wo = sla.solve_discrete_lyapunov(A.T, C.T @ C)
-    else:
-        Wc = sla.solve_continuous_lyapunov(A, -B @ B.T)
-        Wo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+    Wc, Wo = _gramians(A, B, C, discrete)
     Lc, Lo = _psd_sqrt(Wc), _psd_sqrt(Wo)
     U, s, Vt = np.linalg.svd(Lo.T @ Lc)
     s = np.clip(s, s[0] * 1e-14, None)
     return Lc @ Vt.T / np.sqrt(s)
 
 
-def _gramians(A, B, C, discrete):
+def _solve_gramians(A, B, C, discrete):
     if discrete:
         return sla.solve_discrete_lyapunov(A, B @ B.T), sla.solve_discrete_lyapunov(A.T, C.T @ C)
     return sla.solve_continuous_lyapunov(A, -B @ B.T), sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+
+
+def _gramians(A, B, C, discrete):
+    """Controllability and observability gramians.
+
+    When LAPACK's Sylvester solver has to perturb the equation (scipy warns: "an eigenvalue
+    pair whose sum is very close to zero"), which on a stable but badly scaled realization
+    (a sum-of-modes plant with entries of 1e10: its real Schur form is far from normal) happens
+    on one BLAS kernel and not on another, the gramians are solved again in diagonally
+    balanced coordinates (a similarity by powers of two, exact) and mapped back exactly.  Only
+    if that solve warns too does the warning reach the caller."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=PERTURBED, category=RuntimeWarning)
+        try:
+            return _solve_gramians(A, B, C, discrete)
+        except RuntimeWarning:
+            pass
+    _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+    Wc, Wo = _solve_gramians(
+        (A * d[None, :]) / d[:, None], B / d[:, None], C * d[None, :], discrete
+    )
+    return Wc * d[:, None] * d[None, :], Wo / d[:, None] / d[None, :]
 
 
 def balanced(g):
