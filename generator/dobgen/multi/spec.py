@@ -32,6 +32,9 @@ __all__ = [
     "read_doc",
     "targets",
     "TARGET_KEYS",
+    "METHODS",
+    "design_method",
+    "hinf_options",
 ]
 
 #: the largest multi-actuator spec or data file read (bytes)
@@ -296,21 +299,33 @@ def targets(p: Problem) -> dict:
 
 _DESIGN_INT = ("n_fir", "repeat", "fixed_point", "refine", "n_log", "max_cuts")
 _DESIGN_FLOAT = ("ms_margin_db", "stroke_k", "effort_factor")
+#: [design] keys that are not convex options: the method and the H-inf table
+_DESIGN_OTHER = ("method", "hinf")
+#: [design] method: the convex (Youla) DO or the paper's H-inf DO
+METHODS = ("convex", "hinf")
+_HINF_FLOAT = ("upper_db", "lower_db", "bandwidth_hz", "effort")
+_HINF_INT = ("order", "model_order")
 
 
 def design_options(p: Problem) -> dict:
     """The [design] table as keyword arguments for :class:`dobgen.multi.convex.Options`,
-    checked (integers >= 0, ``n_fir`` and ``repeat`` >= 1; positive numbers)."""
+    checked (integers >= 0, ``n_fir`` and ``repeat`` >= 1; positive numbers); ``method``
+    and the ``[design.hinf]`` table are checked too (:func:`design_method`,
+    :func:`hinf_options`) and not returned."""
     d = p.meta.get("design", {})
-    bad = set(d) - set(_DESIGN_INT) - set(_DESIGN_FLOAT)
+    allowed = _DESIGN_INT + _DESIGN_FLOAT + _DESIGN_OTHER
+    bad = set(d) - set(allowed)
     if bad:
         raise SpecError(
             "design",
-            f"unknown key(s) {', '.join(sorted(bad))}; allowed: "
-            f"{', '.join(sorted(_DESIGN_INT + _DESIGN_FLOAT))}",
+            f"unknown key(s) {', '.join(sorted(bad))}; allowed: {', '.join(sorted(allowed))}",
         )
+    design_method(p)
+    hinf_options(p)
     out = {}
     for k, v in d.items():
+        if k in _DESIGN_OTHER:
+            continue
         if k in _DESIGN_INT:
             low = 1 if k in ("n_fir", "repeat", "n_log") else 0
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -319,5 +334,58 @@ def design_options(p: Problem) -> dict:
         else:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                 raise SpecError(f"design.{k}", f"must be a positive number (got {v!r})")
+            out[k] = float(v)
+    return out
+
+
+def design_method(p: Problem) -> str:
+    """``[design] method``: ``"convex"`` (default) or ``"hinf"``."""
+    m = p.meta.get("design", {}).get("method", "convex")
+    if m not in METHODS:
+        raise SpecError("design.method", f"must be one of {', '.join(METHODS)} (got {m!r})")
+    return m
+
+
+def _peaks(v) -> tuple:
+    path = "design.hinf.peaks"
+    if not isinstance(v, list):
+        raise SpecError(path, "must be a list of [f_hz, zeta, depth_db]")
+    out = []
+    for i, pk in enumerate(v):
+        f, z, dep = (_floats(pk, f"{path}[{i}]") + [None, None, None])[:3]
+        if dep is None or len(pk) != 3 or not (f > 0 and z > 0):
+            raise SpecError(f"{path}[{i}]", "must be [f_hz > 0, zeta > 0, depth_db]")
+        out.append((f, z, dep))
+    return tuple(out)
+
+
+def hinf_options(p: Problem) -> dict:
+    """The ``[design.hinf]`` table as keyword arguments for
+    :class:`dobgen.multi.hinf.HinfOptions`, checked: ``upper_db``, ``lower_db`` (numbers),
+    ``bandwidth_hz``, ``effort`` (> 0), ``order``, ``model_order`` (integers >= 1), ``peaks``
+    (a list of ``[f_hz, zeta, depth_db]``)."""
+    d = p.meta.get("design", {}).get("hinf", {})
+    if not isinstance(d, dict):
+        raise SpecError("design.hinf", "must be a table")
+    allowed = _HINF_FLOAT + _HINF_INT + ("peaks",)
+    bad = set(d) - set(allowed)
+    if bad:
+        raise SpecError(
+            "design.hinf",
+            f"unknown key(s) {', '.join(sorted(bad))}; allowed: {', '.join(sorted(allowed))}",
+        )
+    out = {}
+    for k, v in d.items():
+        if k == "peaks":
+            out[k] = _peaks(v)
+        elif k in _HINF_INT:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise SpecError(f"design.hinf.{k}", f"must be an integer >= 1 (got {v!r})")
+            out[k] = v
+        else:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise SpecError(f"design.hinf.{k}", f"must be a number (got {v!r})")
+            if k in ("bandwidth_hz", "effort") and not v > 0:
+                raise SpecError(f"design.hinf.{k}", f"must be > 0 (got {v!r})")
             out[k] = float(v)
     return out
