@@ -129,3 +129,136 @@ def test_population_modes_need_a_modal_plant():
     d["population"]["modes"] = [{"name": "*", "frequency": 0.1}]
     with pytest.raises(SpecError, match="population.modes"):
         parse_spec(d)
+
+
+# ---------------------------------------------------------------------------
+# the robust convex DO on the population (a design of a few minutes: slow)
+
+
+def _closed_loop_radius(P_d, Cu) -> float:
+    """Spectral radius of plant P_d in feedback with u = Cu y, built here from the matrices
+    (independent of dobgen.loop.analysis): x+ = A x + B (Cc xc + Dc C x), xc+ = Ac xc + Bc C x."""
+    A, B, C = P_d.A, P_d.B, P_d.C
+    Ac, Bc, Cc, Dc = Cu.A, Cu.B, Cu.C, Cu.D
+    top = np.hstack([A + B @ Dc @ C, B @ Cc])
+    bot = np.hstack([Bc @ C, Ac])
+    return float(np.max(np.abs(np.linalg.eigvals(np.vstack([top, bot])))))
+
+
+def _ms_db(P_d, C_d, K, delay) -> float:
+    """max |1 / (1 - P (C - K) z^-delay)| on a grid packed around every mode of P_d."""
+    fs = 1 / P_d.dt
+    f = [np.geomspace(1.0, fs / 2 * 0.999999, 6000), np.linspace(1.0, fs / 2 * 0.999999, 6000)]
+    for p in np.linalg.eigvals(P_d.A):
+        if p.imag > 0 and abs(p) > 0.2:
+            s = np.log(p) * fs
+            z = max(-s.real / abs(s), 1e-4)
+            f.append(abs(s) / 2 / np.pi * (1 + z * np.linspace(-10, 10, 201)))
+    f = np.unique(np.concatenate(f))
+    w = 2 * np.pi * f[(f > 0) & (f < fs / 2)]
+    zd = np.exp(-1j * w / fs * delay)
+    S = 1 / (1 - siso(P_d, w) * (siso(C_d, w) - siso(K, w)) * zd)
+    return float(20 * np.log10(np.max(np.abs(S))))
+
+
+@pytest.fixture(scope="module")
+def modes_design():
+    from dobgen.pipeline.design import design
+
+    sp = load_spec(SPEC)
+    return sp, design(sp, population_check=False)
+
+
+def _check_population(d, sp, allowance_db=0.5):
+    from dobgen.loop.sampled import running_controller
+    from dobgen.verify.population import verify_design
+
+    lp, K = d.sampled.loop, d.sampled.K_d
+    mem = members(sp)
+    rep = verify_design(d, sp, simulate=False)
+    assert np.max(np.abs(K.poles())) < 1.0  # the DO itself is stable
+    worst0 = worst1 = -np.inf
+    for m, r in zip(mem, rep.results):
+        for KK, res in ((None, r.without), (K, r.with_do)):
+            rho = _closed_loop_radius(m.P_d, running_controller(lp.C_d, KK, lp.delay))
+            assert rho < 1.0, (m.name, KK is not None, rho)
+            assert res.stable
+        ms_ind = _ms_db(m.P_d, lp.C_d, K, lp.delay)
+        assert abs(ms_ind - r.with_do.ms_db) < 0.02, (m.name, ms_ind, r.with_do.ms_db)
+        worst0, worst1 = max(worst0, r.without.ms_db), max(worst1, ms_ind)
+        # the non-repeatable error (exact NRPE 3-sigma) is better on every member
+        assert r.fig_with.nrpe_3sigma_exact < r.fig_without.nrpe_3sigma_exact, m.name
+    assert worst1 <= worst0 + allowance_db + 0.01
+    return mem
+
+
+@pytest.mark.slow
+def test_robust_do_is_stable_and_better_on_every_design_member(modes_design):
+    sp, d = modes_design
+    assert d.convex.certificate["all_met"]
+    _check_population(d, sp)
+
+
+@pytest.mark.slow
+def test_robust_do_holds_on_100_fresh_members(modes_design):
+    from dobgen.verify.population import with_population_file
+
+    sp, d = modes_design
+    fresh = with_population_file(sp, EXAMPLES / "hdd_modes_fresh.toml")
+    design_set = {tuple(m.params) for m in members(sp)}
+    mem = _check_population(d, fresh)
+    assert len(mem) == 101
+    assert not any(tuple(m.params) in design_set for m in mem[1:])  # none of the design set
+
+
+def _pd_loop(fs=10000.0):
+    """A discrete rigid body with a lead controller (u = C y convention), stable."""
+    from dobgen.lti import c2d, tf2ss
+
+    P = c2d(tf2ss([1.0], [1.0, 0.0, 0.0]), fs)
+    wc = 2 * np.pi * 100
+    C = c2d(tf2ss([-(wc**2) / 3 * 1.0, -(wc**3) / 3 * 1.0], [1.0, 3 * wc]), fs, "tustin")
+    return P, C
+
+
+def test_exact_check_names_the_unstable_member_and_the_unstable_do():
+    from types import SimpleNamespace
+
+    from dobgen.convex.robust import exact_violations
+    from dobgen.loop.sampled import running_controller
+
+    P, C = _pd_loop()
+    rho = _closed_loop_radius(P, running_controller(C, None, 0))
+    assert rho < 1.0
+    P_big = StateSpace(P.A, P.B, -P.C, P.D, P.dt)  # the sign flipped: positive feedback
+    assert _closed_loop_radius(P_big, running_controller(C, None, 0)) > 1.0
+    prob = SimpleNamespace(loop=SimpleNamespace(C_d=C, delay=0), variants=(P, P_big))
+    K0 = StateSpace(np.array([[0.5]]), np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), P.dt)
+    bad = exact_violations(prob, K0, ("ok", "big"))
+    assert [v.who for v in bad] == ["big"]
+    assert bad[0].radius == pytest.approx(
+        _closed_loop_radius(P_big, running_controller(C, K0, 0)), rel=1e-9
+    )
+    K1 = StateSpace(np.array([[1.01]]), np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), P.dt)
+    bad = exact_violations(prob, K1, ("ok", "big"))
+    assert bad[0].who == "the DO" and bad[0].radius == pytest.approx(1.01)
+
+
+def test_member_grid_packs_every_members_modes():
+    from types import SimpleNamespace
+
+    from dobgen.convex.robust import _light_poles, member_grid
+
+    sp = load_spec(SPEC)
+    mem = members(sp, limit=5)
+    prob = SimpleNamespace(loop=SimpleNamespace(P_d=mem[0].P_d), variants=[m.P_d for m in mem[1:]])
+    w = member_grid(prob, 400)
+    fs = sp.sample_rate_hz
+    for m in mem[1:]:
+        poles = _light_poles(m.P_d)
+        # the discrete poles map back to the continuous modes: s = ln(z) fs
+        cont = sorted(abs(p) / 2 / np.pi for p in np.linalg.eigvals(m.P.A) if p.imag > 0)
+        got = sorted(f for f, _ in poles)
+        np.testing.assert_allclose(got, [f for f in cont if f < fs / 2], rtol=1e-9)
+        for f0, z in poles:  # a grid point within half a bandwidth of every member's mode
+            assert np.min(np.abs(w / 2 / np.pi - f0)) <= 0.5 * z * f0 + 1e-9

@@ -10,7 +10,8 @@ import numpy as np
 from dobgen.convex.maps import db, frequency_grid
 from dobgen.convex.problem import Baseline, Bounds, bounds_from_spec, build_problem
 from dobgen.convex.realize import certify_do, reduce_order
-from dobgen.convex.solve import diagnose_infeasible, solve
+from dobgen.convex.robust import robust_solve
+from dobgen.convex.solve import diagnose_infeasible
 from dobgen.convex.youla import YoulaLoop, do_from_q
 from dobgen.errors import DesignError
 from dobgen.loop.running import Loop
@@ -137,7 +138,7 @@ def synthesize_convex(
     prob = build_problem(loop, cs, variants, shaping, peaks_w, dset=dset)
     loop = prob.loop
     b = bounds_from_spec(prob, cs)
-    sol = solve(prob, cs, b, solver)
+    sol, refined = robust_solve(prob, cs, b, solver, variant_names)
     t_syn = time.perf_counter() - t0
     if sol.theta is None:
         raise _infeasible(prob, cs, b, solver, sol.status)
@@ -148,6 +149,8 @@ def synthesize_convex(
     wd = frequency_grid(loop.P_d, 10 * cs.grid_points)
     K, steps, fig = reduce_order(prob, b, K_full, wd, cs.max_order, variant_names)
     cert = certify_do(prob, b, K, cs.grid_points, variant_names, time_domain, fig)
+    if refined["rounds"]:  # the exact stability check refined the grid: what it found
+        cert["stability_refinement"] = refined
     obj = {
         "name": prob.objective.name,
         "description": prob.objective.describe(cs),
