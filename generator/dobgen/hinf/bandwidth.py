@@ -45,6 +45,7 @@ from dobgen.spec.schema import Spec
 __all__ = [
     "bandwidth_search",
     "do_at_bandwidth",
+    "trial_do",
     "fast_loop",
     "robust_bandwidth_search",
     "widest_bandwidth",
@@ -59,17 +60,29 @@ GRID_POINTS = 3000
 def do_at_bandwidth(loop: Loop, spec: Spec, w: float) -> StateSpace | str:
     """The discrete DO the design ships with W_base's bandwidth at ``w`` rad/s (the spec's
     domain, the shipped weight), or a message saying why there is none."""
+    return trial_do(loop, spec, w)[0]
+
+
+def trial_do(loop: Loop, spec: Spec, w: float) -> tuple[StateSpace | str, bool]:
+    """:func:`do_at_bandwidth` and whether its synthesis named a rounding boundary (the
+    stage-1 optimum or the stage-2 bound within the solver's accuracy of a boundary of its
+    4-digit rounding: another machine may compute a slightly different DO)."""
     sp = with_bandwidth(spec, w)
     W, W_d = weights(sp)
     G = generalized_plant_of(loop, spec.synthesis.domain, W, W_d)
     try:
         syn = synth(G, sp)
     except DesignError as e:
-        return str(e)
+        return str(e), False
+    near = any(
+        st.get("bound_near_rounding_boundary") or st.get("optimum_near_rounding_boundary")
+        for st in syn.stages
+    )
     T = close_loop(G, syn.K)
     if not T.is_stable() or hinf_norm(T)[0] > syn.gamma * (1 + 1e-6):
-        return "reconstructed DO fails its bound"
-    return syn.K if G.dt else c2d(balanced(syn.K), loop.fs, spec.implementation.discretization)
+        return "reconstructed DO fails its bound", near
+    K = syn.K if G.dt else c2d(balanced(syn.K), loop.fs, spec.implementation.discretization)
+    return K, near
 
 
 def widest_bandwidth(lo: float, hi: float, ok: Callable[[float], bool], steps: int) -> float | None:
@@ -104,7 +117,7 @@ def bandwidth_search(
 
     def ok(w):
         advance()
-        K_d = do_at_bandwidth(loop, spec, w)
+        K_d, near = trial_do(loop, spec, w)
         if isinstance(K_d, str):
             trace.append({"bandwidth_hz": w / 2 / np.pi, "error": K_d})
             return False
@@ -115,6 +128,7 @@ def bandwidth_search(
                 "ms_db": m.ms_db,
                 "pes_var": m.pes_var,
                 "stable": m.stable,
+                "bound_near_rounding_boundary": near,
             }
         )
         return m.stable and m.ms_db <= limit
@@ -187,8 +201,8 @@ class _RobustTrials:
 
     def __call__(self, w: float) -> bool:
         C_d, delay, mem = self.loop.C_d, self.loop.delay, self.mem
-        K = do_at_bandwidth(self.loop, self.spec, w)
-        row = {"bandwidth_hz": w / 2 / np.pi}
+        K, near = trial_do(self.loop, self.spec, w)
+        row = {"bandwidth_hz": w / 2 / np.pi, "bound_near_rounding_boundary": near}
         if isinstance(K, str):
             self.trials.append({**row, "error": K})
             return False
