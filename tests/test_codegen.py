@@ -189,3 +189,29 @@ def test_runtime_unity_tests():
         )
         assert "12 Tests 0 Failures 0 Ignored" in r.stdout, r.stdout + r.stderr
         assert r.returncode == 0
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_clamp_test_limit_is_reached_by_its_own_vectors(generated, fmt):
+    """The generated clamp test's output limit is half the largest |u| the controller gives on
+    the random vector from init (DO on), replayed here from model.json: the test's vectors
+    reach it on every design (a fixed full scale / 8 was never reached on some convex DOs)."""
+    import re
+
+    from dobgen.codegen.cmodel import controller_model
+
+    g, d = generated[fmt]
+    test_c = (d / f"test_{g.prefix}.c").read_text()
+    hi = float(re.search(r"hi = \([a-z0-9_]+\)\(([-0-9.e+]+)f?\);", test_c).group(1))
+    vec = (d / f"{g.prefix}_vectors.h").read_text()
+    body = vec.split(f"{g.prefix}_random_y[")[1].split("{", 1)[1].split("}", 1)[0]
+    y = [float(v.strip().rstrip("f")) for v in body.split(",") if v.strip()]
+    model = controller_model(json.loads((d / "model.json").read_text()))
+    model.reset()
+    if fmt == "float32":
+        u = model.run(np.array(y, dtype=np.float32), np.ones(len(y), bool))[0]
+        assert hi == float(np.float32(0.5 * np.max(np.abs(u))))
+    else:
+        u = model.run(np.array(y, dtype=np.int64), np.ones(len(y), bool))[0]
+        assert hi == int(np.max(np.abs(u))) // 2 >= 1
+    assert np.sum(np.abs(u) > hi) > 0  # the limit clamps on these vectors

@@ -25,7 +25,7 @@ from dobgen.app import progress
 from dobgen.app.outdir import as_output
 from dobgen.codegen.candidates import Candidate, build_candidate, choose
 from dobgen.codegen.checks import check_fixed, check_float32, quantized_loop
-from dobgen.codegen.cmodel import program_to_dict
+from dobgen.codegen.cmodel import ControllerModel, program_to_dict
 from dobgen.codegen.contracts import float_boxes, limits_literals
 from dobgen.codegen.dbc import render_dbc
 from dobgen.codegen.emit import c_part
@@ -42,7 +42,20 @@ from dobgen.lti import StateSpace
 from dobgen.pipeline.design_json import _clean, load_design_json, system
 from dobgen.spec.parse import DisturbanceSpec
 
-__all__ = ["disturbance_shaping", "generate"]
+__all__ = [
+    "REALIZED_TOL",
+    "check_realized_do",
+    "disturbance_shaping",
+    "generate",
+    "refuse_unstable",
+    "refuse_unsupported_bound",
+]
+
+# a part whose spectral radius exceeds this is unstable (not marginal): no bound holds over a run
+UNSTABLE_RHO = 1.0 + 1e-9
+# the realized DO (untruncated) must reproduce the design's DO on the unit circle to this,
+# relative to the largest |DO| there
+REALIZED_TOL = 1e-3
 
 
 def disturbance_shaping(dist, fs: float) -> tuple[StateSpace | None, str]:
@@ -99,6 +112,87 @@ def _realize(
         st.max_pes_loss_pct.value,
     )
     return real, shaping, dist_label
+
+
+def _response(g: StateSpace, z: np.ndarray) -> np.ndarray:
+    eye = np.eye(g.n)
+    return np.array([(g.C @ np.linalg.solve(x * eye - g.A, g.B) + g.D)[0, 0] for x in z])
+
+
+def _pole_text(z: complex, fs: float) -> str:
+    s = np.log(complex(z)) * fs
+    return (
+        f"pole at z = {complex(z).real:.6f}{complex(z).imag:+.6f}j (s = {s.real:+.4g}"
+        f"{s.imag:+.4g}j rad/s, |z| = {abs(z):.6f})"
+    )
+
+
+def check_realized_do(DO: StateSpace, real: Realization) -> None:
+    """The untruncated realized DO must be the design's discrete DO: the same response on the
+    unit circle (to :data:`REALIZED_TOL`). An unstable DO whose minimal, balanced realization
+    loses its unstable mode (and with it the DO's response) is refused with that pole."""
+    if DO.n == 0 or not DO.dt:
+        return
+    f = np.geomspace(real.fs * 1e-5, 0.45 * real.fs, 200)
+    z = np.exp(2j * np.pi * f / real.fs)
+    h0, h1 = _response(DO, z), _response(real.DO.sys, z)
+    err = float(np.max(np.abs(h1 - h0)) / max(np.max(np.abs(h0)), 1e-300))
+    if err <= REALIZED_TOL:
+        return
+    p = np.linalg.eigvals(DO.A)
+    bad = p[np.abs(p) > UNSTABLE_RHO]
+    if bad.size:
+        raise CodegenError(
+            f"the DO is unstable: {_pole_text(bad[np.argmax(np.abs(bad))], real.fs)}; no stable "
+            f"realization of it exists (the balanced one differs from it by {err:.3g} of its "
+            "peak on the unit circle), and its states would grow without bound whenever its "
+            "output is not fed back (switched off, ramping, saturated), so no C is generated; "
+            "the design reported it (dobgen design: 'the DO itself is unstable'): redesign for a "
+            "stable DO (a lower weight bandwidth, or the convex method with convex.do_stability "
+            '= "enforce")'
+        )
+    raise CodegenError(
+        f"internal: the realized DO differs from the design's DO by {err:.3g} of its peak on the "
+        "unit circle; no C is generated"
+    )
+
+
+def refuse_unstable(real: Realization) -> None:
+    """An unstable outer loop C or DO gets no C code: its states grow without bound whenever
+    its output is not fed back (the DO switched off or ramping, saturation, start-up), so no
+    error bound holds over a run of the controller."""
+    for label, part in (("outer loop C", real.C), ("DO", real.DO)):
+        g = part.sys
+        if g.n == 0:
+            continue
+        p = np.linalg.eigvals(g.A)
+        bad = p[np.abs(p) > UNSTABLE_RHO]
+        if not bad.size:
+            continue
+        raise CodegenError(
+            f"the {label} is unstable: {_pole_text(bad[np.argmax(np.abs(bad))], real.fs)}: its "
+            "states grow without bound whenever its output is not fed back (switched off, "
+            "ramping, saturated), so no "
+            "error bound of the generated C holds over a run and no C is generated; the design "
+            "reported it (dobgen design: 'the DO itself is unstable'): redesign for a stable DO "
+            '(a lower weight bandwidth, or the convex method with convex.do_stability = "enforce")'
+        )
+
+
+def refuse_unsupported_bound(cand: Candidate, nf) -> None:
+    """A chosen candidate whose own error bound is not finite or reaches the command's full
+    scale cannot support its C (the error could be as large as the command itself)."""
+    ufs = cand.u_full_scale
+    bound = cand.bound if not nf.fixed else cand.bound * ufs / 2 ** (nf.frac or 31)
+    if np.isfinite(bound) and bound < ufs:
+        return
+    unit = "LSB" if nf.fixed else "output units"
+    raise CodegenError(
+        f"format {nf.name}, {cand.structure}: the worst-case output error bound {cand.bound:.4g} "
+        f"{unit} reaches the command's full scale ({ufs:.4g}): the generated C would not be "
+        "accurate to any stated bound, so none is generated; a marginal part's bound over the "
+        "test horizon grows with it: move the pole inside the unit circle in the design"
+    )
 
 
 def _candidates(nf, realization: str, real: Realization, yfs: float) -> list[Candidate]:
@@ -169,7 +263,7 @@ def _context(data: dict, real: Realization, cand: Candidate, nf, fig: dict, yfs:
         spec_sha=data["spec_sha256"],
         gamma=data["certificate"]["gamma"],
         hinf=data["certificate"]["hinf_norm"],
-        pes_design=data["metrics"]["pes_improvement_pct"],
+        pes_design=float(data["metrics"]["pes_improvement_pct"]),  # "nan": not established
         domain=data["domain"],
         pes_sampled=real.sampled["pes_improvement_pct"],
         disturbance=fig["disturbance"],
@@ -261,7 +355,32 @@ def _check(
     else:
         fig.update(check_float32(scen, pc, pd, cand, do_ramp, yfs, ufs))
         ctx.update(f32_abs=fig["f32_bound_abs"], f32_rel=fig["f32_bound_rel"])
+    ctx.update(_clamp_limit(scen, nf, pc, pd, do_ramp, yfs))
     return scen
+
+
+def _clamp_limit(scen: list[dict], nf, pc, pd, do_ramp: int, yfs: float) -> dict:
+    """The output limit of the generated clamp test: half the largest |u| the model gives on the
+    random vector from init (DO on), so that the test's vectors reach it on every design (a
+    fixed fraction of full scale may never be reached)."""
+    y = next(s["y"] for s in scen if s["name"] == "random")
+    on = np.ones(len(y), dtype=bool)
+    log2 = do_ramp.bit_length() - 1
+    if nf.fixed:
+        model = ControllerModel(nf.name, {"C": pc.q, "DO": pd.q}, log2, yfs)
+        model.reset()
+        model.ramp = do_ramp
+        u = model.run(y, on)[0]
+        peak = int(np.max(np.abs(np.asarray(u, dtype=np.int64))))
+        hi = peak // 2
+        return {"clamp_hi": nf.literal(max(hi, 1)), "clamp_expected": hi >= 1}
+    model = ControllerModel("float32", {"C": pc.run, "DO": pd.run}, log2, yfs)
+    model.reset()
+    model.ramp = do_ramp
+    u = model.run((y.astype(float) / 2**31 * yfs).astype(np.float32), on)[0]
+    peak = float(np.max(np.abs(np.asarray(u, dtype=float))))
+    hi = float(np.float32(0.5 * peak))
+    return {"clamp_hi": nf.literal(hi if hi > 0 else 1.0), "clamp_expected": hi > 0}
 
 
 def _finish(ctx: dict, model_d: dict, scen: list[dict]) -> None:
@@ -336,6 +455,9 @@ def generate(
     nf = get_format(st.format.value)
     yfs = float(data["input_full_scale"])
     real, shaping, dist_label = _realize(data, st, str(design_json), method, order)
+    if order is None:
+        check_realized_do(_systems(data, str(design_json), method)[2], real)
+    refuse_unstable(real)  # before the candidates' long work
     rng = np.random.default_rng(20261215)
     cands = _candidates(nf, st.realization.value, real, yfs)
     cand, budget = choose(
@@ -345,6 +467,7 @@ def generate(
         st.error_budget_factor.value,
         st.realization.source,
     )
+    refuse_unsupported_bound(cand, nf)
     fig = _figures(data, st, real, cands, cand, budget, dist_label, yfs)
     ctx = _context(data, real, cand, nf, fig, yfs)
     progress.stage(
