@@ -9,17 +9,22 @@ controller without the DO in the same process (the DO's own cost); a triple-stag
 third channel: a copy of the PZT channel's controller and filter at 1/2 the gain, an assumption
 that only shows that n is not hard-coded).
 
-The DO: ``--do synthetic`` (a 3-state SIMO DO from e, the default), ``--do design`` (the convex
-DO of ``dobgen.multi.design``: minutes), ``--do FILE.pkl`` (a pickled ``dobgen.multi`` Design) or
-``--do FILE.npz`` (A, B, C, D, dt; inputs [e, v (n)], run in residual form, or e).
-``--sigma`` (with a designed DO): worst-case 3 sigma over the nine cases of the loop with the
-float64 unreduced DO against the loop with the DO reduced to each of ``--orders`` with its q31
-coefficients, then with every block's q31 coefficients, exact (Lyapunov + periodic RRO);
-``--loops FILE.pkl`` reuses pickled lifted loops of the nine cases, ``--no-pil`` skips the
-instruction counts.
+The DO: ``--do synthetic`` (a 3-state SIMO DO from e, the default: instructions only),
+``--do FILE.json`` (a ``dobgen-multi-design`` v1 design.json, e.g. of ``dobgen design
+examples/hdd_dual_stage.toml --out DIR``), ``--do design`` (designed here: minutes),
+``--do FILE.pkl`` (a pickled ``dobgen.multi`` Design) or ``--do FILE.npz`` (A, B, C, D, dt;
+inputs [e, v (n)]).  A designed DO goes through ``generate_multi``'s default: reduced in the
+loop to the smallest order whose worst-case 3 sigma over the nine cases (exact, with the
+format's coefficients) is within ``--tolerance`` of the unreduced float64 DO's
+(``--order N``: that order); printed: the order, both 3 sigmas and their relative
+difference, the orders tried, then the PIL count, its ratios and mismatches.  ``--sigma``: also
+every block (outer controllers and filters too) with its coefficients as it runs.
+``--loops FILE.pkl`` reuses pickled lifted loops of the nine cases (``(loops, figures)`` of
+``dobgen.multi.design.baseline``), ``--no-pil`` skips the instruction counts.
 
-    python bench/bench_multi_cstep.py [--do synthetic|design|FILE.pkl|FILE.npz] [--order 8]
-        [--sigma [--orders 4,6,8] [--loops FILE.pkl] [--no-pil]]
+    python bench/bench_multi_cstep.py [--do synthetic|FILE.json|design|FILE.pkl|FILE.npz]
+        [--order N] [--tolerance 0.02] [--sigma] [--loops FILE.pkl] [--no-pil]
+        [--formats q31,float32] [--realizations sos]
 """
 
 from __future__ import annotations
@@ -31,21 +36,20 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import scipy.linalg as sla
 
 from dobgen.codegen.multi_blocks import spec_from_problem
-from dobgen.codegen.multi_compile import block_ss, io_l1, realize_block
+from dobgen.codegen.multi_compile import block_ss
 from dobgen.codegen.multi_generate import generate_multi
-from dobgen.codegen.multi_mimo import V_HEADROOM, prepare_mimo, reduce_do
-from dobgen.codegen.numformat import get_format
-from dobgen.codegen.program import l1_matrix
+from dobgen.codegen.multi_mimo import mimo_system
+from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace
 from dobgen.multi import hdd_dual_stage
 from dobgen.multi.convex import Options
 from dobgen.multi.design import baseline, design, figures_with_do
+from dobgen.multi.design_file import do_system, read
 from dobgen.verify.pil import run_pil
 
 TARGET = 1000.0
@@ -69,6 +73,19 @@ def designed_do(p):
 def load_do(path: str) -> StateSpace:
     z = np.load(path)
     return StateSpace(z["A"], z["B"], z["C"], z["D"], float(z["dt"]))
+
+
+def load_design(path: str):
+    """A ``dobgen-multi-design`` v1 design.json: its DO and its recorded worst-case figures
+    (what ``dobgen design examples/hdd_dual_stage.toml --out DIR`` writes)."""
+    doc = read(path, CodegenError)
+    w = doc["worst"]
+    print(
+        f"design.json {path}: DO order {len(doc['do']['A'])}, recorded worst-case 3 sigma "
+        f"{w['with_do']['three_sigma_pct']:.4f} % Tp with the DO, "
+        f"{w['without_do']['three_sigma_pct']:.4f} % Tp without"
+    )
+    return do_system(doc)
 
 
 def triple(p):
@@ -122,17 +139,8 @@ def running_problem(p, comp):
 
 def running_do(comp, n: int) -> StateSpace:
     """The DO as it runs (quantized coefficients, physical units), inputs [e, v (n)]."""
-    r = comp.mimo
-    if r is not None:  # the residual form: rows over [x, e, v]
-        N = r.N
-        M = np.zeros((n + N, N + 1 + n))
-        row_scale = np.r_[r.out_scale, r.scale[:N]]
-        for k, (src, cs) in enumerate(r.rows):
-            for s, c in zip(src, cs):
-                v = c / 2.0 ** r.rshift[k] if r.fixed else c
-                M[k, s] = v * row_scale[k] / r.scale[s] if r.fixed else v
-        C, D = M[:n, :N], np.hstack([M[:n, N : N + 1], np.zeros((n, n))])
-        return StateSpace(M[n:, :N], M[n:, N:], C, D, comp.spec.ts)
+    if comp.mimo is not None:  # the residual form: rows over [x, e, v]
+        return mimo_system(comp.mimo, comp.spec.ts)
     do = comp.by_role("do")
     parts = [block_ss(do[j], comp.spec.ts) for j in range(n)]
     A = sla.block_diag(*[g.A for g in parts])
@@ -152,88 +160,107 @@ def _worst(figs) -> tuple[float, int]:
     return max(f.three_sigma_pct for f in figs), sum(f.stable for f in figs)
 
 
-def sigma(p, des, orders, fmt="q31", loops=None, everything=True):
-    """Worst-case 3 sigma: the unreduced float64 DO against the DO reduced to each order with
-    q31 coefficients (outer controllers and filters in float64), then, at the last order,
-    every block with its q31 coefficients."""
-    if loops is None:
-        loops, _ = baseline(p)
-    full = max(f.three_sigma_pct for f in des.figures)
-    print(
-        f"unreduced float64 DO (order {des.do.n}): worst-case 3 sigma {full:.4f} % Tp "
-        f"(without the DO {max(f.three_sigma_pct for f in des.base):.4f} % Tp)"
+def reduction_line(fmt: str, red: dict) -> None:
+    """The DO reduction as ``generate_multi`` chose it (its ``multi.json`` record)."""
+    tried = ", ".join(
+        f"{t['order']}: "
+        + ("-" if t["worst_three_sigma_pct"] is None else f"{t['worst_three_sigma_pct']:.3f}")
+        for t in red["tried"]
     )
-    spec = spec_from_problem(p, des.do, "sig")
-    efs, fmt_ = spec.e_full_scale, get_format(fmt)
-    lc = [io_l1(g, nu > 0) for g, _, nu in map(realize_block, p.controllers)]
-    for order in orders:
-        red = reduce_do(des.do, order)[0]
-        vs = [
-            (
-                lc[j]
-                + l1_matrix(red.A, red.B[:, :1], red.C[j : j + 1], red.D[j : j + 1, :1]).value[0, 0]
-            )
-            * efs
-            * V_HEADROOM
-            for j in range(p.n)
-        ]
-        mimo = prepare_mimo(des.do, fmt_, order, efs, vs)
-        run = running_do(SimpleNamespace(mimo=mimo, spec=spec), p.n)
-        worst, st = _worst(figures_with_do(p, loops, run))
-        print(
-            f"DO reduced to order {mimo.N} ({mimo.macs} MACs), {fmt} coefficients: worst-case "
-            f"3 sigma {worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the "
-            f"unreduced design, stable on {st}/{len(loops)} cases"
-        )
-        sys.stdout.flush()
-    comp = None
-    if everything and orders:
-        with tempfile.TemporaryDirectory() as td:
-            comp = generate_multi(
-                p,
-                fmt,
-                Path(td) / "c",
-                do=des.do,
-                realization="sos",
-                name="sig",
-                do_order=orders[-1],
-            ).compiled
-    if everything and comp is not None:
-        pq = running_problem(p, comp)
-        lq, _ = baseline(pq)
-        worst, st = _worst(figures_with_do(pq, lq, running_do(comp, p.n)))
-        print(
-            f"every block with its {fmt} coefficients (DO order {comp.mimo.N}): worst-case "
-            f"3 sigma {worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative, stable on "
-            f"{st}/{len(lq)} cases"
-        )
+    print(
+        f"{fmt}: DO reduced in the loop to order {red['order']} (from {red['from_order']}): "
+        f"worst-case 3 sigma unreduced float64 {red['worst_three_sigma_pct_unreduced']:.4f} % Tp, "
+        f"reduced with {fmt} coefficients {red['worst_three_sigma_pct_reduced']:.4f} % Tp, "
+        f"relative {100 * red['relative']:+.3f} % (tolerance {100 * red['tolerance']:g} %), "
+        f"stable {red['stable_cases']}/{red['cases']}"
+    )
+    print(f"  orders tried (worst-case 3 sigma % Tp, '-': unstable): {tried}")
+
+
+def everything_quantized(p, comp, full: float) -> None:
+    """Worst-case 3 sigma with every block's coefficients as they run (the outer controllers
+    and filters too), against the unreduced float64 DO."""
+    pq = running_problem(p, comp)
+    lq, _ = baseline(pq)
+    worst, st = _worst(figures_with_do(pq, lq, running_do(comp, p.n), grid=False))
+    print(
+        f"every block with its {comp.fmt.name} coefficients (DO order {comp.mimo.N}): "
+        f"worst-case 3 sigma {worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the "
+        f"unreduced design, stable on {st}/{len(lq)} cases"
+    )
+
+
+def designed(p, do, a, loops) -> None:
+    """The designed DO through ``generate_multi``'s default (loop-aware order choice): the
+    reduction figures, the PIL count and, with ``--sigma``, every block quantized."""
+    spec0 = spec_from_problem(p, None, "hdd2")
+    for fmt in a.formats.split(","):
+        r0 = None if a.no_pil else measure(spec0, fmt, "sos", None, None, "hdd2")[1]
+        for real in a.realizations.split(","):
+            t = time.time()
+            with tempfile.TemporaryDirectory() as td:
+                g = generate_multi(
+                    p, fmt, Path(td) / "c", do=do, realization=real, name="hdd2",
+                    do_order=a.order, loops=loops, do_tolerance=a.tolerance,
+                )  # fmt: skip
+                gs = time.time() - t
+                red = g.figures.get("do_reduction")
+                if red is not None:
+                    reduction_line(fmt, red)
+                if not a.no_pil:
+                    (r,) = run_pil(g.out, targets=("m4f",))
+                    line("dual-stage + designed DO", fmt, real, g, r, gs, r0.instructions_per_step)
+                    print(
+                        f"  no DO {r0.instructions_per_step:.0f}, the DO block "
+                        f"{r.instructions_per_step - r0.instructions_per_step:+.0f} instructions "
+                        f"per PES sample; over the 1000 target by "
+                        f"{max(0.0, r.instructions_per_step - TARGET):.0f}"
+                    )
+            if a.sigma and red is not None:
+                everything_quantized(p, g.compiled, red["worst_three_sigma_pct_unreduced"])
+            sys.stdout.flush()
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--do", default="synthetic")
-    ap.add_argument("--order", type=int, default=None)
-    ap.add_argument("--sigma", action="store_true")
-    ap.add_argument("--orders", default="4,6,8,12", help="DO orders for --sigma")
+    ap.add_argument("--order", type=int, default=None, help="DO order (default: chosen)")
+    ap.add_argument("--tolerance", type=float, default=0.02, help="relative 3 sigma change")
+    ap.add_argument("--sigma", action="store_true", help="also every block quantized")
     ap.add_argument("--loops", default=None, help="pickled (loops, figures) of the nine cases")
-    ap.add_argument("--no-pil", action="store_true", help="only --sigma")
+    ap.add_argument("--no-pil", action="store_true", help="only the reduction figures")
     ap.add_argument("--formats", default="q31,float32")
-    ap.add_argument("--realizations", default="sos,modal,auto")
+    ap.add_argument("--realizations", default="sos")
     a = ap.parse_args(argv)
     p = hdd_dual_stage()
-    des = None
     if a.do == "synthetic":
-        do = synthetic_do(p.ts, p.n)
-    elif a.do == "design":
-        do, des = designed_do(p)
-    elif a.do.endswith(".pkl"):  # a pickled dobgen.multi Design (its DO and figures)
+        return synthetic(p, a)
+    if a.do == "design":
+        do = designed_do(p)[0]
+    elif a.do.endswith(".json"):
+        do = load_design(a.do)
+    elif a.do.endswith(".pkl"):  # a pickled dobgen.multi Design
         with open(a.do, "rb") as f:
-            des = pickle.load(f)
-        do = des.do
+            do = pickle.load(f).do
     else:
         do = load_do(a.do)
+    loops = None
+    if a.loops:
+        with open(a.loops, "rb") as f:
+            loops = pickle.load(f)[0]
+    else:
+        t = time.time()
+        loops = baseline(p)[0]
+        print(f"lifted loops of the {len(loops)} cases in {time.time() - t:.0f} s")
+    designed(p, do, a, loops)
+    return 0
+
+
+def synthetic(p, a) -> int:
+    """The synthetic 3-state SIMO DO: instructions per PES sample per format/realization."""
+    do = synthetic_do(p.ts, p.n)
     spec = spec_from_problem(p, None, "hdd2")
-    for fmt in [] if a.no_pil else a.formats.split(","):
+    for fmt in a.formats.split(","):
         r0 = measure(spec, fmt, "sos", None, None, "hdd2")[1]
         print(
             f"{'dual-stage, no DO':<28} {fmt:<8} sos    {r0.instructions_per_step:8.1f} "
@@ -241,21 +268,13 @@ def main(argv=None):
         )
         for real in a.realizations.split(","):
             g, r, gs = measure(p, fmt, real, do, a.order, "hdd2")
-            line(f"dual-stage + DO ({a.do})", fmt, real, g, r, gs, r0.instructions_per_step)
+            line("dual-stage + DO (synthetic)", fmt, real, g, r, gs, r0.instructions_per_step)
         tri = triple(p)
         g, r, gs = measure(tri, fmt, "sos", synthetic_do(p.ts, 3), None, "hdd3")
         line("triple-stage + synthetic DO", fmt, "sos", g, r, gs)
         sys.stdout.flush()
-    if a.sigma:
-        if des is None:
-            print("--sigma needs --do design or a Design pickle (the unreduced design's figures)")
-        else:
-            loops = None
-            if a.loops:
-                with open(a.loops, "rb") as f:
-                    loops = pickle.load(f)[0]
-            sigma(p, des, [int(x) for x in a.orders.split(",")], loops=loops)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -42,7 +42,17 @@ from dobgen.codegen.structures import STRUCTURES, StructureUnavailable
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace
 
-__all__ = ["BlockRun", "Compiled", "compile_spec", "HORIZON", "UFS_MARGIN", "COST"]
+__all__ = [
+    "BlockRun",
+    "Compiled",
+    "compile_spec",
+    "residual_v_scale",
+    "check_realization",
+    "outer_l1",
+    "HORIZON",
+    "UFS_MARGIN",
+    "COST",
+]
 
 HORIZON = 4096
 UFS_MARGIN = 1e-3
@@ -195,6 +205,19 @@ def _cost(fmt, prog, steps) -> float:
     return steps * (a * prog.macs + b * len(prog.rows) + c * prog.n)
 
 
+def check_realization(realization) -> None:
+    """Refuse an unknown structure name before any long work (CodegenError)."""
+    valid = ("auto", *STRUCTURES)
+    items = [realization] if isinstance(realization, str) else None
+    if isinstance(realization, dict):
+        items = list(realization.values())
+    if items is None or any(not isinstance(v, str) for v in items):
+        raise CodegenError(f"realization must be a name or a dict of names (got {realization!r})")
+    for v in items:
+        if v not in valid:
+            raise CodegenError(f"unknown realization {v!r}; valid: " + ", ".join(valid))
+
+
 def _wanted(realization, name: str, role: str, channel: str) -> str:
     if isinstance(realization, str):
         return realization
@@ -271,6 +294,18 @@ def _realized(spec: MultiSpec, do_order):
     return out
 
 
+def residual_v_scale(red: StateSpace, j: int, lc: float, efs: float) -> float:
+    """Full scale of the held command ``v_j`` with a residual DO: ``V_HEADROOM`` times the
+    open-loop bound ``(l1(Cd_j) + l1(e -> d_j)) e_fs`` (``lc``: l1 of Cd_j)."""
+    de = l1_matrix(red.A, red.B[:, :1], red.C[j : j + 1], red.D[j : j + 1, :1]).value[0, 0]
+    return (lc + de) * efs * V_HEADROOM
+
+
+def outer_l1(outer) -> list[float]:
+    """l1 norm of every outer controller (over ``HORIZON`` samples when marginal)."""
+    return [_fs_l1(realize_block(g)) for g in outer]
+
+
 def _fs_l1(r) -> float:
     g, _, nu = r
     return io_l1(g, nu > 0)
@@ -292,8 +327,7 @@ def compile_spec(
         ld = _fs_l1(R[("do", j)]) if spec.do is not None else 0.0
         sv = (lc + (0.0 if fast else ld)) * efs * (1 + UFS_MARGIN)
         if red is not None:  # the residual DO: open-loop bound of c + d(e), with headroom
-            de = l1_matrix(red.A, red.B[:, :1], red.C[j : j + 1], red.D[j : j + 1, :1]).value[0, 0]
-            sv = (lc + de) * efs * V_HEADROOM
+            sv = residual_v_scale(red, j, lc, efs)
         lf = _fs_l1(R[("filter", j)]) if ("filter", j) in R else 1.0
         su = (lf * sv + (ld * efs if fast else 0.0)) * (1 + UFS_MARGIN)
         vs.append(sv)

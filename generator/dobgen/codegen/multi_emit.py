@@ -98,16 +98,29 @@ def c_block(
 
 def c_residual(b, fmt, prefix: str, clamp: list[str] | None) -> dict:
     """Table and body of the residual DO (multi_mimo.MimoDO): output rows, the commands
-    ``v_j = add(v_j, ramped(d_j))`` (float32: clamped at ``clamp[j]``), then the state rows."""
+    ``v_j = add(v_j, ramped(d_j))`` (float32: clamped at ``clamp[j]``), then the state rows.
+
+    Every row reads the old states from the instance, and a state's next value is stored as
+    soon as no later row reads the old one (in modal form: right after its own block), so
+    no value lives across many rows (the same arithmetic, in the same order)."""
     table = f"{prefix}_do_k"
     N, n = b.N, b.n
 
     def name(s: int) -> str:
         return f"x{s}" if s < N else ("e" if s == N else f"v[{s - N - 1}]")
 
+    def operand(s: int) -> str:
+        return f"c->x_do[{s}]" if s < N else name(s)
+
+    last = [n - 1] * N  # the last row that reads each old state
+    for k, (src, _) in enumerate(b.rows):
+        for s in src:
+            if s < N:
+                last[s] = max(last[s], k)
+    stored_after = {}
+    for i in range(N):  # state i's next value (row n + i) is stored after both
+        stored_after.setdefault(max(last[i], n + i), []).append(i)
     tab, body, base = [], [], 0
-    for i in range(N):
-        body.append(f"const {fmt.ctype} x{i} = c->x_do[{i}];")
     res = [f"d{j}" for j in range(n)] + [f"n{i}" for i in range(N)]
     for k, (src, cs) in enumerate(b.rows):
         what = f"d{k} (injection {k})" if k < n else f"n{k - n} (state {k - n} next)"
@@ -117,7 +130,7 @@ def c_residual(b, fmt, prefix: str, clamp: list[str] | None) -> dict:
         if not src:
             body.append(f"const {fmt.ctype} {res[k]} = 0;")
         for j, s in enumerate(src):
-            body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", name(s)))
+            body.append(fmt.c_mac(j == 0, f"{table}[{base + j}]", operand(s)))
         if src:
             rnd = "acc"
             if fmt.fixed:
@@ -133,8 +146,8 @@ def c_residual(b, fmt, prefix: str, clamp: list[str] | None) -> dict:
                         f"v[{j}] = (v[{j}] > {clamp[j]}) ? {clamp[j]} : "
                         f"((v[{j}] < -{clamp[j]}) ? -{clamp[j]} : v[{j}]);"
                     )
-    for i in range(N):
-        body.append(f"c->x_do[{i}] = n{i};")
+        for i in stored_after.get(k, []):
+            body.append(f"c->x_do[{i}] = n{i};")
     return {
         "name": "do",
         "table": table,

@@ -18,13 +18,15 @@ import jinja2
 import numpy as np
 
 from dobgen._version import __version__
+from dobgen.app import progress
 from dobgen.app.outdir import as_output
 from dobgen.app.resources import firmware_dir, templates_dir
 from dobgen.codegen.cmodel import program_to_dict
 from dobgen.codegen.multi_blocks import MultiSpec, spec_from_dict, spec_from_problem
-from dobgen.codegen.multi_compile import Compiled, compile_spec
+from dobgen.codegen.multi_compile import Compiled, check_realization, compile_spec
 from dobgen.codegen.multi_emit import c_block, c_list, c_residual
 from dobgen.codegen.multi_model import MultiModel
+from dobgen.codegen.multi_reduce import TOLERANCE, reduce_for_codegen
 from dobgen.codegen.numformat import EPS32, get_format
 from dobgen.codegen.program import simulate_program
 from dobgen.errors import CodegenError
@@ -337,6 +339,9 @@ def generate_multi(
     do_order=None,
     ramp_samples: int = RAMP_SAMPLES,
     force: bool = False,
+    do_reduction: str = "auto",
+    do_tolerance: float = TOLERANCE,
+    loops=None,
 ) -> MultiGenerated:
     """Generate the C of an n-actuator multirate controller (see the module docstring).
 
@@ -354,10 +359,24 @@ def generate_multi(
         ``auto``, ``dense``, ``modal`` or ``sos`` for every block, or per block/channel/role.
     e_full_scale : float, optional
         The error's full scale (a Problem: one track pitch by default).
-    do_order : int or list, optional
-        Balanced truncation of each DO channel to this order.
+    do_order : int, list or "auto", optional
+        A SIMO DO: balanced truncation of each channel to this order (a list: per
+        channel).  The DO in residual form with a ``dobgen.multi`` Problem: None or
+        ``"auto"`` choose the smallest order of the closed-loop balanced truncation whose
+        reduced DO, with the format's coefficients, keeps every case stable and the
+        worst-case 3 sigma within ``do_tolerance`` of the unreduced DO's (exact, over the
+        Problem's cases; ``codegen/multi_reduce.py``); an int reduces to that order in
+        the loop.  Without a Problem (a dict): open-loop balanced truncation to the order.
     ramp_samples : int
         The DO switch ramp (a power of two, 1..4096).
+    do_reduction : str
+        ``auto`` (in the loop when a Problem is given, else open loop), ``loop`` or
+        ``open`` (the plain balanced truncation of the DO's ``[e, v] -> d`` map).
+    do_tolerance : float
+        The relative change of the worst-case 3 sigma the reduced DO may cause (0.02).
+    loops : list, optional
+        The lifted loops of the Problem's cases (``dobgen.multi.design.baseline``), to
+        reuse them; computed here when needed.
     """
     if fmt not in FORMATS:
         raise CodegenError(
@@ -373,7 +392,11 @@ def generate_multi(
     spec = _spec(problem_or_dict, do, name, e_full_scale)
     od = as_output(out_dir, "codegen", force)
     nf = get_format(fmt)
-    comp = compile_spec(spec, nf, realization, do_order)
+    check_realization(realization)
+    spec, reduction = reduce_for_codegen(
+        problem_or_dict, spec, nf, do_order, do_reduction, do_tolerance, loops, progress.detail
+    )
+    comp = compile_spec(spec, nf, realization, None if reduction else do_order)
     prefix = f"{spec.name}_{fmt}"
     ramp_log2 = ramp_samples.bit_length() - 1
     scen = scenarios(nf.frac or 31, NVEC, np.random.default_rng(20261217))
@@ -381,6 +404,8 @@ def generate_multi(
     ctx = _context(comp, prefix, ramp_log2, scen)
     fig = _figures(comp, check, prefix)
     fig["do_ramp_log2"] = ramp_log2
+    if reduction is not None:
+        fig["do_reduction"] = reduction
     if comp.mimo is not None:
         r = comp.mimo
         fig["residual_do"] = {

@@ -23,7 +23,7 @@ from dobgen.codegen.program import MIN_SHIFT, l1_matrix, round_sat
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace
 
-__all__ = ["MimoDO", "prepare_mimo", "MimoState", "V_HEADROOM"]
+__all__ = ["MimoDO", "prepare_mimo", "MimoState", "V_HEADROOM", "mimo_system", "reduce_do"]
 
 #: the held commands' full scale over the open-loop bound of c + d(e) (v saturates beyond)
 V_HEADROOM = 4.0
@@ -150,6 +150,19 @@ def prepare_mimo(do: StateSpace, fmt, order, e_fs: float, v_scale, structure="mo
         fmt.fixed,
         fast,
     )
+
+
+def mimo_system(b: MimoDO, dt: float) -> StateSpace:
+    """The block as it runs (its coefficients, physical units): inputs ``[e, v (n)]``, the n
+    injections out (the rows' rounding not included)."""
+    N, n = b.N, b.n
+    M = np.zeros((n + N, N + 1 + n))
+    row_scale = np.r_[b.out_scale, b.scale[:N]]
+    for k, (src, cs) in enumerate(b.rows):
+        for s, c in zip(src, cs):
+            M[k, s] = c / 2.0 ** b.rshift[k] * row_scale[k] / b.scale[s] if b.fixed else c
+    C, D = M[:n, :N], np.hstack([M[:n, N : N + 1], np.zeros((n, n))])
+    return StateSpace(M[n:, :N], M[n:, N:], C, D, dt)
 
 
 class MimoState:
