@@ -30,7 +30,7 @@ __all__ = [
     "c2d_bilinear",
 ]
 
-CHUNK_BYTES = 1 << 26  # frequency responses: at most 64 MB of matrices per batch of frequencies
+CHUNK_BYTES = 1 << 24  # frequency responses: at most 16 MB of matrices per batch of frequencies
 
 
 def _ro(a) -> np.ndarray:
