@@ -103,7 +103,7 @@ def run_config(
         res = {"rc": r.returncode, "terminal": r.stdout + r.stderr, "dir": out, "c": {}}
         out.mkdir(parents=True, exist_ok=True)
         (out / "terminal.txt").write_text(res["terminal"])
-    if r.returncode != 0:
+    if res["rc"] != 0:
         return res
     for fmt in formats:
         c = subprocess.run(
@@ -122,6 +122,8 @@ def run_config(
             text=True,
         )
         res["c"][fmt] = c.returncode
+        if c.returncode:
+            res.setdefault("c_err", {})[fmt] = (c.stdout + c.stderr).strip().splitlines()[-3:]
     return res
 
 
@@ -268,6 +270,75 @@ def _files(folder: Path) -> dict[str, bytes]:
     }
 
 
+NAMED = re.compile(r"^(C|DO)(?: row (\d+))?(?: \(.*?\))?(?: term (\d+))?")
+
+
+def _named(folder: Path) -> set:
+    """(part, row, term) of every coefficient codegen.json names as undetermined for the
+    realization it chose ((part, row, None): the row's shift; (part, None, None): the layout)."""
+    f = folder / "codegen.json"
+    if not f.is_file():
+        return set()
+    d = json.loads(f.read_text())
+    out = set()
+    for c in d.get("candidates", []):
+        if c.get("structure") != d.get("realization"):
+            continue
+        for line in c.get("undetermined_coefficients", []):
+            m = NAMED.match(line)
+            if m:
+                row = int(m.group(2)) if m.group(2) else None
+                out.add((m.group(1), row, int(m.group(3)) if m.group(3) else None))
+    return out
+
+
+def _coef_diff(fa: Path, fb: Path) -> tuple[list, bool]:
+    """The coefficients (part, row, term) that differ between two generated folders (from
+    their model.json), and whether the two programs have the same layout."""
+    try:
+        ma = json.loads((fa / "model.json").read_text())
+        mb = json.loads((fb / "model.json").read_text())
+    except (OSError, ValueError):
+        return [], False
+    if ma.get("realization") != mb.get("realization"):
+        return [], False
+    out = []
+    for part in ("C", "DO"):
+        pa, pb = ma["program"][part], mb["program"][part]
+        if len(pa["rows"]) != len(pb["rows"]):
+            return out, False
+        for k, (ra, rb) in enumerate(zip(pa["rows"], pb["rows"])):
+            if ra["src"] != rb["src"]:
+                return out, False
+            if ra.get("rshift") != rb.get("rshift"):
+                out.append((part, k, None))
+            out += [(part, k, j) for j, (x, y) in enumerate(zip(ra["coef"], rb["coef"])) if x != y]
+    return out, True
+
+
+def explain_c(fa: Path, fb: Path) -> dict:
+    """Which of the differing coefficients of two generated folders either side named."""
+    diff, same_layout = _coef_diff(fa, fb)
+    named = _named(fa) | _named(fb)
+    layout_named = any(r is None and t is None for _, r, t in named)
+
+    def covered(d):
+        part, row, term = d
+        return (
+            (part, row, term) in named
+            or (part, row, None) in named
+            or ((part, None, None) in named)
+        )
+
+    missing = [d for d in diff if not covered(d)]
+    return {
+        "layout": same_layout or layout_named,
+        "differ": diff,
+        "unnamed": missing,
+        "named": len(named),
+    }
+
+
 def compare(ra: dict, rb: dict) -> dict:
     row = {"rc": (ra["rc"], rb["rc"])}
     if ra["rc"] or rb["rc"]:  # an example that does not design is a failure of the check
@@ -297,12 +368,21 @@ def compare(ra: dict, rb: dict) -> dict:
     )
     c_diff = []
     for fmt in ra["c"]:
-        if ra["c"][fmt] != rb["c"].get(fmt):
+        if ra["c"][fmt] != rb["c"].get(fmt) or ra["c"][fmt]:
             c_diff.append(f"{fmt}: exit {ra['c'][fmt]} vs {rb['c'].get(fmt)}")
             continue
         fa, fb = _files(ra["dir"] / f"c_{fmt}"), _files(rb["dir"] / f"c_{fmt}")
-        c_diff += [f"{fmt}/{k}" for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
+        files = [f"{fmt}/{k}" for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
+        if not files:
+            continue
+        ex = explain_c(ra["dir"] / f"c_{fmt}", rb["dir"] / f"c_{fmt}")
+        row.setdefault("c_explained", {})[fmt] = ex
+        if ex["layout"] and ex["differ"] and not ex["unnamed"]:
+            row.setdefault("c_named", []).extend(files)  # every differing coefficient named
+        else:
+            c_diff += files
     row["c_diff"] = c_diff
+    row["c_err"] = {**ra.get("c_err", {}), **rb.get("c_err", {})}
     row["ok"] = (
         row["do_rel"] <= DO_REL_TOL and not row["report"] and not row["terminal"] and not c_diff
     )
@@ -360,11 +440,23 @@ def _print_rows(rows: dict, verbose: bool) -> None:
         if "do_rel" not in row:
             print(f"{n:20s} {pair:24s} exit codes {row['rc']}: {row.get('error', '')[:100]}")
             continue
+        named = row.get("c_named", [])
+        c_text = ", ".join(row["c_diff"]) or (
+            f"identical but {len(named)} files (named coefficients)" if named else "identical"
+        )
         print(
             f"{n:20s} {pair:24s} {row['do_rel']:8.1e} {row['systems_rel']:8.1e} "
             f"{row['realization_rel']:8.1e} {row['figure_rel']:8.1e}  {len(row['report']):6d}  "
-            f"{len(row['terminal']):8d}  {', '.join(row['c_diff']) or 'identical'}"
+            f"{len(row['terminal']):8d}  {c_text}"
         )
+        for fmt, ex in row.get("c_explained", {}).items():
+            print(
+                f"    {fmt}: {len(ex['differ'])} coefficients differ, {len(ex['unnamed'])} of "
+                f"them not named ({ex['named']} named), same layout: {ex['layout']}"
+                + (f"; not named: {ex['unnamed'][:6]}" if ex["unnamed"] else "")
+            )
+        for fmt, err in row.get("c_err", {}).items():
+            print(f"    {fmt}: codegen failed: {' / '.join(err)}")
         if verbose:
             print(f"    DO worst at {row['do_where']}; figure worst at {row['figure_where']}")
             for x, y in row["report"] + row["terminal"]:

@@ -31,6 +31,10 @@ from dobgen.canonical import (
     rounded,
     sorted_poles,
 )
+from dobgen.codegen.candidates import Candidate, build_candidate, choose
+from dobgen.codegen.determined import PERTURB_REL, SEEDS, perturbed
+from dobgen.codegen.numformat import get_format
+from dobgen.codegen.structures import TIE_REL, Sos, tolerant_order
 from dobgen.hinf.determinism import analytic_center
 from dobgen.lti import StateSpace, siso
 
@@ -268,3 +272,96 @@ def test_repro_check_sees_a_difference_it_is_shown(tmp_path):
     a = "PES -24.0 %\nLMI solve 1.2 s (both stages)\nstage 1: 30 iterations"
     b = "PES -23.9 %\nLMI solve 3.4 s (both stages)\nstage 1: 26 iterations"
     assert repro.compare_text(a, b) == [("PES -24.0 %", "PES -23.9 %")]
+
+
+def test_tolerant_order_ties_values_closer_than_the_tolerance_whatever_their_roundoff():
+    # three orders whose costs tie to 1e-12 (kept in index order, whatever the roundoff), one
+    # clearly better, one clearly worse: the same order from every perturbation of 1e-12
+    base = np.array([3.0, 3.0, 1.0, 3.0, 7.0])
+    for seed in range(20):
+        jitter = 1e-12 * np.random.default_rng(seed).standard_normal(base.size)
+        assert tolerant_order(list(base * (1 + jitter))) == [2, 0, 1, 3, 4], seed
+    # values apart by more than the tolerance keep their value order
+    assert tolerant_order([1.0 + 10 * TIE_REL, 1.0]) == [1, 0]
+
+
+def _cand(structure, m4f, bound):
+    return Candidate(structure, None, 1.0, bound, bound, 0.0, 1, 1, 1, {"m4f": m4f}, "")
+
+
+def test_auto_choice_is_canonical_on_near_ties_and_follows_real_differences():
+    # available() needs parts: stand-ins that are not None
+    def avail(c):
+        return Candidate(
+            c.structure, ((), ()), 1.0, c.bound, c.rounding, 0.0, 1, 1, 1, c.predicted, ""
+        )
+
+    for eps in (-1e-10, 0.0, 1e-10):
+        # float32-like candidates (no quantized parts): the same cost, bounds tied to 1e-10
+        cands = [
+            avail(_cand("dense", 300.0, 1.0)),
+            avail(_cand("modal", 140.0, 5.0 * (1 + eps))),
+            avail(_cand("sos", 140.0 * (1 + eps), 5.0)),
+        ]
+        got, _ = choose(cands, "auto", 100.0)
+        assert got.structure == "modal", eps  # the tie goes to the canonical structure order
+    # a real difference in cost decides
+    cands = [
+        avail(_cand("dense", 300.0, 1.0)),
+        avail(_cand("modal", 141.0, 5.0)),
+        avail(_cand("sos", 140.0, 5.0)),
+    ]
+    assert choose(cands, "auto", 100.0)[0].structure == "sos"
+
+
+def _random_part(seed, n=6):
+    """A stable 6th-order discrete part (three pole pairs, three zero pairs), balanced."""
+    # distinct pole radii (scipy's nearest pairing takes poles in order of radius: exactly
+    # equal radii would be an order that roundoff decides)
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0.75, 0.95, n // 2) * np.exp(1j * rng.uniform(0.2, 2.5, n // 2))
+    z = rng.uniform(0.5, 0.8, n // 2) * np.exp(1j * rng.uniform(0.2, 2.5, n // 2))
+    import scipy.signal as sig
+
+    b, a = sig.zpk2tf(np.r_[z, z.conj()], np.r_[p, p.conj()], 0.3)
+    A, B, C, D = sig.tf2ss(b, a)
+    from dobgen.balance import canonical_balanced
+
+    return canonical_balanced(StateSpace(A, B, C, D, dt=1e-4))[0]
+
+
+def test_every_coefficient_that_a_small_perturbation_changes_is_named():
+    # the same controller from a realization moved by 1e-10 (the spread the naming models;
+    # other seeds than the probe's): every q31 coefficient whose integer differs is named
+    fmt = "q31"
+    nf = get_format(fmt)
+    seen = 0
+    for seed in (3, 4):
+        C, DO = _random_part(seed), _random_part(seed + 10)
+        ref = build_candidate("sos", nf, C, DO, 1e4, 1.0)
+        for k in (101, 102):
+            DO2 = perturbed(DO, k, PERTURB_REL)
+            assert k not in SEEDS
+            got = build_candidate("sos", nf, C, DO2, 1e4, 1.0)
+            pa, pb = ref.parts[1], got.parts[1]
+            assert pa.phys.origin == pb.phys.origin  # the section order is not moved
+            named = set()
+            for line in ref.undetermined + got.undetermined:
+                if line.startswith("DO row "):
+                    row = int(line.split()[2])
+                    term = int(line.split(" term ")[1].split(":")[0]) if " term " in line else None
+                    named.add((row, term))
+            for r, (ra, rb) in enumerate(zip(pa.run.rows, pb.run.rows)):
+                for j, ((_, x), (_, y)) in enumerate(zip(ra.terms, rb.terms)):
+                    if x != y:
+                        seen += 1
+                        assert (r, j) in named or (r, None) in named, (fmt, seed, k, r, j)
+    assert seen > 0  # the perturbation does move some coefficients: the check is not vacuous
+
+
+def test_sos_layout_is_rebuilt_in_the_recorded_order():
+    g = _random_part(7)
+    p = Sos().build(g, 1e4)
+    sos = Sos().sections(perturbed(g, 1))
+    q = Sos().in_order(sos, p.origin, 1e4)
+    assert q.origin == p.origin and [r.label for r in q.rows] == [r.label for r in p.rows]

@@ -14,16 +14,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dobgen.codegen.determined import undetermined
 from dobgen.codegen.numformat import PartRun
 from dobgen.codegen.program import slot_l1
 from dobgen.codegen.settings import DEFAULT_BUDGET_FACTOR
-from dobgen.codegen.structures import STRUCTURES, StructureUnavailable
+from dobgen.codegen.structures import (
+    ORDER_TIE_LSB,
+    STRUCTURES,
+    TIE_REL,
+    StructureUnavailable,
+)
 from dobgen.codegen.vectors import NVEC
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace
 
 __all__ = [
     "UFS_MARGIN",
+    "COEF_GRID_LSB",
     "INSTR_MODEL",
     "Candidate",
     "predict_instructions",
@@ -32,6 +39,7 @@ __all__ = [
 ]
 
 UFS_MARGIN = 1e-3
+COEF_GRID_LSB = 0.125  # the coefficient-quantization bound is stated in these steps
 
 # predicted instructions per step = a * MACs + b * rounded rows + c * states + d, per format
 # and core:
@@ -64,6 +72,7 @@ class Candidate:
     states: int
     predicted: dict
     why: str = ""
+    undetermined: tuple[str, ...] = ()  # coefficients another machine may round differently
 
     @property
     def available(self) -> bool:
@@ -81,6 +90,7 @@ class Candidate:
             "rows": self.rows,
             "states": self.states,
             "predicted_instructions": self.predicted,
+            "undetermined_coefficients": list(self.undetermined),
         }
 
 
@@ -145,11 +155,19 @@ def build_candidate(
             )
             rc = [fmt.bound_lsb(r) for r in parts]
         rnd, coef = sum(r for r, _ in rc), sum(c for _, c in rc)
+        # the coefficient part moves with the last bits of the exact coefficients (1e-12 of
+        # them is 2e-3 LSB of q31): stated rounded up to COEF_GRID_LSB, still a bound
+        coef = float(np.ceil(coef / COEF_GRID_LSB - 1e-9) * COEF_GRID_LSB)
         bound = rnd + coef
     else:
         hz = None if finite else NVEC
         bound = sum(fmt.bound_abs(r, yfs, hz) for r in parts)
         rnd, coef = bound, 0.0
+    undet = tuple(
+        line
+        for part, g in zip(parts, (C, DO))
+        for line in undetermined(name, part, g, fs, fmt.frac if fmt.fixed else None)
+    )
     macs = sum(p.macs for p in progs)
     rows = sum(len(p.rows) for p in progs)
     states = sum(p.n for p in progs)
@@ -165,6 +183,7 @@ def build_candidate(
         states,
         predict_instructions(fmt.name, macs, rows, states),
         "" if finite else "marginal part: bounds over the test horizon only",
+        undet,
     )
 
 
@@ -187,10 +206,29 @@ def choose(
     dense = by["dense"]
     if budget is None:
         budget = factor * dense.bound
-    ok = [c for c in cands if c.available and c.bound <= budget * (1 + 1e-12)]
+    ok = [c for c in cands if c.available and c.bound <= budget * (1 + TIE_REL)]
     if not ok:
         raise CodegenError(
             f"no realization meets the error budget {budget:.4g}: "
             + "; ".join(f"{c.structure} {c.bound:.4g}" for c in cands if c.available)
         )
-    return min(ok, key=lambda c: (c.predicted["m4f"], c.bound)), budget
+    return _cheapest(ok), budget
+
+
+def _cheapest(ok: list[Candidate]) -> Candidate:
+    """The candidate with the fewest predicted M4F instructions, then the lowest bound, each
+    compared with a tolerance (predicted counts within TIE_REL, bounds within one LSB for the
+    fixed formats, whose coefficient part moves by up to an LSB when a coefficient crosses a
+    rounding boundary on another machine, else TIE_REL), then the canonical structure order
+    (dense, modal, sos): roundoff never decides between two structures."""
+    rank = {name: i for i, name in enumerate(STRUCTURES)}
+    cost = min(c.predicted["m4f"] for c in ok)
+    cheap = [c for c in ok if c.predicted["m4f"] <= cost + TIE_REL * abs(cost)]
+    low = min(c.bound for c in cheap)
+    tol = max(TIE_REL * low, ORDER_TIE_LSB if _fixed(cheap[0]) else 0.0)
+    tied = [c for c in cheap if c.bound <= low + tol]
+    return min(tied, key=lambda c: rank.get(c.structure, len(rank)))
+
+
+def _fixed(c: Candidate) -> bool:
+    return c.parts is not None and getattr(c.parts[0], "q", None) is not None

@@ -67,6 +67,7 @@ class Program:
     next_state: tuple[int, ...]
     out: int
     state_labels: tuple[str, ...]
+    origin: tuple[int, ...] = ()  # how the structure built it (a cascade: its section order)
 
     def __post_init__(self):
         for k, r in enumerate(self.rows):

@@ -4,8 +4,8 @@
 ``Modal``: real block diagonal (1x1 real poles, 2x2 blocks for complex pairs), each
 block balanced on its own, so a lightly damped mode costs 8 multiply-accumulates.
 ``Sos``: a cascade of direct-form-I second-order sections (poles paired with the
-nearest zeros, the section order with the lower rounding-noise gain of the two
-classic orders), one rounding per section.
+nearest zeros, the section order with the lowest error estimate, near-ties decided by a
+canonical rule, not by roundoff), one rounding per section.
 
 Each structure builds a :class:`~dobgen.codegen.program.Program` in physical units; scaling,
 quantization, bounds and C are common (program.py, numformat.py).
@@ -14,7 +14,7 @@ quantization, bounds and C are common (program.py, numformat.py).
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.signal as sig
@@ -22,18 +22,20 @@ import scipy.signal as sig
 from dobgen.balance import balancing_transform
 from dobgen.canonical import canonical_roots, rounded
 from dobgen.codegen.program import (
+    MIN_SHIFT,
     Program,
     Row,
-    diff_l1,
     error_gains,
     l2_noise_gain,
-    quantize_program,
     scale_program,
     slot_l1,
 )
 from dobgen.lti import StateSpace
 
 __all__ = [
+    "TIE_REL",
+    "ORDER_TIE_LSB",
+    "tolerant_order",
     "MODAL_MAX_COND",
     "SOS_MAX_REL_ERR",
     "MAX_PERMUTED",
@@ -49,6 +51,36 @@ MODAL_MAX_COND = 1e8
 SOS_MAX_REL_ERR = 1e-7
 MAX_PERMUTED = 5  # section orders tried exhaustively up to this many sections
 L1_FINALISTS = 40  # orders compared by their l1 rounding bound
+# costs within this (relative) of each other are ties: 1e7 x the roundoff of a cost, 1e3 x the
+# spread of a design between BLAS kernels (1e-9), far below any difference that matters
+TIE_REL = 1e-6
+# structures whose q31 / q15 bounds are within one LSB are ties: the coefficient part of a bound
+# moves by up to an LSB when a coefficient crosses a rounding boundary on another machine
+ORDER_TIE_LSB = 1.0
+
+
+def tolerant_order(values, rel: float = TIE_REL) -> list[int]:
+    """Indices of ``values`` in increasing order, where values within ``rel`` (relative) of the
+    smallest value of their run are a tie, kept in index order.
+
+    A run starts at the smallest value not yet placed and takes every value within ``rel`` of
+    it; so two machines whose values differ by far less than ``rel`` get the same order unless
+    a value sits within roundoff of a run's edge (a chain of near-ties), which a tolerance of
+    1e-6 against a spread of 1e-9 makes a one-in-a-thousand event per pair of values.
+    """
+    idx = sorted(range(len(values)), key=lambda i: (values[i], i))
+    out: list[int] = []
+    k = 0
+    while k < len(idx):
+        v0 = values[idx[k]]
+        j = k
+        while j < len(idx) and (
+            values[idx[j]] == v0 or values[idx[j]] <= v0 + rel * abs(v0) + 1e-300
+        ):
+            j += 1
+        out += sorted(idx[k:j])
+        k = j
+    return out
 
 
 class StructureUnavailable(Exception):
@@ -110,7 +142,17 @@ class Dense:
 
 def _modal_blocks(g: StateSpace) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, complex]]:
     lam, V = np.linalg.eig(g.A)
-    order = np.argsort(np.abs(np.angle(lam)) + 1e-9 * np.arange(len(lam)))
+    # by frequency, then radius, each to 9 digits (roundoff does not reorder two modes), then
+    # the eigenvalue's own canonical position (the conjugate with positive imaginary part first)
+    order = sorted(
+        range(len(lam)),
+        key=lambda i: (
+            rounded(abs(float(np.angle(lam[i])))),
+            rounded(float(abs(lam[i]))),
+            -rounded(float(lam[i].imag)),
+            i,
+        ),
+    )
     cols, sizes, poles, used = [], [], [], set()
     for i in order:
         if i in used:
@@ -241,7 +283,22 @@ def _prune(p: Program) -> Program:
         tuple(slot(p.next_state[i]) for i in keep),
         slot(p.out),
         tuple(p.state_labels[i] for i in keep),
+        p.origin,
     )
+
+
+def _canonical_sections(sos: np.ndarray) -> list[int]:
+    """The sections in a canonical order (the order every permutation is numbered from): by
+    the largest pole radius, then its frequency, each to 6 digits (a pole that another
+    machine moves by 1e-9 keeps its place), then the given order."""
+
+    def key(i):
+        sec = sos[i]
+        r = np.roots(sec[3:]) if sec[4] != 0 or sec[5] != 0 else np.zeros(1)
+        r = complex(r[np.argmax(np.abs(r))])
+        return (rounded(abs(r), 6), rounded(abs(float(np.angle(r))), 6), i)
+
+    return sorted(range(len(sos)), key=key)
 
 
 @dataclass(frozen=True)
@@ -249,9 +306,9 @@ class Sos:
     name: str = "sos"
     doc: str = "cascade of direct-form-I second-order sections, poles paired with the nearest zeros"
 
-    def orders(self, g: StateSpace, fs: float) -> list[Program]:
-        """Every section order (at most 5! of them), same pairing (poles with their nearest
-        zeros)."""
+    def sections(self, g: StateSpace) -> np.ndarray:
+        """The second-order sections (poles paired with their nearest zeros) in canonical
+        order."""
         z, p, k = sig.ss2zpk(g.A, g.B, g.C, g.D)
         z = canonical_roots(z[np.isfinite(z)])  # a root at +-1e-17 is 0: no structure on roundoff
         p = canonical_roots(p)
@@ -261,48 +318,77 @@ class Sos:
             sos = sig.zpk2sos(z, p, k, pairing="nearest", analog=False)
         except ValueError as e:
             raise StructureUnavailable(f"pole/zero pairing failed ({e})") from None
+        order = _canonical_sections(sos)
+        if order[0] != 0:  # the gain (zpk2sos: on its first section) on the canonical first
+            b = sos[0, :3]
+            lead = b[np.flatnonzero(b)[0]]
+            sos[0, :3] = b / lead
+            sos[order[0], :3] = sos[order[0], :3] * lead
+        return sos[order]
+
+    def in_order(self, sos: np.ndarray, order: tuple[int, ...], fs: float) -> Program:
+        """The cascade of ``sos`` in section order ``order`` (recorded as its origin)."""
+        s = sos[list(order)]  # sections commute: the gain rides on whichever section carries it
+        labels = []
+        for sec in s:
+            r = np.roots(sec[3:]) if sec[5] != 0 or sec[4] != 0 else np.zeros(1)
+            r = r[np.argmax(np.abs(r))]
+            labels.append(("poles " if sec[5] != 0 else "pole ") + _freq_label(complex(r), fs))
+        return replace(_sos_program(s, fs, labels), origin=tuple(order))
+
+    def orders(self, g: StateSpace, fs: float) -> list[Program]:
+        """Every section order (at most 5! of them), same pairing (poles with their nearest
+        zeros)."""
+        sos = self.sections(g)
         nsec = len(sos)
         perms = (
             itertools.permutations(range(nsec))
             if nsec <= MAX_PERMUTED
             else (tuple(range(nsec)), tuple(range(nsec))[::-1])
         )
-        out = []
-        for order in perms:
-            s = sos[list(order)]  # sections commute: the gain rides on whichever section carries it
-            labels = []
-            for sec in s:
-                r = np.roots(sec[3:]) if sec[5] != 0 or sec[4] != 0 else np.zeros(1)
-                r = r[np.argmax(np.abs(r))]
-                labels.append(("poles " if sec[5] != 0 else "pole ") + _freq_label(complex(r), fs))
-            out.append(_sos_program(s, fs, labels))
-        return out
+        return [self.in_order(sos, order, fs) for order in perms]
 
     def build(self, g: StateSpace, fs: float) -> Program:
-        """The section order with the lowest output-error bound: all orders ranked by the l2
-        noise gain (fast), the best few compared by the l1 bound the code generator uses
-        (rounding plus coefficient quantization, both in units of the format's LSB, which
-        scale alike for q31 and q15)."""
+        """The section order with the lowest output-error estimate: all orders ranked by the
+        l2 noise gain (fast), the best few compared by the l1 rounding bound plus a smooth
+        estimate of the coefficient-quantization bound (:func:`_order_cost`, in LSB, which
+        scale alike for q31 and q15); near-ties (TIE_REL) go to the earlier in that ranking."""
 
         if g.n == 0:
             return Dense().build(g, fs)
-        # near-ties rank as ties (stable sort: the permutation order decides, not roundoff)
-        ranked = sorted(self.orders(g, fs), key=lambda q: rounded(l2_noise_gain(q)))[:L1_FINALISTS]
-        best, cost = ranked[0], np.inf
+        # near-ties rank as ties (tolerant_order: the permutation order decides, not roundoff)
+        progs = self.orders(g, fs)
+        l2 = [l2_noise_gain(q) for q in progs]
+        ranked = [progs[i] for i in tolerant_order(l2)][:L1_FINALISTS]
+        costs = []
         for p in ranked:
             l1 = slot_l1(p)
             if not l1.finite:
                 break
-            sp = scale_program(p, 1.0, float(l1.value[p.out, 0]), l1)
-            q = quantize_program(sp, 31)
-            c = (
-                0.5 * float(np.sum(error_gains(sp.prog).value))
-                + float(diff_l1(sp.prog, q.dequantized()).value[0, 0]) * 2.0**31
-            )
-            if rounded(c) < rounded(cost):
-                best, cost = p, c
+            costs.append(_order_cost(p, l1))
+        best = ranked[tolerant_order(costs)[0]] if costs else ranked[0]
         _check_tf(g, best, "the section cascade")
         return best
+
+
+def _order_cost(p: Program, l1) -> float:
+    """The key section orders are compared by, in q31 LSB of the output: the rounding bound
+    plus a smooth estimate of the coefficient-quantization bound.
+
+    The estimate takes each row's coefficients as off by half an LSB of its Q format (the LSB
+    taken as the row's coefficient l1 norm times 2^-31 rather than the power of two above
+    it), acting on nodes at full scale, through the row's l1 gain to the output. Unlike the
+    quantized coefficients' own error (which jumps by up to an LSB when a coefficient crosses
+    a rounding boundary on another machine), it is a smooth function of the design, so two
+    machines rank the orders alike (ties within TIE_REL: the order's rank by noise gain)."""
+    sp = scale_program(p, 1.0, float(l1.value[p.out, 0]), l1)
+    gains = error_gains(sp.prog).value[0]
+    rnd = 0.5 * float(np.sum(gains))
+    coef = sum(
+        0.5 * g * len(r.terms) * max(sum(abs(c) for _, c in r.terms), 2.0**MIN_SHIFT)
+        for g, r in zip(gains, sp.prog.rows)
+    )
+    return rnd + float(coef)
 
 
 STRUCTURES = {s.name: s for s in (Dense(), Modal(), Sos())}
