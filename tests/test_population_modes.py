@@ -262,3 +262,19 @@ def test_member_grid_packs_every_members_modes():
         np.testing.assert_allclose(got, [f for f in cont if f < fs / 2], rtol=1e-9)
         for f0, z in poles:  # a grid point within half a bandwidth of every member's mode
             assert np.min(np.abs(w / 2 / np.pi - f0)) <= 0.5 * z * f0 + 1e-9
+
+
+def test_a_series_realization_that_is_not_its_sections_is_refused():
+    from dobgen.lti import series, tf2ss
+    from dobgen.plant.build import check_sections
+
+    sp = load_spec(EXAMPLES / "hdd.toml")
+    secs = list(sp.sections)
+    g = series(*[tf2ss(s.num, s.den) for s in secs])
+    check_sections(g, secs, "plant")  # the sections' own product: accepted
+    bad = StateSpace(g.A, g.B, g.C * (1 + 1e-5), g.D)
+    with pytest.raises(DesignError, match="series connection of the sections"):
+        check_sections(bad, secs, "plant")
+    inf = StateSpace(g.A * np.inf, g.B, g.C, g.D)
+    with pytest.raises(DesignError, match="not finite"):
+        check_sections(inf, secs, "plant")

@@ -21,7 +21,14 @@ from dobgen.plant.frd import fitted_plant
 from dobgen.plant.modal import ModeSet, check_realization, modal_ss
 from dobgen.spec.schema import Section, Spec, StateSpaceData
 
-__all__ = ["PlantModels", "build_plant", "modal_plant", "zoh_inverse"]
+__all__ = [
+    "SECTION_RTOL",
+    "PlantModels",
+    "build_plant",
+    "check_sections",
+    "modal_plant",
+    "zoh_inverse",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,8 +44,56 @@ def _section_ss(sec: Section) -> StateSpace:
     return tf2ss(sec.num, sec.den)
 
 
-def _product(sections: list[Section]) -> StateSpace:
-    return series(*[_section_ss(s) for s in sections])
+SECTION_RTOL = 1e-6  # a series realization against the product of its sections' polynomials
+
+
+def _product(sections: list[Section], label: str = "plant") -> StateSpace:
+    """The series connection of the sections, checked against the product of their transfer
+    functions (:func:`check_sections`)."""
+    g = series(*[_section_ss(s) for s in sections])
+    check_sections(g, sections, label)
+    return g
+
+
+def _section_points(sections) -> np.ndarray:
+    """rad/s: every pole and zero frequency of the sections, a decade either side, +-1 %."""
+    r = [np.abs(np.roots(p)) for s in sections for p in (s.num, s.den) if len(p) > 1]
+    r = np.concatenate(r) if r else np.zeros(0)
+    r = r[np.isfinite(r) & (r > 0)]
+    w = np.concatenate([r, r / 10, r * 10, r * 0.99, r * 1.01, np.geomspace(1e-2, 1e7, 60)])
+    return np.unique(w)
+
+
+def check_sections(g: StateSpace, sections, label: str) -> None:
+    """Raise :class:`DesignError` when the realization ``g`` of the sections in series is not
+    the product of their transfer functions (relative error above ``SECTION_RTOL``), or is
+    not finite; the message names the worst section (its own realization's error) or says the
+    series connection lost it."""
+    if not all(np.all(np.isfinite(a)) for a in (g.A, g.B, g.C, g.D)):
+        raise DesignError(f"the {label} realization is not finite: give gains and frequencies "
+                          "in a physical range")  # fmt: skip
+    w = _section_points(sections)
+    s = 1j * w
+    parts = [np.polyval(x.num, s) / np.polyval(x.den, s) for x in sections]
+    want = np.prod(parts, axis=0)
+    with np.errstate(all="ignore"):
+        err = np.abs(siso(g, w) - want) / np.maximum(np.abs(want), 1e-300)
+    if np.all(err <= SECTION_RTOL):
+        return
+    k = int(np.nanargmax(np.where(np.isfinite(err), err, np.inf)))
+    own = []
+    for x, h in zip(sections, parts):
+        with np.errstate(all="ignore"):
+            e = np.abs(siso(_section_ss(x), w) - h) / np.maximum(np.abs(h), 1e-300)
+        own.append(float(np.nanmax(np.where(np.isfinite(e), e, np.inf))))
+    i = int(np.argmax(own))
+    where = (f"section {sections[i].name!r} (its own realization is off by {own[i]:.3g})"
+             if own[i] > SECTION_RTOL else "the series connection of the sections")  # fmt: skip
+    raise DesignError(
+        f"the {label} realization differs from the product of its sections' transfer functions "
+        f"by {err[k]:.3g} (relative) at {w[k] / 2 / np.pi:.6g} Hz: {where}; give gains and "
+        "frequencies in a physical range"
+    )
 
 
 def zoh_inverse(Ad: np.ndarray, Bd: np.ndarray, dt: float, what: str) -> tuple:
@@ -110,7 +165,7 @@ def build_plant(spec: Spec) -> PlantModels:
         Pn = _model(spec.nominal_ss, "plant.nominal_state_space")
     else:
         P = _product(list(spec.sections))
-        Pn = _product([s for s in spec.sections if s.name in spec.nominal])
+        Pn = _product([s for s in spec.sections if s.name in spec.nominal], "nominal model")
     for label, g in (("plant", P), ("nominal model", Pn)):
         if not np.all(np.isfinite(g.A)):
             raise DesignError(f"the {label} realization is not finite")

@@ -37,7 +37,7 @@ import numpy as np
 from dobgen.balance import balanced
 from dobgen.errors import DesignError, SpecError
 from dobgen.lti import StateSpace, c2d, series, tf2ss
-from dobgen.plant.build import build_plant, modal_plant
+from dobgen.plant.build import build_plant, check_sections, modal_plant
 from dobgen.plant.frd import fit_order, load_frd
 from dobgen.plant.modal import ModeSet
 from dobgen.spec.checks import check_variations
@@ -212,12 +212,14 @@ def build_member(spec: Spec, name: str, values: dict) -> Member:
                 "population.sections",
                 "the plant is given as a state space: it has no sections to vary",
             )
-        parts = []
+        secs = []
         for s in spec.sections:
             f = by_section.get(s.name)
             num, den = perturb_section(s, f) if f else (s.num, s.den)
-            parts.append(tf2ss(num, den))
-        P = _realize(series(*parts), name)
+            secs.append(Section(s.name, s.kind, tuple(num), tuple(den)))
+        g = series(*[tf2ss(x.num, x.den) for x in secs])
+        check_sections(g, secs, f"population member {name}")
+        P = _realize(g, name)
     else:
         P = build_plant(spec).P
     k = values.get("loop_gain", 1.0)
