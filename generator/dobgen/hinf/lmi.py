@@ -80,9 +80,11 @@ SOLVER_OPTS = {
 }
 STAGE1_COND_MAX = 1e8  # the stage-1 DO is shown when cond(I - X Y) is at most this
 ACCEPT_RESIDUAL = 1e-4  # a returned point with constraints met to this is "optimal"
-# the stage-1 optimum's relative accuracy (a degenerate SDP optimum: it moved by up to 1e-5
-# between two BLAS kernels); its 4-digit roundings within this of a boundary are named
-GAMMA_ACCURACY = 3e-5
+# the stage-1 optimum's relative accuracy: a degenerate SDP optimum (on hdd.toml, continuous, an
+# infimum of 1 that is not attained) where the solver stops on its path, measured 1.6e-4
+# relative apart between two BLAS kernels (1.002876 vs 1.003041: gamma_opt 1.003 vs 1.004, stage-2
+# bound 1.023 vs 1.024); a 4-digit rounding within this of a boundary is named
+GAMMA_ACCURACY = 2e-4
 OPTIMUM_NOTE = (
     " [gamma_opt lies within the solver's accuracy of a boundary of its 4-digit rounding: "
     "another machine may print the neighbouring last digit]"
