@@ -158,6 +158,35 @@ def _candidates_section(f: dict) -> list[str]:
     return lines
 
 
+def _determined_section(f: dict) -> list[str]:
+    """Which coefficients of the chosen realization another machine may round differently."""
+    chosen = [
+        c for c in f["candidates"] if c.get("available") and c["structure"] == f["realization"]
+    ]
+    if not chosen or "undetermined_coefficients" not in chosen[0]:
+        return []
+    und = chosen[0]["undetermined_coefficients"]
+    fmt = f["format"]
+    lines = ["## Reproducibility", ""]
+    if not und:
+        lines.append(
+            f"Every coefficient of the {f['realization']} realization is determined to {fmt} "
+            "precision: a 1e-10 relative change of the design rounds none of them differently."
+        )
+    else:
+        lines.append(
+            f"{len(und)} coefficient(s) of the {f['realization']} realization are not determined "
+            f"by the design to {fmt} precision (a 1e-10 relative change of the design, such as "
+            "another machine's roundoff, may round them differently):"
+        )
+        lines.append("")
+        lines += [f"- {u}" for u in und[:10]]
+        if len(und) > 10:
+            lines.append(f"- ... and {len(und) - 10} more (codegen.json lists them all)")
+    lines.append("")
+    return lines
+
+
 def _float32_errors(f: dict) -> list[str]:
     return [
         f"Float32 against float64 (the operation-order model over the test vectors): max "
@@ -222,6 +251,7 @@ def render_codegen_report(prefix: str, f: dict) -> str:
         + _order_section(f)
         + _settings_section(f)
         + _candidates_section(f)
+        + _determined_section(f)
         + errors
         + _size_section(f)
     )
