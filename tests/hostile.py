@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from dobgen.app.outdir import STAGING_PREFIX
+from dobgen.app.outdir import MARKER, STAGING_PREFIX
 
 __all__ = [
     "CMD",
@@ -36,6 +36,7 @@ __all__ = [
     "model_edit",
     "refused",
     "sha256_of",
+    "signal_outcome",
     "signal_when_staging",
     "wait_for_handler",
     "special_file",
@@ -259,6 +260,26 @@ def signal_when_staging(watched: Watched, args: list, sig) -> subprocess.Complet
             p.communicate()
     assert sent, f"the run ended (exit {p.returncode}) before it could be signalled:\n{err}"
     return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+def signal_outcome(r: subprocess.CompletedProcess, watched: Watched, sig, files=()) -> None:
+    """The contract of a signal sent while a staging folder exists: exit 128 + signal with
+    nothing written; or, when it landed while the complete output was being moved into place,
+    exit 128 + signal saying so; or, when it landed after dobgen's work was done, the signal's
+    default action (-signal). The output, when there is one, is complete (marker and checksums).
+    Never exit 0, never a traceback, never a staging folder left."""
+    assert r.returncode in (128 + sig, -sig), (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr
+    assert not list(watched.root.glob(STAGING_PREFIX + "*"))
+    if not watched.out.exists():
+        assert r.returncode == 128 + sig and "nothing was written" in r.stderr, r.stderr
+        watched.unchanged()
+        return
+    marker = json.loads((watched.out / MARKER).read_text())
+    assert set(files) <= set(marker["files"])
+    for name, e in marker["files"].items():
+        assert hashlib.sha256((watched.out / name).read_bytes()).hexdigest() == e["sha256"]
+    assert r.returncode == -sig or "after writing" in r.stderr, r.stderr
 
 
 def wait_for_handler(pid: int, sig, limit_s: float = 600) -> None:

@@ -17,7 +17,6 @@ the owner: it fails loudly once the fix lands (then the mark goes).  The long se
 ``slow``; every class keeps a fast case without the mark.
 """
 
-import hashlib
 import json
 import os
 import shutil
@@ -41,6 +40,7 @@ from hostile import (
     model_edit,
     refused,
     sha256_of,
+    signal_outcome,
     signal_when_staging,
     special_file,
     wait_for_handler,
@@ -307,27 +307,13 @@ def test_the_convex_method_at_its_maximum_sizes_is_refused_before_work(watched):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 @pytest.mark.slow
 def test_a_signal_during_the_write_leaves_no_output_and_no_leftovers(watched, sig):
-    """During the write: exit 128 + signal, nothing written. A signal that lands while the
-    complete output is being moved into place waits for the move: exit 128 + signal and the
-    terminal says the output was written; one that lands after dobgen's work is done ends the
-    process by the signal's default action (-signal) with the output complete. Never exit 0."""
+    """During the write: exit 128 + signal, nothing written; see hostile.signal_outcome for a
+    signal that lands during the final move or after the work. Never exit 0."""
     watched.freeze()
     r = signal_when_staging(
         watched, ["design", SPECS / "dcmotor_targets.toml", "--out", watched.out], sig
     )
-    assert r.returncode in (128 + sig, -sig), r.stderr
-    assert "Traceback" not in r.stderr
-    if not watched.out.exists():
-        assert r.returncode == 128 + sig and "nothing was written" in r.stderr, r.stderr
-        watched.unchanged()
-        return
-    # the output is complete: the marker lists every file and each one's checksum holds
-    marker = json.loads((watched.out / ".dobgen-output").read_text())
-    assert {"design.json", "report.md"} <= set(marker["files"])
-    for name, e in marker["files"].items():
-        assert hashlib.sha256((watched.out / name).read_bytes()).hexdigest() == e["sha256"]
-    assert r.returncode == -sig or "after writing" in r.stderr, r.stderr
-    assert not list(watched.root.glob(STAGING_PREFIX + "*"))
+    signal_outcome(r, watched, sig, ("design.json", "report.md"))
 
 
 def test_sigterm_during_design_exits_143_without_leftovers(watched):

@@ -28,6 +28,7 @@ from hostile import (
     model_edit,
     refused,
     sha256_of,
+    signal_outcome,
     signal_when_staging,
     special_file,
     watched,
@@ -288,9 +289,7 @@ def test_sigterm_during_codegen_leaves_no_output_and_no_leftovers(built, watched
     watched.freeze()
     args = ["codegen", built / "design" / "design.json", "--format", "q31", "--out", watched.out]
     r = signal_when_staging(watched, args, signal.SIGTERM)
-    assert r.returncode == 143 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
-    watched.unchanged()
-    assert not watched.out.exists()
+    signal_outcome(r, watched, signal.SIGTERM, ("codegen.json",))
 
 
 # ---------------------------------------------------------------------------
