@@ -210,7 +210,7 @@ def test_clamp_test_limit_is_reached_by_its_own_vectors(generated, fmt):
     model.reset()
     if fmt == "float32":
         u = model.run(np.array(y, dtype=np.float32), np.ones(len(y), bool))[0]
-        assert hi == float(np.float32(0.5 * np.max(np.abs(u))))
+        assert np.float32(hi) == np.float32(0.5 * np.max(np.abs(u)))  # the literal's float
     else:
         u = model.run(np.array(y, dtype=np.int64), np.ones(len(y), bool))[0]
         assert hi == int(np.max(np.abs(u))) // 2 >= 1
