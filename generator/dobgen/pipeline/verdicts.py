@@ -114,7 +114,8 @@ def do_stability(K_d: StateSpace | None) -> list[str]:
         where += f", pole at z = {z.real:.6f}{z.imag:+.6f}j, s = {s.real:+.4g}{s.imag:+.4g}j rad/s"
     return [
         f"the DO itself is unstable ({where}): the loop is stable with it closed, but switching "
-        "it on or off, or saturating it, is not covered, and dobgen codegen refuses it"
+        "it on or off, or saturating it, is not covered (dobgen codegen generates no C for it "
+        "unless its minimal realization is stable with the same response)"
     ]
 
 
