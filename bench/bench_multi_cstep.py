@@ -165,6 +165,7 @@ def reduction_line(fmt: str, red: dict) -> None:
     tried = ", ".join(
         f"{t['order']}: "
         + ("-" if t["worst_three_sigma_pct"] is None else f"{t['worst_three_sigma_pct']:.3f}")
+        + ("*" if t["check"] == "pre-screen" else "")
         for t in red["tried"]
     )
     print(
@@ -174,7 +175,10 @@ def reduction_line(fmt: str, red: dict) -> None:
         f"relative {100 * red['relative']:+.3f} % (tolerance {100 * red['tolerance']:g} %), "
         f"stable {red['stable_cases']}/{red['cases']}"
     )
-    print(f"  orders tried (worst-case 3 sigma % Tp, '-': unstable): {tried}")
+    print(
+        "  orders tried (worst-case 3 sigma % Tp; '-': unstable; '*': pre-screen, float64 on "
+        f"the unreduced worst case only): {tried}"
+    )
 
 
 def everything_quantized(p, comp, full: float) -> None:
@@ -182,11 +186,14 @@ def everything_quantized(p, comp, full: float) -> None:
     and filters too), against the unreduced float64 DO."""
     pq = running_problem(p, comp)
     lq, _ = baseline(pq)
-    worst, st = _worst(figures_with_do(pq, lq, running_do(comp, p.n), grid=False))
+    figs = figures_with_do(pq, lq, running_do(comp, p.n), grid=False)
+    worst, st = _worst(figs)
     print(
         f"every block with its {comp.fmt.name} coefficients (DO order {comp.mimo.N}): "
         f"worst-case 3 sigma {worst:.4f} % Tp, {100 * (worst / full - 1):+.3f} % relative to the "
-        f"unreduced design, stable on {st}/{len(lq)} cases"
+        f"unreduced design, stable on {st}/{len(lq)} cases, largest Ms "
+        f"{max(f.ms_db for f in figs):.2f} dB, largest y_pzt peak bound "
+        f"{1e9 * max(f.act_peak_bound.get('pzt', 0.0) for f in figs):.1f} nm"
     )
 
 

@@ -6,16 +6,27 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from dobgen.app.resources import ResourceError, unity_src
 from dobgen.codegen.multi_blocks import do_from_e
+from dobgen.codegen.multi_compile import outer_l1, residual_v_scale
 from dobgen.codegen.multi_generate import generate_multi, scenarios
+from dobgen.codegen.multi_mimo import mimo_system
 from dobgen.codegen.multi_model import MultiModel
+from dobgen.codegen.multi_reduce import choose_order, loop_gramians, three_sigma, truncate_in_loop
+from dobgen.codegen.numformat import get_format
 from dobgen.errors import CodegenError
-from dobgen.lti import StateSpace
+from dobgen.lti import StateSpace, freqresp
+from dobgen.multi import hdd_dual_stage
+from dobgen.multi.basis import orthonormal_basis
+from dobgen.multi.design import baseline, figures_with_do
+from dobgen.multi.multirate import Lifted, lift_plant
+from dobgen.multi.observer import do_block, residual_generator
 from dobgen.verify.pil import run_pil
 
 TS = 1.0 / 50400.0
@@ -294,3 +305,228 @@ def test_residual_do_realization_choice(tmp_path):
             name="rd",
         )
     assert not (tmp_path / "e").exists()
+
+
+# --- the residual DO reduced in the loop -------------------------------------------------
+
+
+def _stable_pairs(rng, radii, n_real=0):
+    """A real block-diagonal A with complex pairs of the given radii (and real poles)."""
+    blocks = []
+    for r in radii:
+        w = rng.uniform(0.2, 2.5)
+        blocks.append(r * np.array([[np.cos(w), np.sin(w)], [-np.sin(w), np.cos(w)]]))
+    blocks += [np.array([[x]]) for x in rng.uniform(-0.6, 0.9, n_real)]
+    return sla.block_diag(*blocks)
+
+
+def _toy_loops(seed: int = 7, n: int = 2, nf: int = 3, nw: int = 2):
+    """Three lifted loops (inputs w, rro, inj; outputs pes, e_fine, v, as dobgen.multi's) of
+    one toy plant with its gain varied, and a residual DO of order 12 that matters."""
+    rng = np.random.default_rng(seed)
+    A = _stable_pairs(rng, [0.95, 0.9, 0.7], 1)
+    nx = A.shape[0]
+    B = np.hstack([rng.normal(size=(nx, nw)), rng.normal(size=(nx, 1)), rng.normal(size=(nx, n))])
+    Ce = rng.normal(size=(1, nx)) * 0.3
+    loops = []
+    for k in (0.9, 1.0, 1.1):
+        C = np.vstack(
+            [
+                Ce,
+                np.repeat(Ce, nf, 0) * np.linspace(1, 1.2, nf)[:, None],
+                0.1 * rng.normal(size=(n, nx)),
+            ]
+        )
+        D = np.zeros((1 + nf + n, nw + 1 + n))
+        D[: 1 + nf, :nw] = 0.2
+        D[: 1 + nf, nw] = 1.0
+        D[1 + nf :, nw + 1 :] = np.eye(n)
+        D[1 : 1 + nf, nw + 1 :] = 0.5  # the injections reach the head error directly
+        Bk = B.copy()
+        Bk[:, nw + 1 :] *= k * 0.3
+        sys = StateSpace(A, Bk * 0.2, C, D, TS)
+        outs = {"pes": slice(0, 1), "e_fine": slice(1, 1 + nf), "v": slice(1 + nf, 1 + nf + n)}
+        ins = {"w": slice(0, nw), "rro": slice(nw, nw + 1), "inj": slice(nw + 1, nw + 1 + n)}
+        loops.append(Lifted(sys, ins, outs, np.array([1.0, 0.5])))
+    Aq = _stable_pairs(rng, [0.97, 0.93, 0.9, 0.8, 0.6, 0.4])
+    nq = Aq.shape[0]
+    Bq = np.hstack([rng.normal(size=(nq, 1)), 0.05 * rng.normal(size=(nq, n))])
+    Cq = rng.normal(size=(n, nq)) * 0.4
+    Dq = np.zeros((n, n + 1))
+    Dq[:, 0] = [-0.3, 0.2][:n]
+    p = SimpleNamespace(
+        rro=np.sin(np.arange(16) * 2 * np.pi / 16) + 0.3 * np.cos(np.arange(16) * 6 * np.pi / 16),
+        n_fine=nf,
+        track_pitch=1.0,
+        cases=("a", "b", "c"),
+        ts=TS,
+        m=2,
+        names=("vcm", "pzt")[:n],
+        n=n,
+        controllers=tuple(_outer(1.0 + j, integrator=(j == 0)) for j in range(n)),
+        filters=tuple(_filter(3000.0 * (j + 1)) for j in range(n)),
+    )
+    return p, loops, StateSpace(Aq, Bq, Cq, Dq, TS)
+
+
+def _sigma_time_domain(p, L, do, k_max: int = 5000) -> float | None:
+    """3 sigma (% Tp) of the head error with the DO, by stepping the loop and the DO in the
+    time domain: noise variance as the sum of squared impulse responses, the RRO part from
+    the periodic steady state after the transient (independent of Lyapunov and the DFT)."""
+    g = L.sys
+    iw, ir, ii = L.inputs["w"], L.inputs["rro"], L.inputs["inj"]
+    op, oe, ov = L.outputs["pes"], L.outputs["e_fine"], L.outputs["v"]
+    nx, nq = g.n, do.n
+
+    def step(x, q, w, r):
+        # pes and v do not depend on inj through D except v (identity): compute pes first
+        pes = g.C[op] @ x + g.D[op][:, iw] @ w + g.D[op][:, ir] @ r
+        inj = do.C @ q + do.D[:, :1] @ pes
+        v = g.C[ov] @ x + g.D[ov][:, iw] @ w + g.D[ov][:, ir] @ r + g.D[ov][:, ii] @ inj
+        e = g.C[oe] @ x + g.D[oe][:, iw] @ w + g.D[oe][:, ir] @ r + g.D[oe][:, ii] @ inj
+        x1 = g.A @ x + g.B[:, iw] @ w + g.B[:, ir] @ r + g.B[:, ii] @ inj
+        q1 = do.A @ q + do.B @ np.vstack([pes, v])
+        return x1, q1, e
+
+    nw, nz = iw.stop - iw.start, nx + nq
+    # the step is linear in (x, q, w, r): stepped once on unit vectors it gives the matrices
+    Z = np.eye(nz + nw + 1)
+    x1, q1, e = step(Z[:nx], Z[nx:nz], Z[nz : nz + nw], Z[nz + nw :])
+    M = np.vstack([x1, q1])
+    A, Bw, Br = M[:, :nz], M[:, nz : nz + nw], M[:, nz + nw :]
+    Ce, Dw, Dr = e[:, :nz], e[:, nz : nz + nw], e[:, nz + nw :]
+    X = Bw * np.sqrt(L.noise_var)[None, :]  # impulse responses of the noise inputs
+    var = float(np.sum((Dw * np.sqrt(L.noise_var)[None, :]) ** 2))
+    for _ in range(k_max):
+        var += float(np.sum((Ce @ X) ** 2))
+        X = A @ X
+        if not np.all(np.isfinite(X)) or np.max(np.abs(X)) > 1e12:
+            return None
+    if np.max(np.abs(X)) > 1e-9 * max(1.0, np.sqrt(var)):
+        return None  # not decayed: unstable or too slow
+    var /= oe.stop - oe.start
+    N = p.rro.size
+    z, rec = np.zeros(nz), []
+    for k in range(N * 300):
+        r = p.rro[k % N]
+        if k >= N * 299:
+            rec.append(Ce @ z + Dr[:, 0] * r)
+        z = A @ z + Br[:, 0] * r
+    per = np.array(rec)
+    s2 = var + float(np.mean((per - per.mean()) ** 2))
+    return 300.0 * np.sqrt(s2) / p.track_pitch
+
+
+def test_three_sigma_against_time_domain():
+    p, loops, do = _toy_loops()
+    vals, st = three_sigma(p, loops, do)
+    assert st == 3
+    for L, v in zip(loops, vals):
+        ref = _sigma_time_domain(p, L, do)
+        assert ref is not None and abs(v / ref - 1) < 1e-6, (v, ref)
+
+
+def test_truncation_in_loop_full_order_exact_and_balanced():
+    p, loops, do = _toy_loops()
+    P, Q = loop_gramians(p, loops, do)
+    full, hsv = truncate_in_loop(do, P, Q, do.n)
+    w = np.linspace(1.0, 0.99 * np.pi / TS, 200)
+    a, b = freqresp(do, w), freqresp(full, w)
+    assert np.max(np.abs(a - b)) < 1e-8 * np.max(np.abs(a))
+    # the closed-loop singular values are those of the product of the Gramians
+    ev = np.sort(np.sqrt(np.abs(np.linalg.eigvals(P @ Q))))[::-1]
+    assert np.allclose(hsv[: len(ev)], ev, rtol=1e-6, atol=1e-9 * ev[0])
+
+
+def test_choose_order_is_the_smallest_within_tolerance():
+    """Against the time-domain 3 sigma: the chosen order passes, every smaller one fails."""
+    p, loops, do = _toy_loops()
+    lc = outer_l1(p.controllers)
+
+    def vs(red):
+        return [residual_v_scale(red, j, lc[j], 1.0) for j in range(p.n)]
+
+    tol = 0.02
+    res = choose_order(p, loops, do, get_format("q31"), 1.0, vs, tol)
+    full = max(_sigma_time_domain(p, L, do) for L in loops)
+    assert abs(res.unreduced_pct / full - 1) < 1e-6
+    assert 1 <= res.order < do.n  # the toy's DO does reduce, and not to nothing
+    red_ref = [_sigma_time_domain(p, L, res.do) for L in loops]
+    assert all(r is not None for r in red_ref)
+    # the q31 coefficients move the 3 sigma by far less than the tolerance
+    assert abs(max(red_ref) / res.reduced_pct - 1) < 1e-3
+    assert abs(max(red_ref) / full - 1) <= tol + 1e-3
+    P, Q = loop_gramians(p, loops, do)
+    for r in range(1, res.order):  # exact 3 sigma (checked against the time domain above)
+        red, _ = truncate_in_loop(do, P, Q, r)
+        vals, st = three_sigma(p, loops, red)
+        if np.max(np.abs(np.linalg.eigvals(red.A))) < 1 and st == len(loops):
+            assert abs(max(vals) / full - 1) > tol - 1e-3, (r, max(vals), full)
+
+
+@pytest.mark.parametrize("fmt", ["q31", "float32"])
+def test_generate_reduces_in_the_loop(tmp_path, fmt):
+    """generate_multi with a Problem-like object and its loops: the residual DO reduced to
+    the chosen order (recorded in multi.json), and the C bit-exact against the model."""
+    p, loops, do = _toy_loops()
+    g = generate_multi(p, fmt, tmp_path / "o", do=do, name="red", loops=loops)
+    red = g.figures["do_reduction"]
+    assert red["order"] == g.compiled.mimo.N < do.n
+    assert red["from_order"] == do.n and red["cases"] == 3 and red["stable_cases"] == 3
+    assert abs(red["relative"]) <= red["tolerance"] == 0.02
+    # the DO as it runs closes the toy loops to the recorded worst 3 sigma (time domain)
+    run = mimo_system(g.compiled.mimo, TS)
+    ref = max(_sigma_time_domain(p, L, run) for L in loops)
+    assert abs(ref / red["worst_three_sigma_pct_reduced"] - 1) < 1e-6
+    js = json.loads((g.out / "multi.json").read_text())
+    assert js["do_reduction"]["order"] == red["order"]
+    r = _make(g.out, "test")
+    assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
+
+
+def test_reduction_bad_input(tmp_path):
+    p, loops, do = _toy_loops()
+    cases = [
+        (dict(do_reduction="optimal"), "unknown DO reduction"),
+        (dict(do_tolerance=0.0), "tolerance must be in"),
+        (dict(do_order="best"), "a positive integer or 'auto'"),
+        (dict(realization="lattice"), "unknown realization"),
+    ]
+    for kw, msg in cases:
+        with pytest.raises(CodegenError, match=msg):
+            generate_multi(p, "q31", tmp_path / "o", do=do, loops=loops, **kw)
+    with pytest.raises(CodegenError, match="needs the plant and its cases"):
+        generate_multi(_problem(2), "q31", tmp_path / "o", do=_residual_do(2), do_reduction="loop")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.fixture(scope="module")
+def benchmark_do():
+    """The IEEJ dual-stage benchmark's lifted loops and a Youla DO of its structure (the
+    residual generator on the nominal lifted plant times a small random Q on a FIR basis)."""
+    p = hdd_dual_stage()
+    loops = baseline(p)[0]
+    R = residual_generator(lift_plant(p, p.cases[p.nominal]))
+    Ab, Bb = orthonormal_basis([0.0] * 6)
+    theta = np.random.default_rng(11).normal(size=(p.n, 7)) * np.array([[2e-2], [5e-3]])
+    return p, loops, do_block(R, Ab, Bb, theta)
+
+
+@pytest.mark.slow
+def test_benchmark_do_reduced_in_the_loop(tmp_path, benchmark_do):
+    """On the benchmark: the default reduction keeps the worst-case 3 sigma within 2 % (the
+    exact figures of dobgen.multi, Ms included, computed on the DO as it runs), and the C of
+    the reduced controller is bit-exact against the model."""
+    p, loops, do = benchmark_do
+    g = generate_multi(p, "q31", tmp_path / "o", do=do, name="bm", loops=loops)
+    red = g.figures["do_reduction"]
+    assert red["order"] == g.compiled.mimo.N < do.n
+    full = max(f.three_sigma_pct for f in figures_with_do(p, loops, do, grid=False))
+    figs = figures_with_do(p, loops, mimo_system(g.compiled.mimo, p.ts), grid=False)
+    worst = max(f.three_sigma_pct for f in figs)
+    assert all(f.stable for f in figs)
+    assert abs(full / red["worst_three_sigma_pct_unreduced"] - 1) < 1e-9
+    assert abs(worst / red["worst_three_sigma_pct_reduced"] - 1) < 1e-9
+    assert abs(worst / full - 1) <= 0.02
+    r = _make(g.out, "test")
+    assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
