@@ -221,7 +221,8 @@ def bus_run(tmp_path_factory, problem):
     kj, kh = prepare_jobs(nodes[:1], FAULT_STEPS, "kill-node", work / "k", p)
     wj, wh = prepare_jobs(nodes[:1], FAULT_STEPS, None, work / "w", p)
     wj[0].update(watchdog_ms=3000, stall_at=100)
-    jobs, host = jobs + fj + kj + wj, host + fh + kh + wh
+    dj, dh = prepare_jobs(nodes[:1], FAULT_STEPS, "delay=700", work / "d", p)
+    jobs, host = jobs + fj + kj + wj + dj, host + fh + kh + wh + dh
     results, used, wall = run_jobs(jobs, "auto", work)
     out = [evaluate(r, j, h, do) for r, j, h in zip(results, jobs, host)]
     return {"results": out, "verdicts": [multi_verdict(r) for r in out], "used": used}
@@ -271,3 +272,16 @@ def test_bus_killed_node_and_watchdog(bus_run):
     assert w["node_exit"].startswith("exit 3"), w["node_exit"]
     assert "watchdog" in w["node_stderr"]
     assert bus_run["verdicts"][4][0] == 5
+
+
+@pytest.mark.slow
+@pytest.mark.sil
+def test_bus_delay_detected(bus_run):
+    r, (code, msgs) = bus_run["results"][5], bus_run["verdicts"][5]
+    assert code == 6, msgs
+    events = [e for p in r["phases"].values() for e in p["events"]]
+    delayed = [int(e.split(":")[0].split()[1]) for e in events if "delayed" in e]
+    assert delayed
+    for k in delayed:  # every delayed frame's reply is reported late (at least the delay)
+        late = [e for e in events if e.startswith(f"step {k}: reply arrived late")]
+        assert late and float(late[0].split("(")[1].split()[0]) >= 700, k

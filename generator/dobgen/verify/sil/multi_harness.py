@@ -24,6 +24,7 @@ from dobgen.verify.sil import frames as fr
 from dobgen.verify.sil.bus import BusConfig
 from dobgen.verify.sil.harness import Faults, JobLog, _exit_text, _RemoteNode
 from dobgen.verify.sil.link import (
+    LATE_MS,
     RESEND_S,
     SILENT_STOP,
     START_LIMIT_S,
@@ -66,7 +67,15 @@ class BlockLink(Link):
         self.n, self.m = n, m
         self.blocks: dict[int, dict] = {}  # seq -> {(i, j): (flags, raw)}
 
-    def _take(self, seq: int, res: PhaseResult):
+    def send_sensor(self, k: int, yq, res: PhaseResult) -> None:
+        """Send e[k] (with the injected faults); the reply's latency counts from when the
+        sample was due, so a delayed sensor frame makes its reply late."""
+        due = time.monotonic()
+        super().send_sensor(k, yq, res)
+        if (k & 0xFF) in self.sent_at:
+            self.sent_at[k & 0xFF] = due
+
+    def _take(self, seq: int, res: PhaseResult, k: int):
         """The complete block of ``seq`` (flags, raws in i, j order) or None."""
         got = self.blocks.get(seq)
         if got is None or len(got) < self.n * self.m:
@@ -84,13 +93,15 @@ class BlockLink(Link):
             ms = (time.monotonic() - t) * 1000.0
             self.typical_s += 0.05 * (ms / 1000.0 - self.typical_s)
             res.latency_max_ms = max(res.latency_max_ms, ms)
+            if ms > LATE_MS:  # an event, not a fault (a delay injected is detected by it)
+                res.events.append(f"step {k}: reply arrived late ({ms:.0f} ms)")
         return flags, raws
 
     def recv_block(self, k: int, res: PhaseResult):
         """Block of step k: ("ok", flags, raws), ("crc", flags, None) when the node reports a
         corrupted sensor frame, or None (missing: the wait ended or a later block came)."""
         want = k & 0xFF
-        blk = self._take(want, res)
+        blk = self._take(want, res, k)
         if blk is not None:
             return ("ok", *blk)
         deadline = time.monotonic() + self.reply_timeout()
@@ -122,7 +133,7 @@ class BlockLink(Link):
                 continue
             self.blocks.setdefault(seq, {})[(aux, j)] = (flags, value)
             if seq == want:
-                blk = self._take(want, res)
+                blk = self._take(want, res, k)
                 if blk is not None:
                     return ("ok", *blk)
             elif 0 < (seq - want) & 0xFF < 8:  # a later block began: ours is incomplete

@@ -275,7 +275,10 @@ def multi_verdict(r: dict) -> tuple[int, list[str]]:
     if inj.any:
         events = [e for p in phases.values() for e in p.get("events", [])]
         injected = [e for e in events if "(injected)" in e]
-        detected = [e for e in events if "(injected)" not in e]
+        # a late reply detects an injected delay; with other faults it may be the host's load
+        detected = [
+            e for e in events if "(injected)" not in e and (inj.delay_ms or "arrived late" not in e)
+        ]
         code = 6 if detected or "signal" in r.get("node_exit", "") else 7
         msgs = [
             f"{name}: injected {r['inject']}: {len(injected)} faults injected, "
