@@ -204,7 +204,7 @@ def test_robust_do_holds_on_100_fresh_members(modes_design):
     from dobgen.verify.population import with_population_file
 
     sp, d = modes_design
-    fresh = with_population_file(sp, EXAMPLES / "hdd_modes_fresh.toml")
+    fresh = with_population_file(sp, EXAMPLES / "populations" / "hdd_modes_fresh.toml")
     design_set = {tuple(m.params) for m in members(sp)}
     mem = _check_population(d, fresh)
     assert len(mem) == 101
