@@ -4,8 +4,8 @@ examples/hdd_modes_population.toml: a single-stage VCM written as a mode table (
 0.001-0.002), every mode's frequency varying +-15 %, damping -30 % and residue +-20 % on its
 own; the convex DO is designed on the nominal drive and 16 seeded members
 (examples/populations/hdd_modes_fresh.toml: 100 fresh ones, another seed).  Prints, for the
-design set and the fresh set: members stable with the DO (by the eigenvalues of the loop that runs), the
-worst Ms with and without the DO and their difference, each member's NRPE 3-sigma change
+design set and the fresh set: members stable with the DO (by the eigenvalues of the loop that
+runs), the worst Ms with and without the DO and their difference, each member's NRPE 3-sigma change
 (the non-repeatable error, exact), the worst member's, and how many members improve; and the
 worst disagreement between the reported Ms and an independent |S| evaluation on a grid packed
 around each member's modes.
