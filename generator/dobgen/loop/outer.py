@@ -187,7 +187,6 @@ def _starts(pair: bool):
 
 _NAMES = ("fc", "GM", "PM", "Ms")
 _UNITS = (" Hz", " dB", " deg", " dB")
-_KEYS = ("crossover_hz", "gain_margin_db", "phase_margin_deg", "sensitivity_peak_db")
 _TOL_TEXT = "tolerances 1 % / 0.3 dB / 1 deg / 0.1 dB"
 _FAIL = (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError)
 
@@ -245,8 +244,9 @@ class _Targets:
         )
         self.used = np.isfinite(self.want)
         tol = TARGET_TOL
-        self.scale = np.array([self.want[0] * tol["fc_rel"], tol["gm_db"], tol["pm_deg"], 0.0])
-        self.scale[3] = tol["ms_db"]
+        self.scale = np.array(
+            [self.want[0] * tol["fc_rel"], tol["gm_db"], tol["pm_deg"], tol["ms_db"]]
+        )
         self.pair = self.n >= 2
         self.stable_seen = 0  # stable loops evaluated, and those with a phase crossover
         self.gm_seen = 0
