@@ -290,6 +290,32 @@ def _figures(comp: Compiled, check: dict, prefix: str) -> dict:
     }
 
 
+def _all_figures(comp: Compiled, check: dict, prefix: str, ramp_log2: int, reduction) -> dict:
+    """What multi.json holds: the figures, the ramp, the DO reduction, the residual DO's
+    rows and every block's program."""
+    fig = _figures(comp, check, prefix)
+    fig["do_ramp_log2"] = ramp_log2
+    if reduction is not None:
+        fig["do_reduction"] = reduction
+    if comp.mimo is not None:
+        r = comp.mimo
+        fig["residual_do"] = {
+            "N": r.N,
+            "n": r.n,
+            "rshift": list(r.rshift),
+            "macs": r.macs,
+            "hankel_singular_values": list(r.hsv),
+            "rows": [
+                {"src": list(a), "coef": [int(c) if r.fixed else float(c) for c in b]}
+                for a, b in r.rows
+            ],
+        }
+    progs = _programs(comp)
+    for blk in fig["blocks"]:
+        blk["program"] = progs[blk["name"]]
+    return fig
+
+
 def _programs(comp: Compiled) -> dict:
     """Every block's program as it runs (integers and shifts, or float32 coefficients)."""
     out = {}
@@ -326,6 +352,16 @@ def output_files(prefix: str) -> list[str]:
         "dob_fixed.h",
         "multi.json",
     ]
+
+
+def _check_ramp(ramp_samples) -> None:
+    if (
+        isinstance(ramp_samples, bool)
+        or not isinstance(ramp_samples, int)
+        or not 1 <= ramp_samples <= 4096
+        or ramp_samples & (ramp_samples - 1)
+    ):
+        raise CodegenError(f"the DO ramp must be a power of two in 1..4096 (got {ramp_samples})")
 
 
 def generate_multi(
@@ -382,13 +418,7 @@ def generate_multi(
         raise CodegenError(
             f"unknown format {fmt!r} for the multirate controller; valid: " + ", ".join(FORMATS)
         )
-    if (
-        isinstance(ramp_samples, bool)
-        or not isinstance(ramp_samples, int)
-        or not 1 <= ramp_samples <= 4096
-        or ramp_samples & (ramp_samples - 1)
-    ):
-        raise CodegenError(f"the DO ramp must be a power of two in 1..4096 (got {ramp_samples})")
+    _check_ramp(ramp_samples)
     spec = _spec(problem_or_dict, do, name, e_full_scale)
     od = as_output(out_dir, "codegen", force)
     nf = get_format(fmt)
@@ -402,26 +432,7 @@ def generate_multi(
     scen = scenarios(nf.frac or 31, NVEC, np.random.default_rng(20261217))
     check = _check_model(comp, scen, ramp_log2)
     ctx = _context(comp, prefix, ramp_log2, scen)
-    fig = _figures(comp, check, prefix)
-    fig["do_ramp_log2"] = ramp_log2
-    if reduction is not None:
-        fig["do_reduction"] = reduction
-    if comp.mimo is not None:
-        r = comp.mimo
-        fig["residual_do"] = {
-            "N": r.N,
-            "n": r.n,
-            "rshift": list(r.rshift),
-            "macs": r.macs,
-            "hankel_singular_values": list(r.hsv),
-            "rows": [
-                {"src": list(a), "coef": [int(c) if r.fixed else float(c) for c in b]}
-                for a, b in r.rows
-            ],
-        }
-    progs = _programs(comp)
-    for blk in fig["blocks"]:
-        blk["program"] = progs[blk["name"]]
+    fig = _all_figures(comp, check, prefix, ramp_log2, reduction)
     files = _render(ctx, prefix)
     files["multi.json"] = json.dumps(_clean(fig), indent=1, sort_keys=True) + "\n"
     with od.staging() as tmp:

@@ -94,14 +94,14 @@ def loop_gramians(p, loops, do: StateSpace) -> tuple[np.ndarray, np.ndarray]:
     N = do.n
     P, Q = np.zeros((N, N)), np.zeros((N, N))
     for L in loops:
-        cl = closed_with_do(L, do).sys
-        g = cl
+        g = closed_with_do(L, do).sys
         iw, ir = L.inputs["w"], L.inputs["rro"]
         gw = StateSpace(g.A, g.B[:, iw], g.C, g.D[:, iw], g.dt)
         Pc = state_covariance(gw, np.diag(L.noise_var))
         Pc = Pc + _rro_state_average(g, g.B[:, ir], np.asarray(p.rro, float))
         ce = g.C[L.outputs["e_fine"]] / np.sqrt(p.n_fine)
-        Qo = state_covariance(StateSpace(g.A.T, ce.T, ce, ce @ ce.T * 0, g.dt), np.eye(len(ce)))
+        k = len(ce)  # the observability Gramian: the covariance of the dual system
+        Qo = state_covariance(StateSpace(g.A.T, ce.T, ce, np.zeros((k, k)), g.dt), np.eye(k))
         P += Pc[-N:, -N:]
         Q += Qo[-N:, -N:]
     return 0.5 * (P + P.T), 0.5 * (Q + Q.T)
