@@ -134,3 +134,33 @@ def test_design_table_errors(small):
     assert hinf_options(with_design({"hinf": {"peaks": [[5850, 0.04, -6]]}})) == {
         "peaks": ((5850.0, 0.04, -6.0),)
     }
+
+
+@needs_data
+@pytest.mark.slow
+def test_design_command_runs_the_hinf_method(tmp_path):
+    """``[design] method = "hinf"`` through the design command body: the file records the
+    method, and its verdicts and figures are those of the same file's exact rows."""
+    import json
+
+    from click.testing import CliRunner
+
+    from dobgen.cli.multi import design_multi_cmd
+    from dobgen.multi.design_file import read
+    from test_multi_cli import small_spec
+
+    extra = (
+        '\nmethod = "hinf"\n[design.hinf]\nmodel_order = 6\neffort = 1.0\n'
+        "bandwidth_hz = 200.0\nlower_db = -6.0\n"
+    )
+    spec = small_spec(tmp_path / "spec", keep=("case2_",), extra=extra)
+    r = CliRunner().invoke(design_multi_cmd, [str(spec), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    doc = read(tmp_path / "o" / "design.json")
+    assert doc["options"]["method"] == "hinf"
+    assert doc["options"]["hinf"]["model_order"] == 6
+    assert any(n.startswith("H-inf: gamma") for n in doc["notes"])
+    verdict = {c["name"]: c["verdict"] for c in doc["checks"]}
+    stable = all(row["stable"] for row in doc["with_do"])
+    assert verdict["stable"] == ("yes" if stable else "no")
+    assert json.loads((tmp_path / "o" / "design.json").read_text())["do"]["order"] >= 6
