@@ -135,7 +135,7 @@ def _designed(a, p, loops, base):
     if a.design is not None:
         data = read(a.design)
         do = do_system(data)
-        figs = figures_with_do(p, loops, do)
+        figs = figures_with_do(p, loops, do, grid=False)  # Ms by the Hamiltonian (exact)
         return do, figs, f"DO of {a.design} (order {do.n}, {data['rounds']} refinement rounds)"
     d, t_d = _cached(a.cache, "design", lambda: design(p, Options(), loops, base))
     return (
