@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from dobgen.app import progress
+from dobgen.canonical import round_up
 from dobgen.codegen.candidates import Candidate
 from dobgen.codegen.cmodel import ControllerModel
 from dobgen.codegen.emit import c_float, c_list
@@ -64,6 +65,7 @@ def quantized_loop(
         float(np.max(np.abs(Dq.poles()))) if Dq.n else 0.0,
     )
     cerr = max(_rel_freq_error(real.C.sys, Cq, 1 / fs), _rel_freq_error(real.DO.sys, Dq, 1 / fs))
+    cerr = round_up(cerr, 2)  # a stated upper bound: the third digit moves with roundoff
     deg = (
         100 * (after["with"]["pes_var"] / real.sampled["with"]["pes_var"] - 1)
         if after["with"]["stable"]

@@ -208,6 +208,10 @@ def _candidates(nf, realization: str, real: Realization, yfs: float) -> list[Can
             if c.available
             else f"{s}: {c.why}"
         )
+        if c.available and c.undetermined:
+            progress.detail(
+                f"{s}: {len(c.undetermined)} coefficients not determined to {nf.name} precision"
+            )
         cands.append(c)
     return cands
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+# a trial whose synthesis sat within the solver's accuracy of a rounding boundary
+BOUNDARY_MARK = " (bound on a rounding boundary: may differ in the last digits on another machine)"
+
 __all__ = ["ms_limit_lines", "report_lines"]
 
 
@@ -47,9 +50,13 @@ def report_lines(search: dict) -> list[str]:
                 if p3 and "worst_pes_3sigma" in t
                 else ("- | " if p3 else "")
             )
-            + f"{'yes' if t['ok'] else 'no'} |"
+            + f"{'yes' if t['ok'] else 'no'}{_mark(t)} |"
         )
     return out + [""]
+
+
+def _mark(t: dict) -> str:
+    return BOUNDARY_MARK if t.get("bound_near_rounding_boundary") else ""
 
 
 def ms_limit_lines(ms: dict) -> list[str]:
@@ -75,6 +82,8 @@ def ms_limit_lines(ms: dict) -> list[str]:
         if "error" in t:
             out.append(f"| {t['bandwidth_hz']:.1f} | failed | {t['error'][:60]} |")
         else:
-            out.append(f"| {t['bandwidth_hz']:.1f} | {t['ms_db']:.3f} | {t['pes_var']:.4e} |")
+            out.append(
+                f"| {t['bandwidth_hz']:.1f} | {t['ms_db']:.3f} | {t['pes_var']:.4e}{_mark(t)} |"
+            )
     out.append("")
     return out
