@@ -1,7 +1,7 @@
 """IEEJ 2022 dual-stage HDD benchmark: the example controller reproduced, the convex
 multi-actuator DO, the limit of performance, the reduced DO, and n = 3.
 
-    .venv/bin/python bench/bench_dual_stage.py [--stages baseline,design,limit,reduce,triple]
+    .venv/bin/python bench/bench_dual_stage.py [--stages baseline,design,limit,reduce,triple,hinf]
                                                [--cache DIR] [--design DIR/design.json]
 
 Every figure is exact (lifted model, Lyapunov, RRO periodic state, Hamiltonian Ms) unless
@@ -31,6 +31,7 @@ from dobgen.multi.convex import Options  # noqa: E402
 from dobgen.multi.design import baseline, design, figures_with_do  # noqa: E402
 from dobgen.multi.design_file import do_system, read  # noqa: E402
 from dobgen.multi.figures import noise_covariance  # noqa: E402
+from dobgen.multi.hinf import HinfOptions, design_hinf  # noqa: E402
 from dobgen.multi.reduce import export_do, hankel_balance, output_rms, truncate  # noqa: E402
 from dobgen.multi.simulate import simulate  # noqa: E402
 from dobgen.multi.spec import load  # noqa: E402
@@ -203,6 +204,35 @@ def _stages(a, p, loops, base, t_base, verdicts) -> None:
         )
     if "triple" in stages:
         _triple_stage(a, w0)
+    if "hinf" in stages:
+        _hinf_stage(a, p, loops, base, w0, verdicts)
+
+
+#: the H-inf DO of docs/dual_stage.md: W_base (1/W = -14 dB below 300 Hz), two W_peak at the
+#: largest fan lines, channel penalty 2 (the smallest of 0.1, 0.5, 1, 2 stable on 9/9)
+HINF = HinfOptions(
+    lower_db=-14.0,
+    bandwidth_hz=300.0,
+    peaks=((5850.0, 0.04, -6.0), (6660.0, 0.01, -6.0)),
+    effort=2.0,
+    model_order=16,
+)
+
+
+def _hinf_stage(a, p, loops, base, w0, verdicts) -> None:
+    d, t_h = _cached(a.cache, "hinf", lambda: design_hinf(p, HINF, loops, base))
+    w = _table(p, d.figures, None, f"H-inf DO (order {d.do.n}; {d.notes[0]})")
+    _checks(p, base, d.figures, "H-inf DO")
+    stable = all(f.stable for f in d.figures)
+    print(f"H-inf ratio worst 3 sigma / example: {w / w0:.4f}; {t_h:.1f} s")
+    verdicts.append(
+        (
+            "H-inf DO: worst 3 sigma / example's",
+            f"{w / w0:.4f} x" if stable else "unstable case(s)",
+            "<= 0.55",
+            stable and w / w0 <= 0.55,
+        )
+    )
 
 
 def _design_stage(p, base, do, figs_do, origin, w0, verdicts) -> None:
