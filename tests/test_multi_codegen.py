@@ -530,3 +530,16 @@ def test_benchmark_do_reduced_in_the_loop(tmp_path, benchmark_do):
     assert abs(worst / full - 1) <= 0.02
     r = _make(g.out, "test")
     assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
+
+
+def test_channel_without_filter(tmp_path):
+    """A channel without a multirate filter outputs its held command m times: in q31 in the
+    command's own scale, so the model stays within its bound and the C matches it."""
+    d = _problem(2)
+    d["filters"] = [None, d["filters"][1]]
+    g = generate_multi(d, "q31", tmp_path / "o", do=_do(2, TS), realization="sos", name="nf")
+    assert g.figures["u_full_scale"][0] == g.figures["v_full_scale"][0]
+    chk = g.figures["model_vs_float64"]
+    assert all(0 < e <= b for e, b in zip(chk["max_err"], chk["bound"]))
+    r = _make(g.out, "test")
+    assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr

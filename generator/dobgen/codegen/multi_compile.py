@@ -330,6 +330,8 @@ def compile_spec(
             sv = residual_v_scale(red, j, lc, efs)
         lf = _fs_l1(R[("filter", j)]) if ("filter", j) in R else 1.0
         su = (lf * sv + (ld * efs if fast else 0.0)) * (1 + UFS_MARGIN)
+        if ("filter", j) not in R and not fast:
+            su = sv  # the C copies v_j to u_j: one scale (a margin would rescale it)
         vs.append(sv)
         us.append(su)
     plan = [("outer", "cd", 1, lambda j: (efs, vs[j]))]
