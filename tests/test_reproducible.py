@@ -6,7 +6,9 @@ The design must not amplify it: every example is designed in subprocesses under 
 (Haswell and Prescott) and under 1 and 2 threads, and compared by scripts/repro_check.py:
 the DO's frequency response within 1e-9 relative, report.md and the terminal summary line by
 line (every figure at its printed precision; wall times masked, solver-path diagnostics such as
-iteration counts excluded), every generated .c/.h byte by byte.  What is not reproducible yet is
+iteration counts excluded), every generated .c/.h byte by byte (q31, q15, float32), where a
+difference is accepted only in coefficients that codegen.json names as not determined by the
+design to the format's precision.  What is not reproducible yet is
 marked xfail with the reason (an unexpected pass shows as XPASS in the summary).  The helpers
 that make it so are tested here against independent constructions.
 """
@@ -198,9 +200,9 @@ def _assert_same_design(row, name):
     assert not row["terminal"], (name, row["terminal"][:5])
 
 
-# Generated C: the code generator's section order is decided on near-tied costs (a coefficient
-# within rounding of a quantization step moves the q31 cost by an LSB).
-C_NOT_YET = "codegen decides structure and section order on near-tied costs (.coord/det.md)"
+FORMATS = ("q31", "q15", "float32")
+FAST_C = ("ois_convex",)  # designed and generated in seconds: in the default suite
+
 
 # Examples whose design still differs between the kernels, each with its measured reason (not
 # strict: which side of a boundary a kernel falls on is not fixed). The convex examples
@@ -232,21 +234,27 @@ def test_hdd_discrete_same_do_and_figures_under_two_kernels(kernels_switch, tmp_
     _assert_same_design(row, "hdd_discrete")
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=C_NOT_YET)
-def test_hdd_discrete_same_c_under_two_kernels(kernels_switch, tmp_path):
-    (row,) = _pair("hdd_discrete", [("Haswell", 1), ("Prescott", 1)], tmp_path, ("q31", "float32"))
-    _assert_same_design(row, "hdd_discrete")
-    assert not row["c_diff"], row["c_diff"]
+def _assert_same_c(row, name):
+    # every generated .c/.h identical, or differing only in coefficients that codegen.json
+    # names as undetermined (repro_check.explain_c: from both sides' model.json)
+    assert not row["c_diff"], (name, row["c_diff"], row.get("c_explained"), row.get("c_err"))
+
+
+@pytest.mark.parametrize("name", FAST_C)
+def test_same_c_under_two_kernels(kernels_switch, name, tmp_path):
+    (row,) = _pair(name, [("Haswell", 1), ("Prescott", 1)], tmp_path, FORMATS)
+    _assert_same_design(row, name)
+    _assert_same_c(row, name)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "name", [pytest.param(e, marks=_marks(e)) for e in EXAMPLES if e != "hdd_discrete"]
+    "name", [pytest.param(e, marks=_marks(e)) for e in EXAMPLES if e not in FAST_C]
 )
-def test_every_example_same_under_two_kernels(kernels_switch, name, tmp_path):
-    (row,) = _pair(name, [("Haswell", 1), ("Prescott", 1)], tmp_path)
+def test_every_example_same_c_under_two_kernels(kernels_switch, name, tmp_path):
+    (row,) = _pair(name, [("Haswell", 1), ("Prescott", 1)], tmp_path, FORMATS)
     _assert_same_design(row, name)
+    _assert_same_c(row, name)
 
 
 @pytest.mark.slow
@@ -365,3 +373,24 @@ def test_sos_layout_is_rebuilt_in_the_recorded_order():
     sos = Sos().sections(perturbed(g, 1))
     q = Sos().in_order(sos, p.origin, 1e4)
     assert q.origin == p.origin and [r.label for r in q.rows] == [r.label for r in p.rows]
+
+
+def _folder(tmp, name, coefs, named):
+    f = tmp / name
+    f.mkdir()
+    prog = {"rows": [{"src": [0, 1], "coef": coefs, "rshift": 30}], "n": 1}
+    model = {"realization": "sos", "program": {"C": prog, "DO": prog}}
+    (f / "model.json").write_text(json.dumps(model))
+    cand = {"structure": "sos", "undetermined_coefficients": named}
+    (f / "codegen.json").write_text(json.dumps({"realization": "sos", "candidates": [cand]}))
+    return f
+
+
+def test_repro_check_accepts_a_differing_coefficient_only_where_it_is_named(tmp_path):
+    a = _folder(tmp_path, "a", [5, 7], [])
+    b = _folder(tmp_path, "b", [5, 8], ["DO row 0 (section 0: poles 1 Hz) term 1: 7.49 LSB"])
+    ex = repro.explain_c(a, b)
+    assert ex["layout"] and ex["differ"] == [("C", 0, 1), ("DO", 0, 1)]
+    assert ex["unnamed"] == [("C", 0, 1)]  # the C's coefficient differs and nobody named it
+    c = _folder(tmp_path, "c", [5, 8], ["C row 0 (x): rounding chosen jointly", "DO row 0 term 1"])
+    assert repro.explain_c(a, c)["unnamed"] == []

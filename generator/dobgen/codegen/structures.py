@@ -20,7 +20,7 @@ import numpy as np
 import scipy.signal as sig
 
 from dobgen.balance import balancing_transform
-from dobgen.canonical import canonical_roots, rounded
+from dobgen.canonical import canonical_roots, canonical_signs, rounded
 from dobgen.codegen.program import (
     MIN_SHIFT,
     Program,
@@ -142,12 +142,14 @@ class Dense:
 
 def _modal_blocks(g: StateSpace) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, complex]]:
     lam, V = np.linalg.eig(g.A)
+    tiny = 1e-9 * max(1.0, float(np.max(np.abs(lam)))) if lam.size else 0.0
     # by frequency, then radius, each to 9 digits (roundoff does not reorder two modes), then
-    # the eigenvalue's own canonical position (the conjugate with positive imaginary part first)
+    # the eigenvalue's own canonical position (the conjugate with positive imaginary part
+    # first); a pole at roundoff distance from z = 0 has frequency 0, not the sign's 0 or pi
     order = sorted(
         range(len(lam)),
         key=lambda i: (
-            rounded(abs(float(np.angle(lam[i])))),
+            rounded(abs(float(np.angle(lam[i])))) if abs(lam[i]) > tiny else 0.0,
             rounded(float(abs(lam[i]))),
             -rounded(float(lam[i].imag)),
             i,
@@ -190,6 +192,9 @@ def _modal_blocks(g: StateSpace) -> list[tuple[np.ndarray, np.ndarray, np.ndarra
                 Ab, Bb, Cb = Tbi @ Ab @ Tb, Tbi @ Bb, Cb @ Tb
             except (np.linalg.LinAlgError, ValueError):
                 pass
+        # each state's sign fixed (an eigenvector's sign, a balanced block's signs: arbitrary)
+        cb = canonical_signs(StateSpace(Ab, Bb, Cb, np.zeros((Cb.shape[0], Bb.shape[1]))))
+        Ab, Bb, Cb = cb.A, cb.B, cb.C
         out.append((Ab, Bb, Cb, z))
         k += sz
     return out
