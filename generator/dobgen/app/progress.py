@@ -241,12 +241,13 @@ class CollectedWarnings:
     count: int = 0
 
     def summary(self) -> str:
-        """One line: how many, and the first message."""
+        """One line: the first message and how many other kinds (not how many times: that is
+        roundoff's and differs between machines; ``count`` keeps it for --verbose)."""
         if not self.count:
             return ""
         first = self.messages[0]
         more = f" and {len(self.messages) - 1} other kind(s)" if len(self.messages) > 1 else ""
-        return f"{self.count} numerical warning(s) caught, e.g. {first!r}{more}"
+        return f"numerical warnings caught: {first!r}{more}"
 
 
 @contextlib.contextmanager
