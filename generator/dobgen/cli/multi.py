@@ -169,14 +169,19 @@ def _do(path: str | None):
 @click.option("--realization", default="auto", show_default=True,
               help="auto|dense|modal|sos, or key=structure,... (block, channel, role)")  # fmt: skip
 @click.option("--do-order", type=click.IntRange(min=1), default=None,
-              help="balanced truncation of each DO channel")  # fmt: skip
+              help="DO order (default: the smallest within --do-tolerance, chosen in the "
+                   "loop for a residual DO with hdd_dual_stage)")  # fmt: skip
+@click.option("--do-reduction", type=click.Choice(["auto", "loop", "open"]), default="auto",
+              show_default=True, help="residual DO: reduced in the loop or open loop")  # fmt: skip
+@click.option("--do-tolerance", type=float, default=0.02, show_default=True,
+              help="allowed relative change of the worst 3 sigma by the reduction")  # fmt: skip
 @click.option("--e-full-scale", type=float, default=None, help="full scale of the error e")
 @click.option("--do-ramp", type=int, default=16, show_default=True, help="u_DO switch ramp")
 @click.option("--name", default=None, help="C prefix (default: the problem's name)")
 @force_option()
 @common_options
-def codegen_multi_cmd(problem, fmt, out, do_file, realization, do_order, e_full_scale, do_ramp,
-                      name, force):  # fmt: skip
+def codegen_multi_cmd(problem, fmt, out, do_file, realization, do_order, do_reduction,
+                      do_tolerance, e_full_scale, do_ramp, name, force):  # fmt: skip
     """C for an n-actuator multirate controller: PROBLEM is ``hdd_dual_stage`` (the benchmark)
     or a JSON file of the controller's blocks."""
 
@@ -189,6 +194,7 @@ def codegen_multi_cmd(problem, fmt, out, do_file, realization, do_order, e_full_
             _problem(problem), fmt, out, do=_do(do_file),
             realization=parse_realization(realization), name=name, e_full_scale=e_full_scale,
             do_order=do_order, ramp_samples=do_ramp, force=force,
+            do_reduction=do_reduction, do_tolerance=do_tolerance,
         )  # fmt: skip
         echo(f"dobgen: wrote {g.prefix} ({g.fmt}) to {g.out}/: {len(g.files)} files")
         return 0
