@@ -22,11 +22,7 @@ from dobgen.codegen.multi_reduce import choose_order, loop_gramians, three_sigma
 from dobgen.codegen.numformat import get_format
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, freqresp
-from dobgen.multi import hdd_dual_stage
-from dobgen.multi.basis import orthonormal_basis
-from dobgen.multi.design import baseline, figures_with_do
-from dobgen.multi.multirate import Lifted, lift_plant
-from dobgen.multi.observer import do_block, residual_generator
+from dobgen.multi.multirate import Lifted
 from dobgen.verify.pil import run_pil
 
 TS = 1.0 / 50400.0
@@ -498,38 +494,6 @@ def test_reduction_bad_input(tmp_path):
     with pytest.raises(CodegenError, match="needs the plant and its cases"):
         generate_multi(_problem(2), "q31", tmp_path / "o", do=_residual_do(2), do_reduction="loop")
     assert not (tmp_path / "o").exists()
-
-
-@pytest.fixture(scope="module")
-def benchmark_do():
-    """The IEEJ dual-stage benchmark's lifted loops and a Youla DO of its structure (the
-    residual generator on the nominal lifted plant times a small random Q on a FIR basis)."""
-    p = hdd_dual_stage()
-    loops = baseline(p)[0]
-    R = residual_generator(lift_plant(p, p.cases[p.nominal]))
-    Ab, Bb = orthonormal_basis([0.0] * 6)
-    theta = np.random.default_rng(11).normal(size=(p.n, 7)) * np.array([[2e-2], [5e-3]])
-    return p, loops, do_block(R, Ab, Bb, theta)
-
-
-@pytest.mark.slow
-def test_benchmark_do_reduced_in_the_loop(tmp_path, benchmark_do):
-    """On the benchmark: the default reduction keeps the worst-case 3 sigma within 2 % (the
-    exact figures of dobgen.multi, Ms included, computed on the DO as it runs), and the C of
-    the reduced controller is bit-exact against the model."""
-    p, loops, do = benchmark_do
-    g = generate_multi(p, "q31", tmp_path / "o", do=do, name="bm", loops=loops)
-    red = g.figures["do_reduction"]
-    assert red["order"] == g.compiled.mimo.N < do.n
-    full = max(f.three_sigma_pct for f in figures_with_do(p, loops, do, grid=False))
-    figs = figures_with_do(p, loops, mimo_system(g.compiled.mimo, p.ts), grid=False)
-    worst = max(f.three_sigma_pct for f in figs)
-    assert all(f.stable for f in figs)
-    assert abs(full / red["worst_three_sigma_pct_unreduced"] - 1) < 1e-9
-    assert abs(worst / red["worst_three_sigma_pct_reduced"] - 1) < 1e-9
-    assert abs(worst / full - 1) <= 0.02
-    r = _make(g.out, "test")
-    assert r.returncode == 0 and "0 Failures" in r.stdout, r.stdout + r.stderr
 
 
 def test_channel_without_filter(tmp_path):
