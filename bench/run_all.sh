@@ -25,3 +25,11 @@ echo "## PIL (dobgen pil, q31, realization chosen by auto)"
 echo "## sweep on Dask"
 $py bench/bench_sweep.py 2>/dev/null
 $py bench/bench_sweep.py --targets 2>/dev/null
+echo "## convex central point (block KKT against the whole-KKT baseline)"
+$py bench/bench_central.py 2>/dev/null
+echo "## --fast against a full design"
+$py bench/bench_fast.py 2>/dev/null
+echo "## dual-stage C (IEEJ 2022, synthetic 3-state DO; the designed DO: docs/multi_c.md)"
+$py bench/bench_multi_cstep.py --do synthetic 2>/dev/null
+echo "## dual-stage SIL over the bus (synthetic DO, 3000 PES samples)"
+$py bench/bench_sil_multi.py --do synthetic --steps 3000 2>/dev/null

@@ -159,6 +159,7 @@ def wheel_venv(dobgen_wheel, tmp_path_factory):
 # editing; scripts/test.sh and .ci/run run everything.
 _MODULE_MARKS = {
     "test_sil": ("sil", "slow"),
+    "test_sil_multi": ("sil",),  # its VM tests are marked slow in the module
     "test_pil": ("pil", "slow"),
     "test_package": ("wheel", "slow"),
     "test_population": ("slow",),
