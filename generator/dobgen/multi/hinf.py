@@ -134,7 +134,7 @@ def input_disturbance_plant(model: StateSpace, W: StateSpace) -> GeneralizedPlan
     (the model's injection inputs), the DO's output u_a subtracted there, and
     ``z_a = W (w_a - u_a)``; inputs [w (n); u (n)], outputs [z (n); e].  For n = 1 this is
     eq. 16 on the loop the DO sees; for n >= 2 its optimum is at least max |W| (the module
-    docstring), which :mod:`tests.test_multi_hinf` measures."""
+    docstring), which tests/test_multi_hinf.py measures."""
     n = model.shape[1] - 1
     A0, Bu, Ce, Du = model.A, model.B[:, 1:], model.C, model.D[:, 1:]
     nx, nw = model.n, W.n
