@@ -14,10 +14,12 @@ closed loop with it), and where one fails:
 * points are added around each offending eigenvalue's frequency (``angle(z) / dt``, the
   width of its distance to the unit circle and of the nearest mode's damping);
 
-and the problem is solved again, at most ``ROBUST_ROUNDS`` times.  When the conditions cannot
+and the problem is solved again, at most ``ROBUST_ROUNDS`` times; once every loop is stable,
+each member's exact Ms (a refined peak search) against its bound is refined the same way,
+around the peak's frequency.  The synthesis runs this only when the certificate of the first
+solution fails, so a design that passed before is unchanged.  When the conditions cannot
 be met, :class:`~dobgen.errors.DesignError` names the member (or the DO), the eigenvalue and
-the constraint that failed.  A problem that passes the exact check at once is solved exactly
-as before (the same grid, the same point).
+the constraint that failed.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from dobgen.convex.solve import (
 from dobgen.convex.youla import do_from_q
 from dobgen.errors import DesignError
 from dobgen.loop.analysis import disturbance_loop
-from dobgen.loop.sampled import running_controller
+from dobgen.loop.sampled import running_controller, sampled_metrics
 from dobgen.lti import StateSpace
 
 __all__ = [
@@ -53,6 +55,7 @@ __all__ = [
     "Violation",
     "exact_violations",
     "member_grid",
+    "ms_violations",
     "robust_solve",
 ]
 
@@ -68,7 +71,8 @@ class Violation:
     """One exact failure: ``who`` (a member's name or "the DO"), its worst eigenvalue."""
 
     who: str
-    z: complex
+    z: complex  # the eigenvalue; an Ms excess: a point on the unit circle at its peak
+    excess_db: float = 0.0  # > 0: the member is stable, its exact Ms exceeds its bound by this
 
     @property
     def radius(self) -> float:
@@ -78,6 +82,11 @@ class Violation:
         return float(abs(np.angle(self.z)) / (2 * np.pi * dt))
 
     def describe(self, dt: float) -> str:
+        if self.excess_db > 0:
+            return (
+                f"member {self.who!r}: its exact Ms exceeds its bound by {self.excess_db:.3f} dB "
+                f"at {self.hz(dt):.6g} Hz (the condition held on the grid only)"
+            )
         what = (
             "the DO has a pole (Re(1 + G Q) > 0 held on the grid only)"
             if self.who == "the DO"
@@ -156,6 +165,20 @@ def exact_violations(prob: Problem, K: StateSpace, names=()) -> list[Violation]:
         k = int(np.argmax(np.abs(ev)))
         if abs(ev[k]) >= 1 - _RHO_TOL:
             out.append(Violation(names[i] if i < len(names) else f"variant {i}", complex(ev[k])))
+    return out
+
+
+def ms_violations(prob: Problem, K: StateSpace, b, names=()) -> list[Violation]:
+    """Members whose exact Ms with the DO (:func:`dobgen.loop.sampled.sampled_metrics`, a
+    refined peak search) exceeds their bound by more than ``CHECK_TOL_DB``; the violation's
+    point is the peak's frequency on the unit circle."""
+    lp, out = prob.loop, []
+    for i, (P, mi) in enumerate(zip(prob.variants, b.variant_ms)):
+        m = sampled_metrics(P, lp.C_d, K, lp.delay)
+        excess = m.ms_db - 20 * np.log10(mi)
+        if m.stable and excess > CHECK_TOL_DB and np.isfinite(m.ms_hz):
+            z = np.exp(2j * np.pi * m.ms_hz * lp.P_d.dt)
+            out.append(Violation(names[i] if i < len(names) else f"variant {i}", z, excess))
     return out
 
 
@@ -256,9 +279,12 @@ def _solve_on(prob: Problem, cs, b, solver: str, w, wd, own: list) -> Solution:
     return Solution(theta, status, 0.0, 0.0, obj, pes, noi, len(w), rounds, res)
 
 
-def robust_solve(prob: Problem, cs, b, solver: str, names=()) -> tuple[Solution, dict]:
-    """:func:`dobgen.convex.solve.solve`, then the exact check of the DO's and every member's
-    stability, with grid refinement until it passes.
+def robust_solve(
+    prob: Problem, cs, b, solver: str, names=(), sol: Solution | None = None
+) -> tuple[Solution, dict]:
+    """:func:`dobgen.convex.solve.solve` (or its solution ``sol``), then the exact check of the
+    DO's and every member's stability and of each member's Ms, with grid refinement until it
+    passes.
 
     Returns the solution and a record (rounds, points added, the violations of each round).
 
@@ -268,7 +294,7 @@ def robust_solve(prob: Problem, cs, b, solver: str, names=()) -> tuple[Solution,
         The exact check still fails after ``ROBUST_ROUNDS`` re-solves, or a re-solve is
         infeasible: the message names the member (or the DO), its eigenvalue and the condition.
     """
-    sol = solve(prob, cs, b, solver)
+    sol = solve(prob, cs, b, solver) if sol is None else sol
     record = {"rounds": 0, "added_points": 0, "violations": []}
     if sol.theta is None or not (prob.variants or cs.do_stability == "enforce"):
         return sol, record
@@ -283,6 +309,8 @@ def robust_solve(prob: Problem, cs, b, solver: str, names=()) -> tuple[Solution,
         bad = exact_violations(prob, K, names)
         if cs.do_stability != "enforce":
             bad = [v for v in bad if v.who != "the DO"]  # "verify": the synthesis says it
+        if not bad:  # every loop stable: the members' Ms between grid points
+            bad = ms_violations(prob, K, b, names)
         record["violations"].append([v.describe(dt) for v in bad])
         if not bad:
             return sol, record
@@ -308,6 +336,6 @@ def robust_solve(prob: Problem, cs, b, solver: str, names=()) -> tuple[Solution,
         sol = new
     worst = max(bad, key=lambda v: v.radius)
     raise DesignError(
-        f"stability between grid points could not be established after {ROBUST_ROUNDS} "
+        f"the conditions between grid points could not be established after {ROBUST_ROUNDS} "
         f"refinements ({len(bad)} failing): {worst.describe(dt)}"
     )

@@ -11,7 +11,7 @@ from dobgen.convex.maps import db, frequency_grid
 from dobgen.convex.problem import Baseline, Bounds, bounds_from_spec, build_problem
 from dobgen.convex.realize import certify_do, reduce_order
 from dobgen.convex.robust import robust_solve
-from dobgen.convex.solve import diagnose_infeasible
+from dobgen.convex.solve import diagnose_infeasible, solve
 from dobgen.convex.youla import YoulaLoop, do_from_q
 from dobgen.errors import DesignError
 from dobgen.loop.running import Loop
@@ -117,6 +117,15 @@ def _unstable_do(K_full: StateSpace, cs) -> DesignError:
     )
 
 
+def _realized(prob, cs, b, sol, wd, names, time_domain):
+    """(full-order DO, reduced DO, reduction rows, certificate) of a solution."""
+    K_full = do_from_q(prob.basis.q(sol.theta), prob.loop.G)
+    if not K_full.is_stable():
+        raise _unstable_do(K_full, cs)
+    K, steps, fig = reduce_order(prob, b, K_full, wd, cs.max_order, names)
+    return K_full, K, steps, certify_do(prob, b, K, cs.grid_points, names, time_domain, fig)
+
+
 def synthesize_convex(
     loop: Loop | YoulaLoop,
     cs,
@@ -138,19 +147,26 @@ def synthesize_convex(
     prob = build_problem(loop, cs, variants, shaping, peaks_w, dset=dset)
     loop = prob.loop
     b = bounds_from_spec(prob, cs)
-    sol, refined = robust_solve(prob, cs, b, solver, variant_names)
+    sol = solve(prob, cs, b, solver)
     t_syn = time.perf_counter() - t0
     if sol.theta is None:
         raise _infeasible(prob, cs, b, solver, sol.status)
-    Q = prob.basis.q(sol.theta)
-    K_full = do_from_q(Q, loop.G)
-    if not K_full.is_stable():
-        raise _unstable_do(K_full, cs)
     wd = frequency_grid(loop.P_d, 10 * cs.grid_points)
-    K, steps, fig = reduce_order(prob, b, K_full, wd, cs.max_order, variant_names)
-    cert = certify_do(prob, b, K, cs.grid_points, variant_names, time_domain, fig)
-    if refined["rounds"]:  # the exact stability check refined the grid: what it found
-        cert["stability_refinement"] = refined
+    try:
+        K_full, K, steps, cert = _realized(prob, cs, b, sol, wd, variant_names, time_domain)
+    except DesignError:
+        if not (prob.variants or cs.do_stability == "enforce"):
+            raise
+        cert = None
+    if cert is None or (not cert["all_met"] and (prob.variants or cs.do_stability == "enforce")):
+        # the conditions held on the grid only: exact check, refined grid, solved again
+        sol, refined = robust_solve(prob, cs, b, solver, variant_names, sol)
+        if refined["rounds"]:
+            K_full, K, steps, cert = _realized(prob, cs, b, sol, wd, variant_names, time_domain)
+            cert["refinement"] = refined
+        elif cert is None:
+            raise _unstable_do(do_from_q(prob.basis.q(sol.theta), loop.G), cs)
+    Q = prob.basis.q(sol.theta)
     obj = {
         "name": prob.objective.name,
         "description": prob.objective.describe(cs),
