@@ -126,6 +126,24 @@ def _realized(prob, cs, b, sol, wd, names, time_domain):
     return K_full, K, steps, certify_do(prob, b, K, cs.grid_points, names, time_domain, fig)
 
 
+def _objective(prob, cs, sol, cert) -> dict:
+    """The objective's name, description and value (and the set's PES 3-sigma figures)."""
+    obj = {
+        "name": prob.objective.name,
+        "description": prob.objective.describe(cs),
+        "optimum_normalized": float(sol.objective),
+    }
+    if prob.dset is not None:
+        obj.update(
+            {
+                "pes_3sigma_without": 3 * float(np.sqrt(prob.dset.base)),
+                "pes_3sigma_optimum": 3 * float(np.sqrt(prob.dset.value(sol.theta))),
+                "pes_3sigma_realized": cert["pes_3sigma"],
+            }
+        )
+    return obj
+
+
 def synthesize_convex(
     loop: Loop | YoulaLoop,
     cs,
@@ -167,19 +185,7 @@ def synthesize_convex(
         elif cert is None:
             raise _unstable_do(do_from_q(prob.basis.q(sol.theta), loop.G), cs)
     Q = prob.basis.q(sol.theta)
-    obj = {
-        "name": prob.objective.name,
-        "description": prob.objective.describe(cs),
-        "optimum_normalized": float(sol.objective),
-    }
-    if prob.dset is not None:
-        obj.update(
-            {
-                "pes_3sigma_without": 3 * float(np.sqrt(prob.dset.base)),
-                "pes_3sigma_optimum": 3 * float(np.sqrt(prob.dset.value(sol.theta))),
-                "pes_3sigma_realized": cert["pes_3sigma"],
-            }
-        )
+    obj = _objective(prob, cs, sol, cert)
     return ConvexResult(
         basis=prob.basis.note,
         n_params=prob.basis.size,
