@@ -18,10 +18,18 @@ from dobgen.codegen.multi_compile import outer_l1, residual_v_scale
 from dobgen.codegen.multi_generate import generate_multi, scenarios
 from dobgen.codegen.multi_mimo import mimo_system
 from dobgen.codegen.multi_model import MultiModel
-from dobgen.codegen.multi_reduce import choose_order, loop_gramians, three_sigma, truncate_in_loop
+from dobgen.codegen.multi_reduce import (
+    MS_SLACK_DB,
+    choose_order,
+    loop_gramians,
+    ms_db,
+    three_sigma,
+    truncate_in_loop,
+)
 from dobgen.codegen.numformat import get_format
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, freqresp
+from dobgen.multi.design import closed_with_do
 from dobgen.multi.multirate import Lifted
 from dobgen.verify.pil import run_pil
 
@@ -452,12 +460,23 @@ def test_choose_order_is_the_smallest_within_tolerance():
     # the q31 coefficients move the 3 sigma by far less than the tolerance
     assert abs(max(red_ref) / res.reduced_pct - 1) < 1e-3
     assert abs(max(red_ref) / full - 1) <= tol + 1e-3
+    # no case's Ms above its Ms with the unreduced DO by more than the slack (an independent
+    # dense frequency evaluation of RRO -> PES, which can only be below the exact peak)
+    w = np.linspace(0.0, np.pi / TS, 20001)
+    for L in loops:
+        dense = []
+        for d in (do, res.do):
+            S = closed_with_do(L, d).block("pes", "rro")
+            dense.append(20 * np.log10(np.max(np.abs(freqresp(S, w)))))
+        assert dense[1] <= dense[0] + MS_SLACK_DB + 0.05, dense
+    base_ms = ms_db(loops, do)
     P, Q = loop_gramians(p, loops, do)
     for r in range(1, res.order):  # exact 3 sigma (checked against the time domain above)
         red, _ = truncate_in_loop(do, P, Q, r)
         vals, st = three_sigma(p, loops, red)
         if np.max(np.abs(np.linalg.eigvals(red.A))) < 1 and st == len(loops):
-            assert abs(max(vals) / full - 1) > tol - 1e-3, (r, max(vals), full)
+            ms_over = max(m - b for m, b in zip(ms_db(loops, red), base_ms)) > MS_SLACK_DB
+            assert ms_over or abs(max(vals) / full - 1) > tol - 1e-3, (r, max(vals), full)
 
 
 @pytest.mark.parametrize("fmt", ["q31", "float32"])

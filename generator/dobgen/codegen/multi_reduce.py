@@ -20,7 +20,11 @@ The reduced DO is not guaranteed stable (a weighted truncation); an unstable one
 for that order (the residual block's q31 scaling needs stable states).  The order is the
 smallest whose DO as it runs (reduced, the format's coefficients) keeps the worst-case 3 sigma
 over the cases within ``tolerance`` (relative) of the unreduced DO's, every case stable; exact
-(Lyapunov for the noise, the periodic steady state for the RRO).
+(Lyapunov for the noise, the periodic steady state for the RRO), and no case's Ms (Hamiltonian,
+exact) more than ``MS_SLACK_DB`` above its Ms with the unreduced DO, so that the Ms limits the
+design certified still hold: a truncation that keeps the variance can still raise a peak of the
+sensitivity between the PES samples' resonances (order 37 of the benchmark's 131-state DO:
++0.40 % in 3 sigma but Ms 18.9-25.5 dB on the high-temperature cases).
 """
 
 from __future__ import annotations
@@ -34,7 +38,12 @@ from dobgen.codegen.multi_mimo import MimoDO, mimo_system, prepare_mimo
 from dobgen.errors import CodegenError
 from dobgen.lti import StateSpace, freqresp
 from dobgen.multi.design import baseline, closed_with_do
-from dobgen.multi.figures import noise_covariance, rro_response, state_covariance
+from dobgen.multi.figures import (
+    noise_covariance,
+    rro_response,
+    sensitivity_peak,
+    state_covariance,
+)
 
 __all__ = [
     "ReductionResult",
@@ -45,10 +54,16 @@ __all__ = [
     "reduce_to",
     "reduce_for_codegen",
     "TOLERANCE",
+    "MS_SLACK_DB",
+    "ms_db",
 ]
 
 #: the largest relative change of the worst-case 3 sigma the reduced DO may cause
 TOLERANCE = 0.02
+
+#: how far above its Ms with the unreduced DO a case's Ms with the reduced DO may be (dB): the
+#: design's own grid margin, inside which its Ms limits are certified
+MS_SLACK_DB = 0.05
 
 
 @dataclass(frozen=True)
@@ -169,6 +184,16 @@ def _running(do, fmt, e_fs, v_scale_of) -> tuple[MimoDO, StateSpace] | None:
     return b, mimo_system(b, do.dt)
 
 
+def ms_db(loops, do: StateSpace) -> list[float]:
+    """Ms (dB, RRO -> PES, Hamiltonian: exact) of every case's loop with ``do`` closed."""
+    return [20.0 * np.log10(sensitivity_peak(closed_with_do(L, do), False)[0]) for L in loops]
+
+
+def _ms_excess(p, loops, do: StateSpace, base_ms) -> float:
+    """The largest Ms (dB) of a case's loop with ``do`` above its Ms with the unreduced DO."""
+    return max(m - b for m, b in zip(ms_db(loops, do), base_ms))
+
+
 def _passes(worst, full, tolerance) -> bool:
     return worst is not None and abs(worst / full - 1.0) <= tolerance
 
@@ -195,6 +220,7 @@ def choose_order(
     if full is None:
         raise CodegenError("the unreduced DO does not stabilize every case")
     k_worst = int(np.argmax(base))
+    base_ms = ms_db(loops, do)
     P, Q = loop_gramians(p, loops, do)
     orders = range(1, do.n + 1) if orders is None else sorted(set(int(o) for o in orders))
     tried = []
@@ -214,13 +240,20 @@ def choose_order(
         if log is not None:
             log(f"DO order {red.n}: worst-case 3 sigma {worst} % Tp ({st}/{len(loops)} stable)")
         if _passes(worst, full, tolerance):
+            excess = _ms_excess(p, loops, run[1], base_ms)
+            if excess > MS_SLACK_DB:
+                tried[-1] = (red.n, worst, st, f"{fmt.name}, Ms +{excess:.2f} dB")
+                if log is not None:
+                    log(f"DO order {red.n}: Ms {excess:.2f} dB above the unreduced DO's")
+                continue
             return ReductionResult(
                 red, red.n, do.n, tuple(float(x) for x in hsv), full, worst, st, len(loops),
                 tuple(tried), tolerance,
             )  # fmt: skip
     raise CodegenError(
         f"no reduced order of the DO keeps the worst-case 3 sigma within {100 * tolerance:g} % "
-        f"of the unreduced {full:.4f} % Tp with every case stable (tried {len(tried)} orders)"
+        f"of the unreduced {full:.4f} % Tp with every case stable and every Ms within "
+        f"{MS_SLACK_DB:g} dB of the unreduced DO's (tried {len(tried)} orders)"
     )
 
 
