@@ -377,8 +377,7 @@ def test_collect_warnings_counts_numerical_warnings_once_each_kind():
         warnings.warn("old API", DeprecationWarning, stacklevel=1)
     assert got.count == 4 and len(got.messages) == 2
     assert got.summary() == (
-        "numerical warnings caught: 'UserWarning: Solution may be inaccurate.' "
-        "and 1 other kind(s)"
+        "numerical warnings caught: 'UserWarning: Solution may be inaccurate.' and 1 other kind(s)"
     )
     assert [e for e in rec.events if e[0] == "detail"] == [
         ("detail", "UserWarning: Solution may be inaccurate."),
