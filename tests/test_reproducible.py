@@ -47,8 +47,13 @@ _spec.loader.exec_module(repro)
 
 # the multi-actuator specs are dobgen.multi's format (their figures are checked in test_multi_*)
 MULTI_ACTUATOR = {"hdd_dual_stage", "hdd_triple_stage"}
+# the robust sum-of-modes population: one design takes many minutes (its own benchmark,
+# bench/bench_modes_population.py), two per kernel pair would double the suite
+HEAVY = {"hdd_modes_population"}
 EXAMPLES = sorted(
-    p.stem for p in (ROOT / "examples").glob("*.toml") if p.stem not in MULTI_ACTUATOR
+    p.stem
+    for p in (ROOT / "examples").glob("*.toml")
+    if p.stem not in MULTI_ACTUATOR and p.stem not in HEAVY
 )
 THREAD_EXAMPLES = ("hdd_discrete", "ois")  # 1 vs 2 threads (the kernel pair covers all)
 
