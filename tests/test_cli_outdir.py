@@ -5,6 +5,7 @@ import os
 import stat
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -309,8 +310,11 @@ def test_a_signal_while_staging_cleans_up_like_a_failure(tmp_path, sig):
         with prepare_output(out, "design").staging() as tmp:
             (tmp / "half.json").write_text("{")
             os.kill(os.getpid(), getattr(signal, sig))
-            for _ in range(1000):  # the handler runs between bytecodes
-                pass
+            # another thread of the process (pytest-xdist's) may take the delivery and, on a
+            # loaded host, set Python's flag only later: wait for the handler, interruptibly
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                time.sleep(0.01)
             raise AssertionError("the signal did not interrupt the write")
     assert list(tmp_path.iterdir()) == []
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # handlers restored
