@@ -320,6 +320,22 @@ def test_a_signal_while_staging_cleans_up_like_a_failure(tmp_path, sig):
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # handlers restored
 
 
+def test_a_signal_caught_earlier_in_the_process_does_not_end_a_later_write(tmp_path):
+    """An interrupted call (a notebook's Ctrl-C) leaves nothing that stops the next one."""
+    import signal
+
+    with pytest.raises(KeyboardInterrupt):
+        with prepare_output(tmp_path / "a", "design").staging():
+            os.kill(os.getpid(), signal.SIGINT)
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                time.sleep(0.01)
+    with prepare_output(tmp_path / "b", "design").staging() as tmp:
+        (tmp / "x.json").write_text("{}")
+    assert (tmp_path / "b" / "x.json").read_text() == "{}"
+    assert not (tmp_path / "a").exists()
+
+
 def test_a_hard_link_to_a_user_file_is_replaced_not_written_through(tmp_path):
     sent = _sentinel(tmp_path)
     out = tmp_path / "o"

@@ -175,6 +175,10 @@ def clean_on_signals() -> Iterator[None]:
         cur = signal.getsignal(s)
         if cur in (signal.SIG_DFL, signal.default_int_handler):
             old[s] = signal.signal(s, _raise_on_signal)
+    if old:
+        # the outermost block: a signal an earlier block of this process caught (an API call
+        # interrupted in a notebook) is not this block's and must not end it
+        _RECEIVED.clear()
     try:
         yield
     finally:
