@@ -54,7 +54,7 @@ def test_python_control_closes_the_loop_to_dobgens_figures(request, name, with_d
     # every crossover python-control finds that way is a real one: |L| = 1 there
     _, _, _, _, wgcs, _ = control.stability_margins(L, method="frd", returnall=True)
     mags = np.abs(np.squeeze(L(np.exp(1j * np.atleast_1d(wgcs) * L.dt))))
-    assert np.all(np.abs(np.atleast_1d(mags) - 1) < 1e-6)
+    assert np.all(np.abs(np.atleast_1d(mags) - 1) < 1e-5)  # the crossover search's own tolerance
     # PES variance under unit white plant-input noise: ||PS||_2^2 by python-control's dlyap
     if d.loop.shaping is None:
         X = control.dlyap(PS.A, PS.B @ PS.B.T)

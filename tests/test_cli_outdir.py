@@ -306,6 +306,12 @@ def test_a_signal_while_staging_cleans_up_like_a_failure(tmp_path, sig):
     import signal
 
     out = tmp_path / "new" / "o"
+    if signal.getsignal(getattr(signal, sig)) == signal.SIG_IGN:  # under nohup: ignored,
+        with prepare_output(out, "design").staging() as tmp:  # as the caller asked
+            (tmp / "half.json").write_text("{")
+            os.kill(os.getpid(), getattr(signal, sig))
+        assert (out / "half.json").exists()
+        return
     with pytest.raises(KeyboardInterrupt):  # Terminated is a KeyboardInterrupt
         with prepare_output(out, "design").staging() as tmp:
             (tmp / "half.json").write_text("{")

@@ -157,7 +157,7 @@ def test_spec_rejects_a_missing_file_and_two_plant_forms(tmp_path):
         text.replace('frd = "hdd_frd.csv"', 'frd = "x.csv"\nstate_space = {}')
     )
     with pytest.raises(
-        SpecError, match="give one of plant.sections, plant.state_space or plant.frd"
+        SpecError, match="give one of plant.sections, plant.state_space, plant.frd or plant.modes"
     ):
         load_spec(tmp_path / "t.toml")
 

@@ -207,7 +207,7 @@ def test_a_series_realization_that_is_not_its_sections_is_refused():
     secs = list(sp.sections)
     g = series(*[tf2ss(s.num, s.den) for s in secs])
     check_sections(g, secs, "plant")  # the sections' own product: accepted
-    bad = StateSpace(g.A, g.B, g.C * (1 + 1e-5), g.D)
+    bad = StateSpace(g.A, g.B, g.C * (1 + 1e-3), g.D)  # above SECTION_RTOL
     with pytest.raises(DesignError, match="series connection of the sections"):
         check_sections(bad, secs, "plant")
     inf = StateSpace(g.A * np.inf, g.B, g.C, g.D)

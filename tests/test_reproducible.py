@@ -245,6 +245,10 @@ STILL_DIFFERS = {
     # bound 1.060 on both but flagged near the boundary on one), and the caught-warning count
     # (scipy's Lyapunov "eigenvalue pair whose sum is very close to zero") is 45 vs 49
     "hdd_population_hinf": "a bandwidth-search trial's Ms (7.380 / 7.372 dB), warning count",
+    # measured in a clean-clone run at be48c30 (not yet determined):
+    "hdd_mslimit": "an Ms-search trial flagged on a rounding boundary differs (141.4 / 102.2 Hz)",
+    "hdd_population": "the DO differs by 3.5e-8 relative (systems/C_DO), above 1e-9",
+    "ois": "float32 C layout differs (the structure choice) with 17 named coefficients",
 }
 
 

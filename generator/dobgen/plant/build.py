@@ -44,7 +44,9 @@ def _section_ss(sec: Section) -> StateSpace:
     return tf2ss(sec.num, sec.den)
 
 
-SECTION_RTOL = 1e-6  # a series realization against the product of its sections' polynomials
+SECTION_RTOL = 1e-4  # a series realization against the product of its sections' polynomials (the
+# broken realizations this guards against were off by 12 % to 177x; a sound one of a
+# galvanometer is 1.2e-6 off at 1e7 rad/s, far in its roll-off)
 
 
 def _product(sections: list[Section], label: str = "plant") -> StateSpace:
