@@ -18,11 +18,9 @@ import numpy as np
 
 from dobgen.errors import SpecError
 from dobgen.lti import StateSpace
+from dobgen.plant.modal import mode_block  # one scaled modal block for both plant forms
 
 __all__ = ["ModeTable", "mode_block", "modal_ss", "ModalActuator", "dc_gain"]
-
-#: time scale (rad/s) of the rigid-body block: 2 pi 1 kHz keeps its entries near the others
-RIGID_SCALE = 2.0 * np.pi * 1.0e3
 
 
 @dataclass(frozen=True)
@@ -53,16 +51,6 @@ class ModeTable:
             tuple(np.asarray(self.zeta) * zeta),
             tuple(self.kappa),
         )
-
-
-def mode_block(w: float, zeta: float, residue: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, b, c) of one mode ``residue / (s^2 + 2 zeta w s + w^2)`` in the scaled form."""
-    ws = w if w > 0 else RIGID_SCALE
-    A = np.array([[0.0, ws], [-w * w / ws, -2.0 * zeta * w]])
-    if residue == 0.0:
-        return A, np.array([0.0, 1.0]), np.array([0.0, 0.0])
-    mag = np.sqrt(abs(residue) / ws)
-    return A, np.array([0.0, mag]), np.array([residue / (ws * mag), 0.0])
 
 
 def modal_ss(table: ModeTable, gain: float = 1.0) -> StateSpace:
